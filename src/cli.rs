@@ -1,0 +1,268 @@
+//! The command line. Thin: it parses arguments, calls the driver, prints, and maps outcomes
+//! to the exit codes in DESIGN.md (0 ok, 1 protocol or input error, 2 usage, 3 run aborted,
+//! 130 interrupted).
+
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::codegen;
+use crate::diag::{Diagnostics, Style};
+use crate::driver::{self, Compiled};
+
+pub const EXIT_OK: u8 = 0;
+pub const EXIT_INPUT: u8 = 1;
+pub const EXIT_USAGE: u8 = 2;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "labrun",
+    version,
+    about = "Run lab protocols on a bench-top gantry that tends a centrifuge",
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Args, Debug)]
+struct RunArgs {
+    /// The protocol to run (.proto, or .yaml/.yml).
+    file: Option<PathBuf>,
+    /// Print the G-code preview instead of running.
+    #[arg(long)]
+    dry_run: bool,
+    #[command(flatten)]
+    gen: GenArgs,
+}
+
+#[derive(Args, Debug, Clone)]
+struct MachineArg {
+    /// A built-in machine (benchtop) or a machine YAML file; overrides the protocol's.
+    #[arg(long, value_name = "M")]
+    machine: Option<String>,
+}
+
+#[derive(Args, Debug, Clone)]
+struct GenArgs {
+    #[command(flatten)]
+    machine: MachineArg,
+    /// The rotor angle a dry run assumes (no vision in the loop), degrees.
+    #[arg(
+        long,
+        value_name = "DEG",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    rotor_angle: f64,
+    /// Write the G-code to this file instead of standard output.
+    #[arg(short = 'o', long, value_name = "OUT")]
+    output: Option<PathBuf>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Check protocols and report every problem, without running anything.
+    Check {
+        #[arg(required = true, value_name = "FILE")]
+        files: Vec<PathBuf>,
+        #[command(flatten)]
+        machine: MachineArg,
+    },
+    /// Show the typed plan, with the steps the planner adds marked.
+    Plan {
+        file: PathBuf,
+        /// Print the plan as JSON.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        machine: MachineArg,
+    },
+    /// Print the G-code preview (the same as `labrun FILE --dry-run`).
+    Gcode {
+        file: PathBuf,
+        #[command(flatten)]
+        gen: GenArgs,
+    },
+}
+
+/// How diagnostics are drawn on this terminal: graphical when stderr is a terminal and
+/// NO_COLOR is unset, plain otherwise.
+pub fn style() -> Style {
+    let no_color = std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty());
+    if std::io::stderr().is_terminal() && !no_color {
+        Style::Graphical { width: 100 }
+    } else {
+        Style::Plain { width: 100 }
+    }
+}
+
+fn report(d: &Diagnostics) {
+    if !d.is_empty() {
+        eprint!("{}", d.render(style()));
+    }
+}
+
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { EXIT_USAGE } else { EXIT_OK };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    ExitCode::from(run(cli))
+}
+
+fn run(cli: Cli) -> u8 {
+    match cli.command {
+        Some(Command::Check { files, machine }) => check(&files, machine.machine.as_deref()),
+        Some(Command::Plan {
+            file,
+            json,
+            machine,
+        }) => plan(&file, json, machine.machine.as_deref()),
+        Some(Command::Gcode { file, gen }) => gcode(&file, &gen),
+        None => {
+            let Some(file) = cli.run.file else {
+                eprintln!("labrun: give a protocol to run, or a command; see `labrun --help`");
+                return EXIT_USAGE;
+            };
+            if !cli.run.dry_run {
+                eprintln!(
+                    "labrun: the simulated bench is not built yet, so this shows the dry-run G-code; \
+                     use --dry-run to ask for it explicitly"
+                );
+            }
+            gcode(&file, &cli.run.gen)
+        }
+    }
+}
+
+fn compile(file: &Path, machine: Option<&str>) -> Result<Compiled, u8> {
+    match driver::compile_file(file, machine) {
+        Ok(c) => {
+            report(&c.warnings);
+            Ok(c)
+        }
+        Err(d) => {
+            report(&d);
+            Err(EXIT_INPUT)
+        }
+    }
+}
+
+fn check(files: &[PathBuf], machine: Option<&str>) -> u8 {
+    let mut failed = 0;
+    for f in files {
+        match compile(f, machine) {
+            Ok(c) => {
+                let added = c.plan.steps.iter().filter(|s| s.is_added()).count();
+                println!(
+                    "ok: {} ({} steps, {added} added by the planner; {})",
+                    f.display(),
+                    c.plan.steps.len(),
+                    c.warnings.summary()
+                );
+            }
+            Err(_) => failed += 1,
+        }
+    }
+    if failed > 0 {
+        eprintln!("labrun: {failed} of {} protocols have errors", files.len());
+        EXIT_INPUT
+    } else {
+        EXIT_OK
+    }
+}
+
+fn plan(file: &Path, json: bool, machine: Option<&str>) -> u8 {
+    let c = match compile(file, machine) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    let text = if json {
+        match serde_json::to_string_pretty(&c.plan) {
+            Ok(s) => s + "\n",
+            Err(e) => {
+                eprintln!("labrun: cannot write the plan as JSON: {e}");
+                return EXIT_INPUT;
+            }
+        }
+    } else {
+        c.plan.render_text(&c.machine)
+    };
+    emit(&text, None)
+}
+
+fn gcode(file: &Path, gen: &GenArgs) -> u8 {
+    if !gen.rotor_angle.is_finite() {
+        eprintln!("labrun: --rotor-angle must be a finite number of degrees");
+        return EXIT_USAGE;
+    }
+    let c = match compile(file, gen.machine.machine.as_deref()) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    match driver::gcode(
+        &c,
+        codegen::Options {
+            rotor_deg: gen.rotor_angle,
+        },
+    ) {
+        Ok(p) => emit(&p.render(), gen.output.as_deref()),
+        Err(d) => {
+            report(&d);
+            EXIT_INPUT
+        }
+    }
+}
+
+/// Writes to standard output, or atomically to a file (a temporary file renamed over it,
+/// so a failed write never leaves half a program behind).
+fn emit(text: &str, out: Option<&Path>) -> u8 {
+    let result = match out {
+        None => {
+            let mut stdout = std::io::stdout().lock();
+            match stdout
+                .write_all(text.as_bytes())
+                .and_then(|_| stdout.flush())
+            {
+                // A closed pipe (`| head`) is not an error of ours.
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+                r => r,
+            }
+        }
+        Some(path) => write_atomic(path, text.as_bytes()),
+    };
+    match result {
+        Ok(()) => EXIT_OK,
+        Err(e) => {
+            let what = out.map_or("standard output".to_owned(), |p| p.display().to_string());
+            eprintln!("labrun: cannot write {what}: {e}");
+            EXIT_INPUT
+        }
+    }
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    };
+    write().inspect_err(|_| {
+        let _ = std::fs::remove_file(&tmp);
+    })
+}

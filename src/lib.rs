@@ -1,0 +1,17 @@
+//! labrun: run lab protocols on a bench-top gantry that tends an unmodified centrifuge.
+//!
+//! The pipeline is one module per stage: [`syntax`] (text → syntax tree), [`plan`] (syntax
+//! tree → typed, checked plan), [`codegen`] (plan → RepRapFirmware G-code). [`machine`]
+//! describes the bench; [`driver`] does the file I/O around the stages, and [`cli`] is the
+//! command line. See ARCHITECTURE.md.
+
+pub mod cli;
+pub mod codegen;
+pub mod diag;
+pub mod driver;
+pub mod machine;
+pub mod plan;
+pub mod span;
+pub mod syntax;
+pub mod units;
+pub mod yamlspan;

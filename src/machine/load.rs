@@ -1,0 +1,502 @@
+//! Reading and checking machine files.
+
+use miette::Severity;
+
+use super::{Machine, Range, Speed};
+use crate::diag::{closest, Code, StageError};
+use crate::span::Span;
+use crate::yamlspan::{Seg, YamlIndex};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MachineCode {
+    /// The protocol names a machine that is neither built in nor a readable file.
+    Unknown,
+    /// The machine file is not well-formed YAML.
+    Yaml,
+    /// A field the schema does not have (often a typo).
+    UnknownField,
+    /// A required field is missing.
+    MissingField,
+    /// A field holds the wrong type of value.
+    FieldType,
+    /// Axis limits that are empty or reversed.
+    Limits,
+    /// A position the gantry cannot reach.
+    Reach,
+    /// A value out of its physical range (negative radius, zero buckets, …).
+    Value,
+    /// A pin name that is not an RRF pin name, or ports that collide.
+    Port,
+}
+
+impl Code for MachineCode {
+    fn name(self) -> &'static str {
+        match self {
+            MachineCode::Unknown => "labrun::machine::unknown",
+            MachineCode::Yaml => "labrun::machine::yaml",
+            MachineCode::UnknownField => "labrun::machine::unknown_field",
+            MachineCode::MissingField => "labrun::machine::missing_field",
+            MachineCode::FieldType => "labrun::machine::field_type",
+            MachineCode::Limits => "labrun::machine::limits",
+            MachineCode::Reach => "labrun::machine::reach",
+            MachineCode::Value => "labrun::machine::value",
+            MachineCode::Port => "labrun::machine::port",
+        }
+    }
+
+    fn severity(self) -> Severity {
+        Severity::Error
+    }
+}
+
+pub type MachineError = StageError<MachineCode>;
+
+const BENCHTOP: &str = include_str!("../../examples/machines/benchtop.yaml");
+
+/// The machines built into labrun, by name, with their YAML text.
+pub fn builtin(name: &str) -> Option<&'static str> {
+    match name {
+        "benchtop" => Some(BENCHTOP),
+        _ => None,
+    }
+}
+
+pub fn builtin_names() -> &'static [&'static str] {
+    &["benchtop"]
+}
+
+/// Reads and checks a machine file. All problems are reported at once.
+pub fn load_machine(text: &str) -> Result<Machine, Vec<MachineError>> {
+    let machine: Machine = serde_yaml::from_str(text).map_err(|e| vec![serde_error(&e, text)])?;
+    let errors = check(&machine, &YamlIndex::new(text));
+    if errors.is_empty() {
+        Ok(machine)
+    } else {
+        Err(errors)
+    }
+}
+
+fn serde_error(e: &serde_yaml::Error, text: &str) -> MachineError {
+    let full = e.to_string();
+    let msg = full.split(" at line ").next().unwrap_or(&full).to_owned();
+    let at = e.location().map(|l| l.index()).unwrap_or(0).min(text.len());
+    // serde_yaml points at the start of the offending key or value; show that token.
+    let rest = &text[at..];
+    let len = rest.find([':', '\n']).unwrap_or(rest.len());
+    let span = Span::new(at, at + len);
+    let (code, label) = if msg.contains("unknown field") {
+        (MachineCode::UnknownField, "not a field here")
+    } else if msg.contains("missing field") {
+        (MachineCode::MissingField, "in this section")
+    } else if msg.contains("invalid type")
+        || msg.contains("invalid value")
+        || msg.contains("invalid length")
+        || msg.contains("unknown variant")
+    {
+        (MachineCode::FieldType, "wrong type")
+    } else {
+        (MachineCode::Yaml, "here")
+    };
+    let mut err = MachineError::new(code, span, format!("machine file: {msg}")).label(label);
+    if code == MachineCode::UnknownField {
+        // "unknown field `safe_zz`, expected one of `axes`, `safe_z`, …"
+        let names: Vec<&str> = msg.split('`').skip(1).step_by(2).collect();
+        if let Some((bad, expected)) = names.split_first() {
+            err = match closest(bad, expected.iter().copied()) {
+                Some(c) => err.help(format!("did you mean `{c}`?")),
+                None => err.help(format!("this section takes {}", expected.join(", "))),
+            };
+        }
+    } else if code == MachineCode::Yaml {
+        err = err.help("check the indentation and quoting on this line");
+    }
+    err
+}
+
+/// RRF pin names: letters, digits, `.` and `_`, optionally prefixed by `!` (invert) or `^`
+/// (pull-up). Anything else could smuggle G-code into the `M950 … C"pin"` header.
+fn valid_pin(pin: &str) -> bool {
+    let body = pin.trim_start_matches(['!', '^']);
+    !body.is_empty()
+        && body.len() <= 32
+        && body
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '.' || c == '_')
+}
+
+fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
+    let mut errs = Vec::new();
+    let at = |path: &[&str]| {
+        let segs: Vec<Seg<'_>> = path
+            .iter()
+            .map(|p| match p.parse::<usize>() {
+                Ok(i) => Seg::Index(i),
+                Err(_) => Seg::Key(p),
+            })
+            .collect();
+        idx.span(&segs)
+    };
+    let mut err = |code, path: &[&str], msg: String, help: &str| {
+        errs.push(
+            MachineError::new(code, at(path), msg)
+                .label("here")
+                .help(help.to_owned()),
+        );
+    };
+    let finite = |v: f64| v.is_finite();
+
+    let axes = &m.gantry.axes;
+    for (name, r) in [("x", axes.x), ("y", axes.y), ("z", axes.z), ("a", axes.a)] {
+        if !(finite(r.min) && finite(r.max) && r.min < r.max) {
+            err(
+                MachineCode::Limits,
+                &["gantry", "axes", name],
+                format!(
+                    "axis {} has limits {}..{}: min must be below max",
+                    name.to_uppercase(),
+                    r.min,
+                    r.max
+                ),
+                "soft limits are `{min: LOW, max: HIGH}` in mm (A: degrees)",
+            );
+        }
+    }
+    let reach = |x: f64, y: f64| axes.x.contains(x) && axes.y.contains(y);
+    let z_ok = |z: f64| axes.z.contains(z);
+    let g = &m.gantry;
+    if !z_ok(g.safe_z) {
+        err(
+            MachineCode::Reach,
+            &["gantry", "safe_z"],
+            format!(
+                "safe_z {} mm is outside the Z limits {}..{}",
+                g.safe_z, axes.z.min, axes.z.max
+            ),
+            "travel height must be reachable",
+        );
+    }
+    if !reach(g.park[0], g.park[1]) {
+        err(
+            MachineCode::Reach,
+            &["gantry", "park"],
+            format!(
+                "the park position ({}, {}) is outside the X/Y limits",
+                g.park[0], g.park[1]
+            ),
+            "park must be reachable and clear of the rotor",
+        );
+    }
+    for (name, v) in [("xy", g.feed.xy), ("z", g.feed.z), ("a", g.feed.a)] {
+        if !(finite(v) && v > 0.0) {
+            err(
+                MachineCode::Value,
+                &["gantry", "feed", name],
+                format!("feed rate {name} is {v}; it must be positive"),
+                "feed rates are mm/min",
+            );
+        }
+    }
+    for (name, v) in [("xy", g.accel.xy), ("z", g.accel.z), ("a", g.accel.a)] {
+        if !(finite(v) && v > 0.0) {
+            err(
+                MachineCode::Value,
+                &["gantry", "accel", name],
+                format!("acceleration {name} is {v}; it must be positive"),
+                "accelerations are mm/s²",
+            );
+        }
+    }
+
+    let t = &m.tool;
+    if !reach(t.dock[0], t.dock[1]) || !z_ok(t.dock[2]) {
+        err(
+            MachineCode::Reach,
+            &["tool", "dock"],
+            "the tool dock is outside the gantry limits".into(),
+            "the gripper must be reachable to attach it",
+        );
+    }
+    if !axes.a.contains(t.a_vertical_deg) {
+        err(
+            MachineCode::Reach,
+            &["tool", "a_vertical_deg"],
+            "a_vertical_deg is outside the A limits".into(),
+            "the A axis must reach the vertical pose",
+        );
+    }
+
+    let c = &m.centrifuge;
+    if c.buckets == 0 || c.buckets > 64 {
+        err(
+            MachineCode::Value,
+            &["centrifuge", "buckets"],
+            format!("a rotor with {} buckets", c.buckets),
+            "a rotor has 1 to 64 buckets",
+        );
+    }
+    for (name, v) in [
+        ("bucket_radius", c.bucket_radius),
+        ("swing_radius", c.swing_radius),
+        ("hole_radius", c.hole_radius),
+        ("bucket_capacity_ul", c.bucket_capacity_ul),
+    ] {
+        if !(finite(v) && v > 0.0) {
+            err(
+                MachineCode::Value,
+                &["centrifuge", name],
+                format!("{name} is {v}; it must be positive"),
+                "radii are mm, capacities µL",
+            );
+        }
+    }
+    if c.swing_radius < c.bucket_radius {
+        err(
+            MachineCode::Value,
+            &["centrifuge", "swing_radius"],
+            format!(
+                "the swing radius {} mm is smaller than the resting bucket radius {} mm",
+                c.swing_radius, c.bucket_radius
+            ),
+            "swung-out buckets sit farther from the axis than resting ones",
+        );
+    }
+    let r = c.bucket_radius.max(0.0) + c.hole_radius.max(0.0);
+    let corners = [
+        (c.center[0] - r, c.center[1] - r),
+        (c.center[0] + r, c.center[1] + r),
+    ];
+    if !corners.iter().all(|&(x, y)| reach(x, y)) {
+        err(MachineCode::Reach, &["centrifuge", "center"], "the gantry cannot reach every bucket position around the rotor".into(), "the bucket circle (center ± bucket_radius) must lie inside the X/Y limits, since the rotor stops at any angle");
+    }
+    for (name, z) in [
+        ("place_z", c.place_z),
+        ("pick_z", c.pick_z),
+        ("top_z", c.top_z),
+    ] {
+        if !z_ok(z) || z >= g.safe_z {
+            err(
+                MachineCode::Reach,
+                &["centrifuge", name],
+                format!(
+                    "{name} {z} mm must be within the Z limits and below safe_z ({} mm)",
+                    g.safe_z
+                ),
+                "the gripper descends from safe Z to reach a bucket",
+            );
+        }
+    }
+    match c.speed {
+        Speed::FixedRpm(rpm) if !(finite(rpm) && rpm > 0.0) => {
+            err(
+                MachineCode::Value,
+                &["centrifuge", "speed"],
+                format!("a fixed speed of {rpm} rpm"),
+                "speeds are positive rpm",
+            );
+        }
+        Speed::VariableRpm { min, max }
+            if !(finite(min) && finite(max) && min > 0.0 && min < max) =>
+        {
+            err(
+                MachineCode::Value,
+                &["centrifuge", "speed"],
+                format!("a speed range of {min}..{max} rpm"),
+                "write `variable_rpm: {min: LOW, max: HIGH}` with 0 < LOW < HIGH",
+            );
+        }
+        _ => {}
+    }
+    for (name, v) in [
+        ("spin_up_s", c.spin_up_s),
+        ("spin_down_s", c.spin_down_s),
+        ("balance_tolerance_g", c.balance_tolerance_g),
+    ] {
+        if !(finite(v) && v >= 0.0) {
+            err(
+                MachineCode::Value,
+                &["centrifuge", name],
+                format!("{name} is {v}; it must not be negative"),
+                "times are seconds, masses grams",
+            );
+        }
+    }
+    if matches!(c.speed, Speed::VariableRpm { .. }) && m.ports.centrifuge_power.pwm_hz.is_none() {
+        err(
+            MachineCode::Port,
+            &["ports", "centrifuge_power"],
+            "a variable-speed centrifuge needs a PWM port".into(),
+            "add `pwm_hz: 500` (or your drive's frequency) to centrifuge_power",
+        );
+    }
+
+    if m.racks.is_empty() {
+        err(
+            MachineCode::Value,
+            &["racks"],
+            "the machine has no rack".into(),
+            "tubes start in and return to a rack; describe at least one",
+        );
+    }
+    let mut names: Vec<&str> = Vec::new();
+    for (i, rack) in m.racks.iter().enumerate() {
+        let i_s = i.to_string();
+        if names.contains(&rack.name.as_str()) {
+            err(
+                MachineCode::Value,
+                &["racks", &i_s, "name"],
+                format!("two racks are named `{}`", rack.name),
+                "rack names must be unique",
+            );
+        }
+        names.push(&rack.name);
+        if !rack
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_')
+            || rack.name.is_empty()
+        {
+            err(
+                MachineCode::Value,
+                &["racks", &i_s, "name"],
+                format!("`{}` is not a name a protocol can write", rack.name),
+                "use letters, digits and `_`",
+            );
+        }
+        if rack.rows == 0 || rack.rows > 26 || rack.columns == 0 || rack.columns > 99 {
+            err(
+                MachineCode::Value,
+                &["racks", &i_s, "rows"],
+                format!("a rack of {} rows and {} columns", rack.rows, rack.columns),
+                "racks have 1 to 26 rows (A–Z) and 1 to 99 columns",
+            );
+            continue;
+        }
+        // Slots beyond the gantry's reach are allowed: the planner refuses the ones a
+        // protocol uses.
+        for (name, z) in [("pick_z", rack.pick_z), ("place_z", rack.place_z)] {
+            if !z_ok(z) || z >= g.safe_z {
+                err(
+                    MachineCode::Reach,
+                    &["racks", &i_s, name],
+                    format!("{name} {z} mm must be within the Z limits and below safe_z"),
+                    "the gripper descends from safe Z into the rack",
+                );
+            }
+        }
+    }
+
+    let cam = &m.camera;
+    if !(cam.fx > 0.0
+        && cam.fy > 0.0
+        && cam.resolution[0] > 0
+        && cam.resolution[1] > 0
+        && finite(cam.fx)
+        && finite(cam.fy))
+    {
+        err(
+            MachineCode::Value,
+            &["camera", "fx"],
+            "camera intrinsics must be positive".into(),
+            "fx, fy in pixels; resolution in pixels",
+        );
+    }
+    if !(Range {
+        min: 0.0,
+        max: cam.resolution[0] as f64,
+    }
+    .contains(cam.cx)
+        && Range {
+            min: 0.0,
+            max: cam.resolution[1] as f64,
+        }
+        .contains(cam.cy))
+    {
+        err(
+            MachineCode::Value,
+            &["camera", "cx"],
+            "the principal point lies outside the image".into(),
+            "cx, cy are pixels inside the resolution",
+        );
+    }
+    let pose = m.capture_pose();
+    if !reach(pose[0], pose[1]) || !z_ok(pose[2]) {
+        err(
+            MachineCode::Reach,
+            &["camera", "capture_height"],
+            format!(
+                "the capture pose ({:.1}, {:.1}, {:.1}) is outside the gantry limits",
+                pose[0], pose[1], pose[2]
+            ),
+            "the camera must look down on the rotor axis from capture_height above the buckets",
+        );
+    }
+
+    if !(finite(m.tubes.empty_mass_g)
+        && m.tubes.empty_mass_g >= 0.0
+        && finite(m.tubes.density_g_per_ml)
+        && m.tubes.density_g_per_ml > 0.0)
+    {
+        err(
+            MachineCode::Value,
+            &["tubes"],
+            "tube mass must not be negative and density must be positive".into(),
+            "grams and g/mL",
+        );
+    }
+
+    let p = &m.ports;
+    for (name, pin) in [
+        ("centrifuge_power", &p.centrifuge_power.pin),
+        ("tool_magnet", &p.tool_magnet.pin),
+        ("gripper_servo", &p.gripper_servo.pin),
+    ] {
+        if !valid_pin(pin) {
+            err(MachineCode::Port, &["ports", name, "pin"], format!("`{}` is not an RRF pin name", pin.escape_debug()), "pin names are letters, digits, `.` and `_`, optionally after `!` or `^` (e.g. `out1`, `!io2.out`)");
+        }
+    }
+    if p.centrifuge_power.port == p.tool_magnet.port {
+        err(
+            MachineCode::Port,
+            &["ports", "tool_magnet", "port"],
+            format!(
+                "the tool magnet and the centrifuge share port {}",
+                p.tool_magnet.port
+            ),
+            "each output needs its own M950 port number",
+        );
+    }
+    errs
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_benchtop_loads_clean() {
+        let m = load_machine(BENCHTOP).expect("benchtop is valid");
+        assert_eq!(m.name, "benchtop");
+        assert_eq!(m.centrifuge.buckets, 2);
+    }
+
+    #[test]
+    fn pins_are_checked() {
+        assert!(valid_pin("out1"));
+        assert!(valid_pin("!io2.out"));
+        assert!(valid_pin("exp.heater3"));
+        assert!(!valid_pin("out1\" G91"));
+        assert!(!valid_pin(""));
+        assert!(!valid_pin("a;b"));
+    }
+
+    #[test]
+    fn a_typo_points_at_its_line_with_a_suggestion() {
+        let text = BENCHTOP.replace("  safe_z:", "  safe_zz:");
+        let errs = load_machine(&text).unwrap_err();
+        assert_eq!(errs.len(), 1);
+        let e = &errs[0];
+        assert_eq!(e.code, MachineCode::UnknownField);
+        assert_eq!(&text[e.span.start..e.span.end], "safe_zz");
+        assert_eq!(e.help.as_deref(), Some("did you mean `safe_z`?"));
+    }
+}

@@ -1,0 +1,394 @@
+//! The machine model: everything labrun knows about a bench, read from a machine file
+//! (YAML). The reference bench ships built in as `benchtop`. Lengths are mm, angles degrees,
+//! feed rates mm/min, accelerations mm/s², times as their field names say.
+
+mod load;
+
+pub use load::{builtin, builtin_names, load_machine, MachineCode, MachineError};
+
+use nalgebra::{Isometry2, Point2, Vector2};
+use serde::{Deserialize, Serialize};
+
+use crate::units::{Length, Rcf, Rpm, Volume};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Machine {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub gantry: Gantry,
+    pub ports: Ports,
+    pub tool: Tool,
+    pub centrifuge: Centrifuge,
+    pub racks: Vec<Rack>,
+    pub camera: Camera,
+    #[serde(default)]
+    pub vision: Vision,
+    pub tubes: TubeModel,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Range {
+    pub min: f64,
+    pub max: f64,
+}
+
+impl Range {
+    pub fn contains(&self, v: f64) -> bool {
+        v >= self.min - 1e-9 && v <= self.max + 1e-9
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Axes {
+    pub x: Range,
+    pub y: Range,
+    pub z: Range,
+    /// The end-effector's rotation about the gantry X axis, degrees.
+    pub a: Range,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerAxis {
+    pub xy: f64,
+    pub z: f64,
+    pub a: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gantry {
+    /// Soft limits.
+    pub axes: Axes,
+    /// Travel height: clears the centrifuge and the racks with a tube in the gripper.
+    pub safe_z: f64,
+    /// Where the gantry waits, at safe Z, while the rotor spins.
+    pub park: [f64; 2],
+    /// Feed rates, mm/min (A: deg/min).
+    pub feed: PerAxis,
+    /// Accelerations, mm/s² (A: deg/s²).
+    pub accel: PerAxis,
+}
+
+/// An RRF GPIO output port: `M950 P<port> C"<pin>"`, switched with `M42 P<port> S…`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputPort {
+    pub port: u32,
+    pub pin: String,
+    /// PWM frequency for `M950 … Q<hz>`; only for ports driven with a duty cycle.
+    #[serde(default)]
+    pub pwm_hz: Option<u32>,
+}
+
+/// An RRF servo: `M950 S<servo> C"<pin>"`, driven with `M280 P<servo> S<deg>`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoPort {
+    pub servo: u32,
+    pub pin: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ports {
+    /// The relay (or PWM speed input) that powers the centrifuge.
+    pub centrifuge_power: OutputPort,
+    /// The electromagnet that holds the tool on the end-effector.
+    pub tool_magnet: OutputPort,
+    /// The gripper's servo.
+    pub gripper_servo: ServoPort,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tool {
+    /// Where the gripper tool is docked: x, y, and the Z at which the magnet meets it.
+    pub dock: [f64; 3],
+    pub gripper_open_deg: f64,
+    pub gripper_closed_deg: f64,
+    /// Time for the gripper (or magnet) to settle after it is switched.
+    pub settle_ms: u32,
+    /// The A-axis angle that holds a tube vertical.
+    #[serde(default)]
+    pub a_vertical_deg: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "SpeedFile", into = "SpeedFile")]
+pub enum Speed {
+    /// An on/off centrifuge: it spins at one speed only.
+    FixedRpm(f64),
+    /// A centrifuge whose speed follows a PWM duty cycle (duty = rpm / max).
+    VariableRpm { min: f64, max: f64 },
+}
+
+/// `speed:` as written: `{fixed_rpm: N}` or `{variable_rpm: {min: LOW, max: HIGH}}`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SpeedFile {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    fixed_rpm: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    variable_rpm: Option<Range>,
+}
+
+impl TryFrom<SpeedFile> for Speed {
+    type Error = &'static str;
+    fn try_from(f: SpeedFile) -> Result<Self, Self::Error> {
+        match (f.fixed_rpm, f.variable_rpm) {
+            (Some(rpm), None) => Ok(Speed::FixedRpm(rpm)),
+            (None, Some(r)) => Ok(Speed::VariableRpm {
+                min: r.min,
+                max: r.max,
+            }),
+            _ => Err("give either `fixed_rpm: N` or `variable_rpm: {min: LOW, max: HIGH}`"),
+        }
+    }
+}
+
+impl From<Speed> for SpeedFile {
+    fn from(s: Speed) -> Self {
+        match s {
+            Speed::FixedRpm(rpm) => SpeedFile {
+                fixed_rpm: Some(rpm),
+                variable_rpm: None,
+            },
+            Speed::VariableRpm { min, max } => SpeedFile {
+                fixed_rpm: None,
+                variable_rpm: Some(Range { min, max }),
+            },
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Centrifuge {
+    pub model: String,
+    /// The rotor axis in the gantry frame.
+    pub center: [f64; 2],
+    /// Angle of the rotor frame's x axis in the gantry frame, degrees.
+    #[serde(default)]
+    pub yaw_deg: f64,
+    pub buckets: u32,
+    /// Bucket centre from the rotor axis at rest (buckets hang vertically).
+    pub bucket_radius: f64,
+    /// Radius of the tube's centre of mass when the buckets swing out; sets the RCF.
+    pub swing_radius: f64,
+    /// Radius of the hole a tube sits in.
+    pub hole_radius: f64,
+    /// Height of the bucket openings above the bed.
+    pub top_z: f64,
+    pub bucket_capacity_ul: f64,
+    /// Gripper height at which a tube is released into a bucket.
+    pub place_z: f64,
+    /// Gripper height at which a tube in a bucket is grasped.
+    pub pick_z: f64,
+    pub speed: Speed,
+    /// Time from power-on to full speed, and from power-off to a stop.
+    pub spin_up_s: f64,
+    pub spin_down_s: f64,
+    /// Largest tolerated imbalance, as an equivalent mass at the swing radius.
+    pub balance_tolerance_g: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rack {
+    pub name: String,
+    /// Centre of slot A1 in the gantry frame.
+    pub a1: [f64; 2],
+    /// Distance between columns (along x) and between rows (along y).
+    pub pitch: [f64; 2],
+    pub rows: u32,
+    pub columns: u32,
+    pub pick_z: f64,
+    pub place_z: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Camera {
+    pub resolution: [u32; 2],
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// OpenCV order: k1, k2, p1, p2, k3.
+    #[serde(default)]
+    pub distortion: [f64; 5],
+    /// The lens relative to the tool point, mm: x, y, z.
+    pub offset: [f64; 3],
+    /// Lens height above the bucket openings when a frame is captured.
+    pub capture_height: f64,
+    /// Time for vibrations to die down before a capture.
+    pub settle_ms: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    /// labrun's own pipeline.
+    #[default]
+    Default,
+    /// The published prototype's pipeline, step for step.
+    Paper,
+}
+
+/// The paper's vision parameters (its `paper` preset); see DESIGN.md.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PaperVision {
+    pub median_blur: u32,
+    pub clahe_clip: f64,
+    pub clahe_tiles: u32,
+    pub hough_dp: f64,
+    pub hough_min_dist: f64,
+    pub canny_high: f64,
+    pub accumulator: f64,
+    pub radius_px: [u32; 2],
+    pub dilate: u32,
+    pub contour_area: [f64; 2],
+}
+
+impl Default for PaperVision {
+    fn default() -> Self {
+        PaperVision {
+            median_blur: 9,
+            clahe_clip: 5.0,
+            clahe_tiles: 8,
+            hough_dp: 1.5,
+            hough_min_dist: 200.0,
+            canny_high: 120.0,
+            accumulator: 20.0,
+            radius_px: [30, 35],
+            dilate: 5,
+            contour_area: [500.0, 2000.0],
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Vision {
+    pub preset: Preset,
+    pub paper: PaperVision,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TubeModel {
+    /// Mass of an empty tube with its cap.
+    pub empty_mass_g: f64,
+    /// Density of the contents, used to turn volumes into masses.
+    pub density_g_per_ml: f64,
+}
+
+impl Machine {
+    pub fn swing_radius(&self) -> Length {
+        Length(self.centrifuge.swing_radius)
+    }
+
+    pub fn bucket_capacity(&self) -> Volume {
+        Volume(self.centrifuge.bucket_capacity_ul)
+    }
+
+    /// The rotor frame in the gantry frame, for a rotor standing at `rotor_deg`.
+    fn rotor_frame(&self, rotor_deg: f64) -> Isometry2<f64> {
+        let c = &self.centrifuge;
+        Isometry2::new(
+            Vector2::new(c.center[0], c.center[1]),
+            (c.yaw_deg + rotor_deg).to_radians(),
+        )
+    }
+
+    /// Angle of bucket `i` (0-based) in the rotor frame, radians.
+    pub fn bucket_angle(&self, i: usize) -> f64 {
+        std::f64::consts::TAU * i as f64 / self.centrifuge.buckets.max(1) as f64
+    }
+
+    /// Bucket `i` (0-based) in the rotor frame, as a unit vector.
+    pub fn bucket_dir(&self, i: usize) -> Vector2<f64> {
+        let a = self.bucket_angle(i);
+        Vector2::new(a.cos(), a.sin())
+    }
+
+    /// Where bucket `i` (0-based) is in the gantry frame when the rotor stands at `rotor_deg`.
+    pub fn bucket_xy(&self, i: usize, rotor_deg: f64) -> Point2<f64> {
+        let local = Point2::from(self.bucket_dir(i) * self.centrifuge.bucket_radius);
+        self.rotor_frame(rotor_deg) * local
+    }
+
+    /// The bucket across the rotor from `i`, when the bucket count is even.
+    pub fn opposite(&self, i: usize) -> Option<usize> {
+        let n = self.centrifuge.buckets as usize;
+        (n % 2 == 0 && n > 0).then(|| (i + n / 2) % n)
+    }
+
+    /// Where the tool point goes so that the camera looks straight down on the rotor axis.
+    pub fn capture_pose(&self) -> [f64; 3] {
+        let cam = &self.camera;
+        [
+            self.centrifuge.center[0] - cam.offset[0],
+            self.centrifuge.center[1] - cam.offset[1],
+            self.centrifuge.top_z + cam.capture_height - cam.offset[2],
+        ]
+    }
+
+    pub fn rack(&self, name: &str) -> Option<&Rack> {
+        self.racks.iter().find(|r| r.name == name)
+    }
+
+    /// The speeds this centrifuge can make, in words.
+    pub fn speed_range_text(&self) -> String {
+        let r = self.swing_radius();
+        match self.centrifuge.speed {
+            Speed::FixedRpm(rpm) => format!(
+                "it spins only at {} ({} at its {} swing radius)",
+                Rpm(rpm),
+                Rcf(Rpm(rpm).to_rcf(r).0.round()),
+                r
+            ),
+            Speed::VariableRpm { min, max } => format!(
+                "it spins from {} to {} ({} to {} at its {} swing radius)",
+                Rpm(min),
+                Rpm(max),
+                Rcf(Rpm(min).to_rcf(r).0.round()),
+                Rcf(Rpm(max).to_rcf(r).0.round()),
+                r
+            ),
+        }
+    }
+}
+
+impl Rack {
+    /// Parses a slot name (`A1`: row letter, 1-based column) into 0-based (row, column).
+    pub fn slot(&self, name: &str) -> Option<(u32, u32)> {
+        let mut chars = name.chars();
+        let row = chars.next()?.to_ascii_uppercase();
+        if !row.is_ascii_uppercase() {
+            return None;
+        }
+        let row = row as u32 - 'A' as u32;
+        let col: u32 = chars.as_str().parse().ok()?;
+        (row < self.rows && col >= 1 && col <= self.columns).then_some((row, col - 1))
+    }
+
+    pub fn slot_xy(&self, row: u32, col: u32) -> Point2<f64> {
+        Point2::new(
+            self.a1[0] + self.pitch[0] * col as f64,
+            self.a1[1] + self.pitch[1] * row as f64,
+        )
+    }
+
+    /// "rows A–D, columns 1–6".
+    pub fn extent_text(&self) -> String {
+        let last = char::from_u32('A' as u32 + self.rows.saturating_sub(1)).unwrap_or('?');
+        format!("rows A–{last}, columns 1–{}", self.columns)
+    }
+}

@@ -1,0 +1,262 @@
+//! Rotor balance by centre of mass: the loads' Σ mᵢ·rᵢ must be (nearly) zero. With every
+//! bucket at the same swing radius R, Σ mᵢ·rᵢ = R·Σ mᵢ·uᵢ, so the imbalance is reported as an
+//! equivalent mass at the swing radius, |Σ mᵢ·uᵢ| grams, comparable with a tolerance such as
+//! "match tubes to 0.1 g". Pairs are a special case: three equal tubes at 120° balance too.
+
+use nalgebra::Vector2;
+
+use crate::machine::Machine;
+
+/// A tube in a bucket.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Load {
+    /// 0-based.
+    pub bucket: usize,
+    pub mass_g: f64,
+}
+
+/// Σ mᵢ·uᵢ over the loads, grams (equivalent mass at the swing radius, as a vector).
+pub fn imbalance(m: &Machine, loads: &[Load]) -> Vector2<f64> {
+    loads
+        .iter()
+        .map(|l| m.bucket_dir(l.bucket) * l.mass_g)
+        .sum()
+}
+
+/// A change that would balance the rotor.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BalanceFix {
+    /// Load this declared tube into this (0-based) bucket.
+    LoadTube { tube: String, bucket: usize },
+    /// Load a tube holding this much water into this bucket.
+    LoadNew { bucket: usize, volume_ul: f64 },
+    /// Change the contents of a loaded tube to this volume.
+    Fill { tube: String, volume_ul: f64 },
+}
+
+/// Finds the change that balances the rotor best, if one brings it within tolerance.
+/// `loaded` names the tube in each load; `spare` lists tubes on the bench that could be
+/// loaded, with their masses.
+pub fn suggest_balance(
+    m: &Machine,
+    loads: &[Load],
+    loaded: &[&str],
+    spare: &[(&str, f64)],
+) -> Option<BalanceFix> {
+    let s = imbalance(m, loads);
+    let tol = m.centrifuge.balance_tolerance_g;
+    let empty = m.tubes.empty_mass_g;
+    let density = m.tubes.density_g_per_ml;
+    let capacity = m.centrifuge.bucket_capacity_ul;
+    let n = m.centrifuge.buckets as usize;
+    let free: Vec<usize> = (0..n)
+        .filter(|b| !loads.iter().any(|l| l.bucket == *b))
+        .collect();
+    let to_volume = |mass: f64| (mass - empty) / density * 1000.0;
+    let mut best: Option<(f64, BalanceFix)> = None;
+    let mut consider = |residual: f64, fix: BalanceFix| {
+        if residual <= tol && best.as_ref().is_none_or(|(r, _)| residual < *r - 1e-12) {
+            best = Some((residual, fix));
+        }
+    };
+    // A spare tube in a free bucket.
+    for &(tube, mass) in spare {
+        for &b in &free {
+            let r = (s + m.bucket_dir(b) * mass).norm();
+            consider(
+                r,
+                BalanceFix::LoadTube {
+                    tube: tube.to_owned(),
+                    bucket: b,
+                },
+            );
+        }
+    }
+    // A new tube in a free bucket: the least-squares mass along that bucket's direction.
+    for &b in &free {
+        let u = m.bucket_dir(b);
+        let mass = -s.dot(&u);
+        let volume = to_volume(mass);
+        if volume >= 0.0 && volume <= capacity {
+            consider(
+                (s + u * mass).norm(),
+                BalanceFix::LoadNew {
+                    bucket: b,
+                    volume_ul: volume,
+                },
+            );
+        }
+    }
+    // More or less liquid in a loaded tube.
+    for (l, tube) in loads.iter().zip(loaded) {
+        let u = m.bucket_dir(l.bucket);
+        let mass = l.mass_g - s.dot(&u);
+        let volume = to_volume(mass);
+        if volume >= 0.0 && volume <= capacity {
+            consider(
+                (s + u * (mass - l.mass_g)).norm(),
+                BalanceFix::Fill {
+                    tube: (*tube).to_owned(),
+                    volume_ul: volume,
+                },
+            );
+        }
+    }
+    best.map(|(_, f)| f)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::machine::{builtin, load_machine};
+
+    fn machine(buckets: u32) -> Machine {
+        let mut m = load_machine(builtin("benchtop").unwrap()).unwrap();
+        m.centrifuge.buckets = buckets;
+        m
+    }
+
+    #[test]
+    fn an_opposite_pair_of_equal_masses_balances() {
+        let m = machine(2);
+        let s = imbalance(
+            &m,
+            &[
+                Load {
+                    bucket: 0,
+                    mass_g: 1.6,
+                },
+                Load {
+                    bucket: 1,
+                    mass_g: 1.6,
+                },
+            ],
+        );
+        assert!(s.norm() < 1e-12);
+    }
+
+    #[test]
+    fn three_equal_tubes_at_120_degrees_balance_without_any_pair() {
+        let m = machine(6);
+        let loads: Vec<Load> = [0, 2, 4]
+            .iter()
+            .map(|&b| Load {
+                bucket: b,
+                mass_g: 1.5,
+            })
+            .collect();
+        assert!(imbalance(&m, &loads).norm() < 1e-9);
+        // Two of them alone do not.
+        assert!((imbalance(&m, &loads[..2]).norm() - 1.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn adjacent_pair_is_unbalanced_even_if_masses_match() {
+        let m = machine(6);
+        let s = imbalance(
+            &m,
+            &[
+                Load {
+                    bucket: 0,
+                    mass_g: 1.5,
+                },
+                Load {
+                    bucket: 1,
+                    mass_g: 1.5,
+                },
+            ],
+        );
+        // |u0 + u1| = 2 cos 30° = √3.
+        assert!((s.norm() - 1.5 * 3f64.sqrt()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn suggests_a_declared_spare_tube_in_the_opposite_bucket() {
+        let m = machine(2);
+        let fix = suggest_balance(
+            &m,
+            &[Load {
+                bucket: 0,
+                mass_g: 1.6,
+            }],
+            &["lysate"],
+            &[("balance", 1.6), ("other", 1.2)],
+        );
+        assert_eq!(
+            fix,
+            Some(BalanceFix::LoadTube {
+                tube: "balance".into(),
+                bucket: 1
+            })
+        );
+    }
+
+    #[test]
+    fn suggests_a_new_tube_of_the_right_volume() {
+        let m = machine(2);
+        let fix = suggest_balance(
+            &m,
+            &[Load {
+                bucket: 0,
+                mass_g: 1.6,
+            }],
+            &["lysate"],
+            &[],
+        );
+        match fix {
+            Some(BalanceFix::LoadNew {
+                bucket: 1,
+                volume_ul,
+            }) => assert!((volume_ul - 600.0).abs() < 1e-6),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn suggests_topping_up_when_the_rotor_is_full() {
+        let m = machine(2);
+        let loads = [
+            Load {
+                bucket: 0,
+                mass_g: 1.6,
+            },
+            Load {
+                bucket: 1,
+                mass_g: 1.3,
+            },
+        ];
+        let fix = suggest_balance(&m, &loads, &["lysate", "balance"], &[]);
+        // Either fix balances; the lighter tube topped up to 600 µL, or the heavier one
+        // reduced to 300 µL, are both exact. The first exact one found is kept.
+        match fix {
+            Some(BalanceFix::Fill { tube, volume_ul }) => {
+                assert!(
+                    (tube == "lysate" && (volume_ul - 300.0).abs() < 1e-6)
+                        || (tube == "balance" && (volume_ul - 600.0).abs() < 1e-6),
+                    "{tube} {volume_ul}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn no_single_change_can_balance_two_adjacent_tubes_in_a_six_rotor() {
+        let m = machine(6);
+        let loads = [
+            Load {
+                bucket: 0,
+                mass_g: 1.5,
+            },
+            Load {
+                bucket: 1,
+                mass_g: 1.5,
+            },
+        ];
+        // The opposite of their resultant lies between buckets 3 and 4: no one bucket is on it.
+        assert_eq!(
+            suggest_balance(&m, &loads, &["a", "b"], &[("c", 1.5)]),
+            None
+        );
+    }
+}

@@ -1,0 +1,592 @@
+//! The `.proto` front end: the pest grammar in `grammar/labrun.pest`, and the walk from its
+//! parse tree to the syntax tree.
+
+use pest::iterators::{Pair, Pairs};
+use pest::Parser;
+use pest_derive::Parser;
+
+use super::ast::*;
+use super::{check_depth, SyntaxCode, SyntaxError};
+use crate::span::{Span, Spanned};
+use crate::units::Unit;
+
+#[derive(Parser)]
+#[grammar = "grammar/labrun.pest"]
+pub struct ProtoParser;
+
+type Result<T> = std::result::Result<T, SyntaxError>;
+
+/// Parses a whole `.proto` file.
+pub fn parse_proto(text: &str) -> std::result::Result<Protocol, Vec<SyntaxError>> {
+    check_depth(text).map_err(|e| vec![e])?;
+    guard_call_limit(text.len());
+    let mut pairs =
+        ProtoParser::parse(Rule::file, text).map_err(|e| vec![from_pest(e, text, 0)])?;
+    let file = pairs
+        .next()
+        .ok_or_else(|| vec![internal(Span::new(0, 0))])?;
+    let protocol = first(file.into_inner(), Span::new(0, 0)).map_err(|e| vec![e])?;
+    let mut errors = Vec::new();
+    let protocol = build_protocol(protocol, &mut errors);
+    if errors.is_empty() {
+        Ok(protocol)
+    } else {
+        Err(errors)
+    }
+}
+
+/// Parses a fragment (a quantity, a location, …) with one of the `yaml_*` entry rules.
+/// Spans are shifted by `offset`, the fragment's place in the file.
+pub(super) fn parse_fragment<'a>(
+    rule: Rule,
+    text: &'a str,
+    offset: usize,
+) -> Result<Pair<'a, Rule>> {
+    guard_call_limit(text.len());
+    let mut pairs = ProtoParser::parse(rule, text).map_err(|e| from_pest(e, text, offset))?;
+    let entry = pairs
+        .next()
+        .ok_or_else(|| internal(Span::new(offset, offset)))?;
+    first(entry.into_inner(), Span::new(offset, offset))
+}
+
+/// Bounds the parser's work, so that no input can make it run for long.
+fn guard_call_limit(len: usize) {
+    pest::set_call_limit(std::num::NonZeroUsize::new(
+        len.saturating_mul(200).saturating_add(100_000),
+    ));
+}
+
+fn internal(span: Span) -> SyntaxError {
+    SyntaxError::new(
+        SyntaxCode::Parse,
+        span,
+        "the parser met a shape it does not know",
+    )
+    .label("here")
+    .help("this is a bug in labrun; please report it with this file")
+}
+
+fn first<'a>(mut pairs: Pairs<'a, Rule>, at: Span) -> Result<Pair<'a, Rule>> {
+    pairs.next().ok_or_else(|| internal(at))
+}
+
+/// Children that carry meaning (the `{` and `}` rules only help error messages).
+fn children(pair: Pair<'_, Rule>) -> impl Iterator<Item = Pair<'_, Rule>> {
+    pair.into_inner()
+        .filter(|p| !matches!(p.as_rule(), Rule::open | Rule::close))
+}
+
+/// A reader over a node's children that reports a shape mismatch instead of panicking.
+struct Kids<'a> {
+    iter: std::iter::Peekable<Box<dyn Iterator<Item = Pair<'a, Rule>> + 'a>>,
+    span: Span,
+}
+
+impl<'a> Kids<'a> {
+    fn of(pair: Pair<'a, Rule>) -> Self {
+        let span = Span::from(pair.as_span());
+        let iter: Box<dyn Iterator<Item = Pair<'a, Rule>> + 'a> = Box::new(children(pair));
+        Kids {
+            iter: iter.peekable(),
+            span,
+        }
+    }
+
+    fn next(&mut self) -> Result<Pair<'a, Rule>> {
+        self.iter.next().ok_or_else(|| internal(self.span))
+    }
+
+    /// The next child if it is of one of `rules`.
+    fn next_if(&mut self, rules: &[Rule]) -> Option<Pair<'a, Rule>> {
+        let rule = self.iter.peek()?.as_rule();
+        if rules.contains(&rule) {
+            self.iter.next()
+        } else {
+            None
+        }
+    }
+
+    /// The next child that is not a keyword.
+    fn value(&mut self) -> Result<Pair<'a, Rule>> {
+        loop {
+            let p = self.next()?;
+            if !is_keyword(p.as_rule()) {
+                return Ok(p);
+            }
+        }
+    }
+}
+
+fn is_keyword(rule: Rule) -> bool {
+    matches!(
+        rule,
+        Rule::kw_protocol
+            | Rule::kw_machine
+            | Rule::kw_let
+            | Rule::kw_tube
+            | Rule::kw_at
+            | Rule::kw_color
+            | Rule::kw_colour
+            | Rule::kw_step
+            | Rule::kw_repeat
+            | Rule::kw_detect
+            | Rule::kw_home
+            | Rule::kw_load
+            | Rule::kw_into
+            | Rule::kw_unload
+            | Rule::kw_to
+            | Rule::kw_spin
+            | Rule::kw_for
+            | Rule::kw_wait
+            | Rule::kw_pause
+            | Rule::kw_fill
+            | Rule::kw_place
+            | Rule::kw_bucket
+            | Rule::kw_any
+            | Rule::kw_opposite
+    )
+}
+
+fn build_protocol(pair: Pair<'_, Rule>, errors: &mut Vec<SyntaxError>) -> Protocol {
+    let span = Span::from(pair.as_span());
+    let mut kids = Kids::of(pair);
+    let name = match kids.value().and_then(string) {
+        Ok(n) => n,
+        Err(e) => {
+            errors.push(e);
+            Spanned::new(String::new(), span)
+        }
+    };
+    let mut items = Vec::new();
+    while let Ok(item) = kids.next() {
+        match build_item(item) {
+            Ok(i) => items.push(i),
+            Err(e) => errors.push(e),
+        }
+    }
+    Protocol { name, items, span }
+}
+
+fn build_item(pair: Pair<'_, Rule>) -> Result<Item> {
+    let span = Span::from(pair.as_span());
+    Ok(match pair.as_rule() {
+        Rule::machine_stmt => Item::Machine(string(Kids::of(pair).value()?)?),
+        Rule::let_stmt => {
+            let mut k = Kids::of(pair);
+            let name = ident(k.value()?);
+            let value = literal(k.value()?)?;
+            Item::Let(Let { name, value, span })
+        }
+        Rule::tube_stmt => {
+            let mut k = Kids::of(pair);
+            let name = ident(k.value()?);
+            let volume = arg(k.value()?)?;
+            let at = match k.next_if(&[Rule::tube_at]) {
+                Some(p) => Some(location(Kids::of(p).value()?)?),
+                None => None,
+            };
+            let color = match k.next_if(&[Rule::tube_color]) {
+                Some(p) => Some(ident(Kids::of(p).value()?)),
+                None => None,
+            };
+            Item::Tube(Tube {
+                name,
+                volume,
+                at,
+                color,
+                span,
+            })
+        }
+        Rule::step_block => Item::Step(step(pair)?),
+        Rule::repeat_steps => {
+            let mut k = Kids::of(pair);
+            let count = count(k.value()?)?;
+            let mut body = Vec::new();
+            while let Ok(p) = k.next() {
+                body.push(build_item(p)?);
+            }
+            Item::Repeat(Repeat { count, body, span })
+        }
+        _ => return Err(internal(span)),
+    })
+}
+
+fn step(pair: Pair<'_, Rule>) -> Result<Step> {
+    let span = Span::from(pair.as_span());
+    let mut k = Kids::of(pair);
+    let name = string(k.value()?)?;
+    let mut actions = Vec::new();
+    while let Ok(p) = k.next() {
+        actions.push(action(p)?);
+    }
+    Ok(Step {
+        name,
+        actions,
+        span,
+    })
+}
+
+fn action(pair: Pair<'_, Rule>) -> Result<Action> {
+    let span = Span::from(pair.as_span());
+    let rule = pair.as_rule();
+    let mut k = Kids::of(pair);
+    let kind = match rule {
+        Rule::detect => ActionKind::Detect,
+        Rule::home => ActionKind::Home,
+        Rule::load => {
+            let tube = ident(k.value()?);
+            let bucket = bucket_spec(k.value()?)?;
+            ActionKind::Load { tube, bucket }
+        }
+        Rule::unload => {
+            let tube = ident(k.value()?);
+            let to = match k.value() {
+                Ok(p) => Some(location(p)?),
+                Err(_) => None,
+            };
+            ActionKind::Unload { tube, to }
+        }
+        Rule::spin => {
+            let speed = arg(k.value()?)?;
+            let duration = arg(k.value()?)?;
+            ActionKind::Spin { speed, duration }
+        }
+        Rule::wait => ActionKind::Wait {
+            duration: arg(k.value()?)?,
+        },
+        Rule::pause => ActionKind::Pause {
+            message: string(k.value()?)?,
+        },
+        Rule::fill => {
+            let tube = ident(k.value()?);
+            let volume = arg(k.value()?)?;
+            ActionKind::Fill { tube, volume }
+        }
+        Rule::place => {
+            let tube = ident(k.value()?);
+            let at = location(k.value()?)?;
+            ActionKind::Place { tube, at }
+        }
+        Rule::repeat_actions => {
+            let count = count(k.value()?)?;
+            let mut body = Vec::new();
+            while let Ok(p) = k.next() {
+                body.push(action(p)?);
+            }
+            ActionKind::Repeat(Repeat { count, body, span })
+        }
+        _ => return Err(internal(span)),
+    };
+    Ok(Action { kind, span })
+}
+
+pub(super) fn ident(pair: Pair<'_, Rule>) -> Ident {
+    // `name_ref` wraps an `ident`; both spell the name the same.
+    Ident {
+        name: pair.as_str().to_owned(),
+        span: pair.as_span().into(),
+    }
+}
+
+pub(super) fn arg(pair: Pair<'_, Rule>) -> Result<Arg> {
+    match pair.as_rule() {
+        Rule::quantity => Ok(Arg::Quantity(quantity(pair)?)),
+        Rule::name_ref | Rule::ident => Ok(Arg::Ref(ident(pair))),
+        _ => Err(internal(pair.as_span().into())),
+    }
+}
+
+pub(super) fn count(pair: Pair<'_, Rule>) -> Result<Count> {
+    match pair.as_rule() {
+        Rule::integer => Ok(Count::Literal(integer(pair)?)),
+        Rule::name_ref | Rule::ident => Ok(Count::Ref(ident(pair))),
+        _ => Err(internal(pair.as_span().into())),
+    }
+}
+
+pub(super) fn literal(pair: Pair<'_, Rule>) -> Result<Literal> {
+    let span: Span = pair.as_span().into();
+    match pair.as_rule() {
+        Rule::quantity => Ok(Literal::Quantity(quantity(pair)?)),
+        Rule::number => Ok(Literal::Number(Spanned::new(number(pair)?, span))),
+        Rule::string => Ok(Literal::Text(string(pair)?)),
+        _ => Err(internal(span)),
+    }
+}
+
+pub(super) fn quantity(pair: Pair<'_, Rule>) -> Result<Quantity> {
+    let span: Span = pair.as_span().into();
+    let mut k = Kids::of(pair);
+    let value = number(k.next()?)?;
+    let unit_pair = k.next()?;
+    let unit =
+        Unit::parse(unit_pair.as_str()).ok_or_else(|| internal(unit_pair.as_span().into()))?;
+    Ok(Quantity { value, unit, span })
+}
+
+fn number(pair: Pair<'_, Rule>) -> Result<f64> {
+    let text = pair.as_str();
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        _ => Err(SyntaxError::new(
+            SyntaxCode::Number,
+            pair.as_span().into(),
+            format!("`{}` is too large to be a number", shorten(text)),
+        )
+        .label("out of range")
+        .help("numbers must be finite; write a smaller value with a larger unit")),
+    }
+}
+
+fn integer(pair: Pair<'_, Rule>) -> Result<Spanned<u64>> {
+    let span: Span = pair.as_span().into();
+    pair.as_str()
+        .parse::<u64>()
+        .map(|v| Spanned::new(v, span))
+        .map_err(|_| {
+            SyntaxError::new(
+                SyntaxCode::Number,
+                span,
+                format!("`{}` is too large for a count", shorten(pair.as_str())),
+            )
+            .label("out of range")
+            .help(format!("counts go up to {}", u64::MAX))
+        })
+}
+
+fn shorten(text: &str) -> String {
+    if text.chars().count() > 24 {
+        format!("{}…", text.chars().take(24).collect::<String>())
+    } else {
+        text.to_owned()
+    }
+}
+
+pub(super) fn location(pair: Pair<'_, Rule>) -> Result<Location> {
+    let span: Span = pair.as_span().into();
+    let mut k = Kids::of(pair);
+    let rack = ident(k.next()?);
+    let slot = k.next()?;
+    Ok(Location {
+        rack,
+        slot: Spanned::new(slot.as_str().to_owned(), slot.as_span().into()),
+        span,
+    })
+}
+
+pub(super) fn bucket_spec(pair: Pair<'_, Rule>) -> Result<BucketSpec> {
+    let span: Span = pair.as_span().into();
+    let inner = Kids::of(pair).value()?;
+    let kind = match inner.as_rule() {
+        Rule::bucket_any => BucketKind::Any,
+        Rule::bucket_opposite => BucketKind::Opposite(ident(Kids::of(inner).value()?)),
+        Rule::integer => BucketKind::Number(integer(inner)?),
+        _ => return Err(internal(span)),
+    };
+    Ok(BucketSpec { kind, span })
+}
+
+/// A string literal, unescaped.
+fn string(pair: Pair<'_, Rule>) -> Result<Spanned<String>> {
+    let span: Span = pair.as_span().into();
+    let inner = first(pair.into_inner(), span)?;
+    let raw = inner.as_str();
+    let base = inner.as_span().start();
+    let mut out = String::with_capacity(raw.len());
+    let mut chars = raw.char_indices();
+    while let Some((_, c)) = chars.next() {
+        if c != '\\' {
+            out.push(c);
+            continue;
+        }
+        match chars.next() {
+            Some((_, 'n')) => out.push('\n'),
+            Some((_, 't')) => out.push('\t'),
+            Some((_, 'r')) => out.push('\r'),
+            Some((_, '0')) => out.push('\0'),
+            Some((_, '"')) => out.push('"'),
+            Some((_, '\\')) => out.push('\\'),
+            Some((i, 'u')) => {
+                // The grammar guarantees `u{HEX}`.
+                let rest = &raw[i + 1..];
+                let close = rest.find('}').unwrap_or(rest.len());
+                let hex = rest.get(1..close).unwrap_or("");
+                let esc_span = Span::new(base + i - 1, base + i + 1 + close + 1);
+                let ch = u32::from_str_radix(hex, 16)
+                    .ok()
+                    .and_then(char::from_u32)
+                    .ok_or_else(|| {
+                        SyntaxError::new(
+                            SyntaxCode::Escape,
+                            esc_span,
+                            format!("`\\u{{{hex}}}` is not a Unicode character"),
+                        )
+                        .label("bad escape")
+                        .help("use a code point from 0 to 10FFFF that is not a surrogate")
+                    })?;
+                out.push(ch);
+                for _ in 0..=close {
+                    chars.next();
+                }
+            }
+            _ => return Err(internal(span)),
+        }
+    }
+    Ok(Spanned::new(out, span))
+}
+
+/// Turns a pest error into a diagnostic that names what was expected in words.
+pub(super) fn from_pest(err: pest::error::Error<Rule>, text: &str, offset: usize) -> SyntaxError {
+    use pest::error::{ErrorVariant, InputLocation};
+    let pos = match err.location {
+        InputLocation::Pos(p) => p,
+        InputLocation::Span((s, _)) => s,
+    }
+    .min(text.len());
+    let found = found_at(text, pos);
+    let span = Span::new(
+        pos,
+        pos + found.len().max(if pos < text.len() { 1 } else { 0 }),
+    )
+    .shifted(offset);
+    let span = Span::new(span.start, span.end.min(offset + text.len()));
+    let (expected, help) = match &err.variant {
+        ErrorVariant::ParsingError { positives, .. } => describe(positives),
+        ErrorVariant::CustomError { message } => (message.clone(), None),
+    };
+    let found_text = if found.is_empty() {
+        "the end of the file".to_owned()
+    } else {
+        format!("`{}`", shorten(&found))
+    };
+    if expected.contains("call limit") {
+        return SyntaxError::new(
+            SyntaxCode::Parse,
+            span,
+            "the protocol is too complex to parse",
+        )
+        .label("gave up here")
+        .help("split the protocol into smaller files");
+    }
+    let mut e = SyntaxError::new(
+        SyntaxCode::Parse,
+        span,
+        format!("expected {expected}, found {found_text}"),
+    )
+    .label(format!("expected {expected}"));
+    if let Some(h) = help {
+        e = e.help(h);
+    }
+    e
+}
+
+/// The token at `pos`: a word, or one character.
+fn found_at(text: &str, pos: usize) -> String {
+    let rest = text.get(pos..).unwrap_or("");
+    let word: String = rest
+        .chars()
+        .take_while(|c| c.is_alphanumeric() || *c == '_')
+        .take(40)
+        .collect();
+    if word.is_empty() {
+        rest.chars().next().map(String::from).unwrap_or_default()
+    } else {
+        word
+    }
+}
+
+fn describe(positives: &[Rule]) -> (String, Option<String>) {
+    const ACTIONS: &[Rule] = &[
+        Rule::detect,
+        Rule::home,
+        Rule::load,
+        Rule::unload,
+        Rule::spin,
+        Rule::wait,
+        Rule::pause,
+        Rule::fill,
+        Rule::place,
+        Rule::repeat_actions,
+        Rule::kw_detect,
+        Rule::kw_home,
+        Rule::kw_load,
+        Rule::kw_unload,
+        Rule::kw_spin,
+        Rule::kw_wait,
+        Rule::kw_pause,
+        Rule::kw_fill,
+        Rule::kw_place,
+    ];
+    const ITEMS: &[Rule] = &[
+        Rule::machine_stmt,
+        Rule::let_stmt,
+        Rule::tube_stmt,
+        Rule::step_block,
+        Rule::repeat_steps,
+        Rule::kw_machine,
+        Rule::kw_let,
+        Rule::kw_tube,
+        Rule::kw_step,
+    ];
+    let mut words: Vec<String> = Vec::new();
+    let mut help = None;
+    let mut push = |w: &str| {
+        if !words.iter().any(|x| x == w) {
+            words.push(w.to_owned());
+        }
+    };
+    for rule in positives {
+        if ACTIONS.contains(rule) {
+            push("an action");
+            help = Some(
+                "actions are detect, load, unload, spin, wait, pause, home, fill, place and repeat"
+                    .to_owned(),
+            );
+            continue;
+        }
+        if ITEMS.contains(rule) {
+            push("a statement");
+            help.get_or_insert_with(|| {
+                "statements are machine, let, tube, step and repeat".to_owned()
+            });
+            continue;
+        }
+        let w = match rule {
+            Rule::close => "`}`",
+            Rule::open => "`{`",
+            Rule::string | Rule::string_inner => "a string in double quotes",
+            Rule::ident | Rule::name_ref => "a name",
+            Rule::quantity | Rule::number => "a quantity with a unit",
+            Rule::unit => "a unit",
+            Rule::integer => "a whole number",
+            Rule::location => "a location such as `rack.A1`",
+            Rule::slot => "a slot such as `A1`",
+            Rule::bucket_spec | Rule::kw_bucket => "`bucket`",
+            Rule::bucket_any | Rule::bucket_opposite | Rule::kw_any | Rule::kw_opposite => {
+                "`any`, `opposite TUBE` or a bucket number"
+            }
+            Rule::tube_at | Rule::kw_at => "`at`",
+            Rule::tube_color | Rule::kw_color | Rule::kw_colour => "`color`",
+            Rule::kw_into => "`into`",
+            Rule::kw_to => "`to`",
+            Rule::kw_for => "`for`",
+            Rule::kw_protocol | Rule::protocol => "`protocol \"name\" {`",
+            Rule::kw_repeat => "`repeat`",
+            Rule::EOI => "the end of the file",
+            _ => "something else",
+        };
+        push(w);
+        if matches!(rule, Rule::unit | Rule::quantity | Rule::number) {
+            help = Some("units are µL (uL), mL, ms, s, min, h, rpm, ×g (xg) and mm".to_owned());
+        }
+    }
+    if words.is_empty() {
+        words.push("valid syntax".to_owned());
+    }
+    let text = match words.len() {
+        1 => words[0].clone(),
+        n => format!("{} or {}", words[..n - 1].join(", "), words[n - 1]),
+    };
+    (text, help)
+}
