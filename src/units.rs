@@ -181,22 +181,54 @@ impl Rcf {
 
 /// A number without float noise: at most 3 decimals, no trailing zeros, no `-0`.
 pub fn trim(v: f64) -> String {
-    if !v.is_finite() {
-        return format!("{v}");
-    }
-    let mut s = format!("{:.3}", v);
-    if s.contains('.') {
-        while s.ends_with('0') {
-            s.pop();
-        }
-        if s.ends_with('.') {
-            s.pop();
-        }
-    }
-    if s == "-0" {
-        s = "0".into();
-    }
+    let mut s = String::with_capacity(12);
+    let _ = write_trimmed(&mut s, v);
     s
+}
+
+/// Writes `v` as [`trim`] does, without allocating and without exact float formatting
+/// (codegen writes several numbers per line).
+pub fn write_trimmed(out: &mut impl fmt::Write, v: f64) -> fmt::Result {
+    let scaled = (v * 1000.0).round();
+    if !scaled.is_finite() || scaled.abs() >= 9.0e15 {
+        return write!(out, "{v}");
+    }
+    let n = scaled as i64;
+    // Digits right to left into a buffer: one write for the whole number.
+    let mut buf = [0u8; 24];
+    let mut i = buf.len();
+    let mut a = n.unsigned_abs();
+    let mut frac = a % 1000;
+    a /= 1000;
+    let mut places = 3;
+    while places > 0 && frac % 10 == 0 && frac != 0 {
+        frac /= 10;
+        places -= 1;
+    }
+    if frac != 0 {
+        for _ in 0..places {
+            i -= 1;
+            buf[i] = b'0' + (frac % 10) as u8;
+            frac /= 10;
+        }
+        i -= 1;
+        buf[i] = b'.';
+    }
+    loop {
+        i -= 1;
+        buf[i] = b'0' + (a % 10) as u8;
+        a /= 10;
+        if a == 0 {
+            break;
+        }
+    }
+    if n < 0 {
+        i -= 1;
+        buf[i] = b'-';
+    }
+    // Only ASCII digits, '.' and '-' were written.
+    out.write_str(std::str::from_utf8(&buf[i..]).unwrap_or("0"))?;
+    Ok(())
 }
 
 #[cfg(test)]
@@ -251,5 +283,10 @@ mod tests {
         assert_eq!(trim(1.25), "1.25");
         assert_eq!(trim(-0.0001), "0");
         assert_eq!(trim(123.45678), "123.457");
+        assert_eq!(trim(-2.5), "-2.5");
+        assert_eq!(trim(0.05), "0.05");
+        assert_eq!(trim(10.0), "10");
+        assert_eq!(trim(1e20), "100000000000000000000");
+        assert_eq!(trim(f64::NAN), "NaN");
     }
 }

@@ -14,7 +14,7 @@ use crate::diag::{Code, StageError};
 use crate::machine::{Machine, Speed};
 use crate::plan::{Plan, PlanStep, SlotRef, StepAction};
 use crate::span::Span;
-use crate::units::trim;
+use std::fmt::{self, Write as _};
 
 /// RepRapFirmware refuses longer commands.
 pub const MAX_LINE: usize = 255;
@@ -58,62 +58,86 @@ impl Default for Options {
     }
 }
 
-/// One line: a command (possibly empty) and a comment (possibly empty).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Line {
-    pub code: String,
-    pub comment: String,
+/// One line of a program: the command (empty for a comment line) and the whole text.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Line<'p> {
+    pub code: &'p str,
+    pub text: &'p str,
 }
 
-impl Line {
-    fn text(&self) -> String {
-        match (self.code.is_empty(), self.comment.is_empty()) {
-            (false, false) => format!("{} ; {}", self.code, self.comment),
-            (false, true) => self.code.clone(),
-            (true, _) => format!("; {}", self.comment),
-        }
-    }
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct LineAt {
+    start: usize,
+    code_end: usize,
+    end: usize,
 }
 
-/// The G-code of one plan step.
+/// The G-code of one plan step: a range of the program's lines.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct StepCode {
     /// Index into `Plan::steps`.
     pub step: usize,
-    pub lines: Vec<Line>,
+    lines: std::ops::Range<usize>,
 }
 
+/// A generated program: one text, indexed by line and by plan step, so that a sender can
+/// transmit one step at a time and a file gets the text as it is.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Program {
-    pub header: Vec<Line>,
-    pub steps: Vec<StepCode>,
-    pub footer: Vec<Line>,
+    text: String,
+    lines: Vec<LineAt>,
+    header: std::ops::Range<usize>,
+    steps: Vec<StepCode>,
+    footer: std::ops::Range<usize>,
 }
 
 impl Program {
-    /// The whole program as text, one line per command.
-    pub fn render(&self) -> String {
-        let mut out = String::new();
-        let all = self
-            .header
-            .iter()
-            .chain(self.steps.iter().flat_map(|s| &s.lines))
-            .chain(&self.footer);
-        for l in all {
-            out.push_str(&l.text());
-            out.push('\n');
+    fn line(&self, i: usize) -> Line<'_> {
+        let l = self.lines[i];
+        Line {
+            code: &self.text[l.start..l.code_end],
+            text: &self.text[l.start..l.end],
         }
-        out
+    }
+
+    fn range(&self, r: std::ops::Range<usize>) -> impl Iterator<Item = Line<'_>> {
+        r.map(move |i| self.line(i))
+    }
+
+    /// Every line, in order.
+    pub fn lines(&self) -> impl Iterator<Item = Line<'_>> {
+        self.range(0..self.lines.len())
+    }
+
+    pub fn header(&self) -> impl Iterator<Item = Line<'_>> {
+        self.range(self.header.clone())
+    }
+
+    pub fn footer(&self) -> impl Iterator<Item = Line<'_>> {
+        self.range(self.footer.clone())
+    }
+
+    pub fn steps(&self) -> &[StepCode] {
+        &self.steps
+    }
+
+    /// The lines of one step.
+    pub fn step_lines(&self, s: &StepCode) -> impl Iterator<Item = Line<'_>> {
+        self.range(s.lines.clone())
+    }
+
+    /// The whole program as text, one line per command, each ending in a newline.
+    pub fn text(&self) -> &str {
+        &self.text
+    }
+
+    pub fn render(&self) -> String {
+        self.text.clone()
     }
 
     /// The command lines only (what a sender transmits), without comment-only lines.
     pub fn commands(&self) -> impl Iterator<Item = &str> {
-        self.header
-            .iter()
-            .chain(self.steps.iter().flat_map(|s| &s.lines))
-            .chain(&self.footer)
-            .filter(|l| !l.code.is_empty())
-            .map(|l| l.code.as_str())
+        self.lines().map(|l| l.code).filter(|c| !c.is_empty())
     }
 }
 
@@ -122,28 +146,33 @@ pub fn generate(plan: &Plan, m: &Machine, opts: Options) -> Result<Program, Vec<
     let mut g = Gen {
         m,
         opts,
-        lines: Vec::new(),
+        text: String::with_capacity(plan.steps.len() * 400 + 1024),
+        lines: Vec::with_capacity(plan.steps.len() * 10 + 16),
         errors: Vec::new(),
         span: Span::default(),
         z_at: None,
     };
     g.header(plan);
-    let header = std::mem::take(&mut g.lines);
+    let header = 0..g.lines.len();
     let total = plan.steps.len();
     let mut steps = Vec::with_capacity(total);
     for (i, step) in plan.steps.iter().enumerate() {
         g.span = step.span;
         g.z_at = None;
+        let first = g.lines.len();
         g.step(plan, i, total, step);
         steps.push(StepCode {
             step: i,
-            lines: std::mem::take(&mut g.lines),
+            lines: first..g.lines.len(),
         });
     }
+    let first = g.lines.len();
     g.footer();
-    let footer = std::mem::take(&mut g.lines);
+    let footer = first..g.lines.len();
     if g.errors.is_empty() {
         Ok(Program {
+            text: g.text,
+            lines: g.lines,
             header,
             steps,
             footer,
@@ -153,10 +182,20 @@ pub fn generate(plan: &Plan, m: &Machine, opts: Options) -> Result<Program, Vec<
     }
 }
 
+/// A number as G-code writes it: at most 3 decimals, no trailing zeros, no allocation.
+struct Num(f64);
+
+impl fmt::Display for Num {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        crate::units::write_trimmed(f, self.0)
+    }
+}
+
 struct Gen<'a> {
     m: &'a Machine,
     opts: Options,
-    lines: Vec<Line>,
+    text: String,
+    lines: Vec<LineAt>,
     errors: Vec<CodegenError>,
     span: Span,
     /// The Z the last move went to in this step, to skip repeated rises to safe Z.
@@ -164,18 +203,25 @@ struct Gen<'a> {
 }
 
 impl Gen<'_> {
-    fn emit(&mut self, code: String, comment: &str) {
-        let line = Line {
-            code,
-            comment: comment.to_owned(),
-        };
-        if line.text().len() > MAX_LINE {
+    /// Writes one line straight into the program text.
+    fn emit(&mut self, code: fmt::Arguments<'_>, comment: &str) {
+        let start = self.text.len();
+        let _ = self.text.write_fmt(code);
+        let code_end = self.text.len();
+        if !comment.is_empty() {
+            self.text
+                .push_str(if code_end == start { "; " } else { " ; " });
+            self.text.push_str(comment);
+        }
+        let end = self.text.len();
+        if end - start > MAX_LINE {
+            self.text.truncate(start);
             let e = CodegenError::new(
                 CodegenCode::LineTooLong,
                 self.span,
                 format!(
                     "a G-code line of {} characters; the firmware takes at most {MAX_LINE}",
-                    line.text().len()
+                    end - start
                 ),
             )
             .label("from this step")
@@ -183,11 +229,16 @@ impl Gen<'_> {
             self.errors.push(e);
             return;
         }
-        self.lines.push(line);
+        self.text.push('\n');
+        self.lines.push(LineAt {
+            start,
+            code_end,
+            end,
+        });
     }
 
     fn comment(&mut self, text: &str) {
-        self.emit(String::new(), text);
+        self.emit(format_args!(""), text);
     }
 
     fn reach(&mut self, axis: &str, v: f64) -> bool {
@@ -206,7 +257,7 @@ impl Gen<'_> {
             self.span,
             format!(
                 "this step would move {axis} to {}, outside its limits {}..{}",
-                trim(v),
+                Num(v),
                 range.min,
                 range.max
             ),
@@ -214,7 +265,7 @@ impl Gen<'_> {
         .label("this step")
         .help(format!(
             "at a rotor angle of {}°, a target falls outside the gantry; check the machine file",
-            trim(self.opts.rotor_deg)
+            Num(self.opts.rotor_deg)
         ));
         self.errors.push(e);
         false
@@ -226,17 +277,22 @@ impl Gen<'_> {
         }
         if self.reach("Z", z) {
             self.z_at = Some(z);
-            let f = trim(self.m.gantry.feed.z);
-            self.emit(format!("G1 Z{} F{f}", trim(z)), comment);
+            self.emit(
+                format_args!("G1 Z{} F{}", Num(z), Num(self.m.gantry.feed.z)),
+                comment,
+            );
         }
     }
 
     /// Rise to safe Z, then move in X/Y.
     fn travel(&mut self, x: f64, y: f64, comment: &str) {
         self.z(self.m.gantry.safe_z, "safe Z");
-        if self.reach("X", x) & self.reach("Y", y) {
-            let f = trim(self.m.gantry.feed.xy);
-            self.emit(format!("G1 X{} Y{} F{f}", trim(x), trim(y)), comment);
+        let (x_ok, y_ok) = (self.reach("X", x), self.reach("Y", y));
+        if x_ok && y_ok {
+            self.emit(
+                format_args!("G1 X{} Y{} F{}", Num(x), Num(y), Num(self.m.gantry.feed.xy)),
+                comment,
+            );
         }
     }
 
@@ -248,13 +304,13 @@ impl Gen<'_> {
             (t.gripper_closed_deg, "close gripper")
         };
         self.emit(
-            format!("M280 P{} S{}", self.m.ports.gripper_servo.servo, trim(deg)),
+            format_args!("M280 P{} S{}", self.m.ports.gripper_servo.servo, Num(deg)),
             what,
         );
     }
 
     fn settle(&mut self, ms: u32, what: &str) {
-        self.emit(format!("G4 P{ms}"), what);
+        self.emit(format_args!("G4 P{ms}"), what);
     }
 
     fn header(&mut self, plan: &Plan) {
@@ -275,49 +331,45 @@ impl Gen<'_> {
         ));
         self.comment(&format!(
             "no vision in a dry run: the rotor is taken to stand at {} deg; a live run moves to the buckets vision finds",
-            trim(self.opts.rotor_deg)
+            Num(self.opts.rotor_deg)
         ));
         self.comment("every line is absolute: safe to send twice");
-        self.emit("G21".into(), "units: millimetres");
-        self.emit("G90".into(), "absolute positioning");
+        self.emit(format_args!("G21"), "units: millimetres");
+        self.emit(format_args!("G90"), "absolute positioning");
         self.emit(
-            "M564 S1 H1".into(),
+            format_args!("M564 S1 H1"),
             "keep moves inside the axis limits, refuse moves before homing",
         );
-        let q = p
-            .centrifuge_power
-            .pwm_hz
-            .map(|hz| format!(" Q{hz}"))
-            .unwrap_or_default();
-        self.emit(
-            format!(
-                "M950 P{} C\"{}\"{q}",
-                p.centrifuge_power.port, p.centrifuge_power.pin
+        let power = &p.centrifuge_power;
+        match power.pwm_hz {
+            Some(hz) => self.emit(
+                format_args!("M950 P{} C\"{}\" Q{hz}", power.port, power.pin),
+                "centrifuge power (PWM)",
             ),
-            "centrifuge power",
-        );
+            None => self.emit(
+                format_args!("M950 P{} C\"{}\"", power.port, power.pin),
+                "centrifuge power",
+            ),
+        }
         self.emit(
-            format!("M950 P{} C\"{}\"", p.tool_magnet.port, p.tool_magnet.pin),
+            format_args!("M950 P{} C\"{}\"", p.tool_magnet.port, p.tool_magnet.pin),
             "tool electromagnet",
         );
         self.emit(
-            format!(
+            format_args!(
                 "M950 S{} C\"{}\"",
                 p.gripper_servo.servo, p.gripper_servo.pin
             ),
             "gripper servo",
         );
-        self.emit(
-            format!("M42 P{} S0", p.centrifuge_power.port),
-            "centrifuge off",
-        );
+        self.emit(format_args!("M42 P{} S0", power.port), "centrifuge off");
     }
 
     fn footer(&mut self) {
         self.comment("end of protocol");
-        self.emit("M400".into(), "wait for motion to finish");
+        self.emit(format_args!("M400"), "wait for motion to finish");
         self.emit(
-            format!("M42 P{} S0", self.m.ports.centrifuge_power.port),
+            format_args!("M42 P{} S0", self.m.ports.centrifuge_power.port),
             "centrifuge off",
         );
     }
@@ -349,15 +401,15 @@ impl Gen<'_> {
         let c = &m.centrifuge;
         match &step.action {
             StepAction::Home => {
-                self.emit("G28".into(), "home all axes");
+                self.emit(format_args!("G28"), "home all axes");
                 self.z_at = None;
                 self.z(safe, "safe Z");
                 if self.reach("A", m.tool.a_vertical_deg) {
                     self.emit(
-                        format!(
+                        format_args!(
                             "G1 A{} F{}",
-                            trim(m.tool.a_vertical_deg),
-                            trim(m.gantry.feed.a)
+                            Num(m.tool.a_vertical_deg),
+                            Num(m.gantry.feed.a)
                         ),
                         "end-effector vertical",
                     );
@@ -367,7 +419,10 @@ impl Gen<'_> {
                 let d = m.tool.dock;
                 self.travel(d[0], d[1], "over the tool dock");
                 self.z(d[2], "onto the tool");
-                self.emit(format!("M42 P{} S1", m.ports.tool_magnet.port), "magnet on");
+                self.emit(
+                    format_args!("M42 P{} S1", m.ports.tool_magnet.port),
+                    "magnet on",
+                );
                 self.settle(m.tool.settle_ms, "let the magnet take hold");
                 self.z(safe, "lift the tool");
             }
@@ -375,7 +430,7 @@ impl Gen<'_> {
                 let [x, y, z] = m.capture_pose();
                 self.travel(x, y, "camera over the rotor axis");
                 self.z(z, "capture height");
-                self.emit("M400".into(), "wait for motion to stop");
+                self.emit(format_args!("M400"), "wait for motion to stop");
                 self.settle(m.camera.settle_ms, "let vibrations die down");
                 self.comment("the host captures a frame here and finds the buckets");
             }
@@ -385,7 +440,7 @@ impl Gen<'_> {
                     m.gantry.park[1],
                     "park clear of the rotor",
                 );
-                self.emit("M400".into(), "wait for motion to stop");
+                self.emit(format_args!("M400"), "wait for motion to stop");
             }
             StepAction::Load { from, bucket, .. } => {
                 if let Some((x, y, pick_z, _)) = self.slot_xy(from) {
@@ -424,39 +479,42 @@ impl Gen<'_> {
             } => {
                 let port = m.ports.centrifuge_power.port;
                 let duty = match c.speed {
-                    Speed::FixedRpm(_) => "1".to_owned(),
-                    Speed::VariableRpm { max, .. } => trim((rpm.0 / max).clamp(0.0, 1.0)),
+                    Speed::FixedRpm(_) => 1.0,
+                    Speed::VariableRpm { max, .. } => (rpm.0 / max).clamp(0.0, 1.0),
                 };
-                self.emit("M400".into(), "the gantry is parked: wait for it to stop");
                 self.emit(
-                    format!("M42 P{port} S{duty}"),
-                    &format!("centrifuge on, {} rpm", trim(rpm.0.round())),
+                    format_args!("M400"),
+                    "the gantry is parked: wait for it to stop",
                 );
                 self.emit(
-                    format!("G4 S{}", trim(c.spin_up_s + duration_s.0)),
+                    format_args!("M42 P{port} S{}", Num(duty)),
+                    &format!("centrifuge on, {} rpm", Num(rpm.0.round())),
+                );
+                self.emit(
+                    format_args!("G4 S{}", Num(c.spin_up_s + duration_s.0)),
                     &format!(
                         "spin up {} s, then spin {}",
-                        trim(c.spin_up_s),
+                        Num(c.spin_up_s),
                         duration_s.human()
                     ),
                 );
-                self.emit(format!("M42 P{port} S0"), "centrifuge off");
+                self.emit(format_args!("M42 P{port} S0"), "centrifuge off");
                 self.emit(
-                    format!("G4 S{}", trim(c.spin_down_s)),
+                    format_args!("G4 S{}", Num(c.spin_down_s)),
                     "let the rotor coast to a stop",
                 );
             }
             StepAction::Wait { duration_s } => {
-                self.emit("M400".into(), "finish motion");
+                self.emit(format_args!("M400"), "finish motion");
                 self.emit(
-                    format!("G4 S{}", trim(duration_s.0)),
+                    format_args!("G4 S{}", Num(duration_s.0)),
                     &format!("wait {}", duration_s.human()),
                 );
             }
             StepAction::Pause { message } => {
-                self.emit("M400".into(), "finish motion");
+                self.emit(format_args!("M400"), "finish motion");
                 self.emit(
-                    format!(
+                    format_args!(
                         "M291 P\"{}\" R\"labrun: operator\" S2",
                         sanitize_text(message, MAX_MESSAGE)
                     ),

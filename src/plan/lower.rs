@@ -607,7 +607,7 @@ impl<'a> Lowerer<'a> {
                 Item::Step(step) => self.step(step),
                 Item::Repeat(r) => {
                     let size = self.size_items(&r.body);
-                    if let Some(n) = self.repeat_count(&r.count, r.span, size) {
+                    if let Some(n) = self.repeat_count(&r.count, size) {
                         for _ in 0..n {
                             if self.overflow {
                                 break;
@@ -623,7 +623,7 @@ impl<'a> Lowerer<'a> {
 
     /// How many times to run a repeat's body: its count, or once (to check it) when the
     /// count is unusable or would make the plan too large.
-    fn repeat_count(&mut self, count: &Count, span: Span, body_size: u64) -> Option<u64> {
+    fn repeat_count(&mut self, count: &Count, body_size: u64) -> Option<u64> {
         let n = self.count(count, false)?;
         if n == 0 {
             self.err(
@@ -646,7 +646,6 @@ impl<'a> Lowerer<'a> {
                 "too many",
                 "use fewer repeats, or split the protocol into runs",
             );
-            let _ = span;
             return Some(1);
         }
         Some(n)
@@ -832,7 +831,7 @@ impl<'a> Lowerer<'a> {
             }
             ActionKind::Repeat(r) => {
                 let size = self.size_actions(&r.body);
-                if let Some(n) = self.repeat_count(&r.count, r.span, size) {
+                if let Some(n) = self.repeat_count(&r.count, size) {
                     for _ in 0..n {
                         if self.overflow {
                             break;

@@ -72,23 +72,25 @@ fn first<'a>(mut pairs: Pairs<'a, Rule>, at: Span) -> Result<Pair<'a, Rule>> {
 }
 
 /// Children that carry meaning (the `{` and `}` rules only help error messages).
-fn children(pair: Pair<'_, Rule>) -> impl Iterator<Item = Pair<'_, Rule>> {
-    pair.into_inner()
-        .filter(|p| !matches!(p.as_rule(), Rule::open | Rule::close))
+fn meaningful(p: &Pair<'_, Rule>) -> bool {
+    !matches!(p.as_rule(), Rule::open | Rule::close)
 }
+
+type Children<'a> =
+    std::iter::Peekable<std::iter::Filter<Pairs<'a, Rule>, fn(&Pair<'a, Rule>) -> bool>>;
 
 /// A reader over a node's children that reports a shape mismatch instead of panicking.
 struct Kids<'a> {
-    iter: std::iter::Peekable<Box<dyn Iterator<Item = Pair<'a, Rule>> + 'a>>,
+    iter: Children<'a>,
     span: Span,
 }
 
 impl<'a> Kids<'a> {
     fn of(pair: Pair<'a, Rule>) -> Self {
         let span = Span::from(pair.as_span());
-        let iter: Box<dyn Iterator<Item = Pair<'a, Rule>> + 'a> = Box::new(children(pair));
+        let keep: fn(&Pair<'a, Rule>) -> bool = meaningful;
         Kids {
-            iter: iter.peekable(),
+            iter: pair.into_inner().filter(keep).peekable(),
             span,
         }
     }
@@ -174,13 +176,13 @@ fn build_item(pair: Pair<'_, Rule>) -> Result<Item> {
         Rule::machine_stmt => Item::Machine(string(Kids::of(pair).value()?)?),
         Rule::let_stmt => {
             let mut k = Kids::of(pair);
-            let name = ident(k.value()?);
+            let name = new_name(k.value()?)?;
             let value = literal(k.value()?)?;
             Item::Let(Let { name, value, span })
         }
         Rule::tube_stmt => {
             let mut k = Kids::of(pair);
-            let name = ident(k.value()?);
+            let name = new_name(k.value()?)?;
             let volume = arg(k.value()?)?;
             let at = match k.next_if(&[Rule::tube_at]) {
                 Some(p) => Some(location(Kids::of(p).value()?)?),
@@ -287,6 +289,28 @@ pub(super) fn ident(pair: Pair<'_, Rule>) -> Ident {
         name: pair.as_str().to_owned(),
         span: pair.as_span().into(),
     }
+}
+
+/// The words of the language, which cannot name anything.
+pub const KEYWORDS: &[&str] = &[
+    "protocol", "machine", "let", "tube", "at", "color", "colour", "step", "repeat", "detect",
+    "home", "load", "into", "unload", "to", "spin", "for", "wait", "pause", "fill", "place",
+    "bucket", "any", "opposite",
+];
+
+/// A name being declared: keywords are refused.
+pub(super) fn new_name(pair: Pair<'_, Rule>) -> Result<Ident> {
+    let id = ident(pair);
+    if KEYWORDS.contains(&id.name.as_str()) {
+        return Err(SyntaxError::new(
+            SyntaxCode::Parse,
+            id.span,
+            format!("`{}` is a keyword and cannot be a name", id.name),
+        )
+        .label("reserved word")
+        .help(format!("choose another name, such as `{}_1`", id.name)));
+    }
+    Ok(id)
 }
 
 pub(super) fn arg(pair: Pair<'_, Rule>) -> Result<Arg> {

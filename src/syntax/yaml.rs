@@ -275,6 +275,16 @@ impl<'t> Walker<'t> {
         )
     }
 
+    fn new_name(&mut self, v: &Value) -> Option<Ident> {
+        self.fragment(
+            v,
+            Rule::yaml_ident,
+            "a name made of letters, digits and `_`",
+            proto::new_name,
+            |i, s| i.span = s,
+        )
+    }
+
     fn location(&mut self, v: &Value) -> Option<Location> {
         self.fragment(
             v,
@@ -413,7 +423,7 @@ impl<'t> Walker<'t> {
                     );
                 };
                 w.check_keys(map, TUBE_KEYS, "a tube");
-                let name = w.required(map, "name", "a tube", |w, v| w.ident(v));
+                let name = w.required(map, "name", "a tube", |w, v| w.new_name(v));
                 let volume = w.required(map, "volume", "a tube", |w, v| w.arg(v));
                 let at = map.get("at").and_then(|v| w.key("at", |w| w.location(v)));
                 let color = map
