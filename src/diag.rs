@@ -61,6 +61,15 @@ impl<C: Code> StageError<C> {
         self
     }
 
+    /// The same problem in a text that starts `offset` bytes into the file.
+    pub fn shifted(mut self, offset: usize) -> Self {
+        self.span = self.span.shifted(offset);
+        for (span, _) in &mut self.related {
+            *span = span.shifted(offset);
+        }
+        self
+    }
+
     pub fn is_error(&self) -> bool {
         self.code.severity() == Severity::Error
     }

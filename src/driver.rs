@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use miette::Severity;
 
 use crate::codegen::{self, Program};
-use crate::diag::{Code, Diagnostics, Source, StageError};
+use crate::diag::{did_you_mean, Code, Diagnostics, Source, StageError};
 use crate::machine::{builtin, builtin_names, load_machine, Machine, MachineCode, MachineError};
 use crate::plan::{lower, Plan};
 use crate::span::Span;
@@ -149,14 +149,34 @@ pub fn resolve_machine(
         };
         match read_bounded(&path) {
             Ok(bytes) => (
-                spec.to_owned(),
+                path.display().to_string(),
                 String::from_utf8_lossy(&bytes).into_owned(),
             ),
             Err(e) => {
                 let mut d = Diagnostics::new();
-                let err = MachineError::new(MachineCode::Unknown, at.unwrap_or_default(), format!("no machine `{spec}`: it is not built in, and {} cannot be read ({e})", path.display()))
-                    .label("unknown machine")
-                    .help(format!("built-in machines: {}; or give the path of a machine YAML file, relative to the protocol", builtin_names().join(", ")));
+                let why = match e.kind() {
+                    std::io::ErrorKind::NotFound => format!("there is no file {}", path.display()),
+                    std::io::ErrorKind::PermissionDenied => {
+                        format!("{} cannot be read (permission denied)", path.display())
+                    }
+                    _ => format!("{} cannot be read: {e}", path.display()),
+                };
+                let builtins = builtin_names()
+                    .iter()
+                    .map(|n| format!("`{n}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                let help = match did_you_mean(spec, builtin_names().iter().copied()) {
+                    Some(dym) => format!("{dym} (a built-in machine)"),
+                    None => format!("built-in machines: {builtins}; or give the path of a machine YAML file, relative to the protocol"),
+                };
+                let err = MachineError::new(
+                    MachineCode::Unknown,
+                    at.unwrap_or_default(),
+                    format!("no machine `{spec}`: it is not built in, and {why}"),
+                )
+                .label("unknown machine")
+                .help(help);
                 let src = if at.is_some() {
                     protocol.clone()
                 } else {

@@ -176,9 +176,9 @@ impl<'s> YamlIndex<'s> {
         None
     }
 
-    /// The span of the node at `path`: its key for a mapping entry, its line for a list
-    /// item. Falls back to the deepest part of the path that was found.
-    pub fn span(&self, path: &[Seg<'_>]) -> Span {
+    /// Follows `path` as far as it goes: the span and region of the deepest node found, and
+    /// whether the whole path was found.
+    fn walk(&self, path: &[Seg<'_>]) -> (Span, Region, bool) {
         let mut region = self.whole();
         let mut span = Span::new(0, 0);
         for seg in path {
@@ -191,29 +191,24 @@ impl<'s> YamlIndex<'s> {
                     span = s;
                     region = r;
                 }
-                None => break,
+                None => return (span, region, false),
             }
         }
-        span
+        (span, region, true)
+    }
+
+    /// The span of the node at `path`: its key for a mapping entry, its line for a list
+    /// item. Falls back to the deepest part of the path that was found.
+    pub fn span(&self, path: &[Seg<'_>]) -> Span {
+        self.walk(path).0
     }
 
     /// The span of the scalar value at `path` when it is written on one line; otherwise the
     /// span of its key.
     pub fn value_span(&self, path: &[Seg<'_>]) -> Span {
-        let mut region = self.whole();
-        let mut span = Span::new(0, 0);
-        for seg in path {
-            let found = match seg {
-                Seg::Key(k) => self.key(region, k),
-                Seg::Index(n) => self.index(region, *n),
-            };
-            match found {
-                Some((s, r)) => {
-                    span = s;
-                    region = r;
-                }
-                None => return span,
-            }
+        let (span, region, complete) = self.walk(path);
+        if !complete {
+            return span;
         }
         match self.content_col(region) {
             Some((i, col)) if i == region.lo || region.hi == i + 1 => {

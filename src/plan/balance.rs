@@ -53,56 +53,57 @@ pub fn suggest_balance(
         .filter(|b| !loads.iter().any(|l| l.bucket == *b))
         .collect();
     let to_volume = |mass: f64| (mass - empty) / density * 1000.0;
-    let mut best: Option<(f64, BalanceFix)> = None;
-    let mut consider = |residual: f64, fix: BalanceFix| {
-        if residual <= tol && best.as_ref().is_none_or(|(r, _)| residual < *r - 1e-12) {
-            best = Some((residual, fix));
-        }
-    };
-    // A spare tube in a free bucket.
+    // Candidates by preference: the first kind that balances wins, so labrun suggests a
+    // spare tube before a new one, and adding liquid before taking any from a sample.
+    let mut spare_fixes = Vec::new();
     for &(tube, mass) in spare {
         for &b in &free {
-            let r = (s + m.bucket_dir(b) * mass).norm();
-            consider(
-                r,
-                BalanceFix::LoadTube {
-                    tube: tube.to_owned(),
-                    bucket: b,
-                },
-            );
+            let fix = BalanceFix::LoadTube {
+                tube: tube.to_owned(),
+                bucket: b,
+            };
+            spare_fixes.push(((s + m.bucket_dir(b) * mass).norm(), fix));
         }
     }
     // A new tube in a free bucket: the least-squares mass along that bucket's direction.
+    let mut new_fixes = Vec::new();
     for &b in &free {
         let u = m.bucket_dir(b);
         let mass = -s.dot(&u);
         let volume = to_volume(mass);
-        if volume >= 0.0 && volume <= capacity {
-            consider(
+        if (0.0..=capacity).contains(&volume) {
+            new_fixes.push((
                 (s + u * mass).norm(),
                 BalanceFix::LoadNew {
                     bucket: b,
                     volume_ul: volume,
                 },
-            );
+            ));
         }
     }
-    // More or less liquid in a loaded tube.
+    // More liquid (first) or less liquid in a loaded tube.
+    let (mut up, mut down) = (Vec::new(), Vec::new());
     for (l, tube) in loads.iter().zip(loaded) {
         let u = m.bucket_dir(l.bucket);
-        let mass = l.mass_g - s.dot(&u);
-        let volume = to_volume(mass);
-        if volume >= 0.0 && volume <= capacity {
-            consider(
-                (s + u * (mass - l.mass_g)).norm(),
-                BalanceFix::Fill {
-                    tube: (*tube).to_owned(),
-                    volume_ul: volume,
-                },
-            );
+        let delta = -s.dot(&u);
+        let volume = to_volume(l.mass_g + delta);
+        if (0.0..=capacity).contains(&volume) {
+            let fix = BalanceFix::Fill {
+                tube: (*tube).to_owned(),
+                volume_ul: volume,
+            };
+            let list = if delta >= 0.0 { &mut up } else { &mut down };
+            list.push(((s + u * delta).norm(), fix));
         }
     }
-    best.map(|(_, f)| f)
+    [spare_fixes, new_fixes, up, down]
+        .into_iter()
+        .find_map(|kind| {
+            kind.into_iter()
+                .filter(|(r, _)| *r <= tol)
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .map(|(_, fix)| fix)
+        })
 }
 
 #[cfg(test)]
@@ -213,7 +214,7 @@ mod tests {
     }
 
     #[test]
-    fn suggests_topping_up_when_the_rotor_is_full() {
+    fn suggests_topping_up_the_lighter_tube_when_the_rotor_is_full() {
         let m = machine(2);
         let loads = [
             Load {
@@ -225,16 +226,13 @@ mod tests {
                 mass_g: 1.3,
             },
         ];
+        // Both topping `balance` up to 600 µL and taking `lysate` down to 300 µL balance it
+        // exactly; labrun never suggests taking sample away when adding water works.
         let fix = suggest_balance(&m, &loads, &["lysate", "balance"], &[]);
-        // Either fix balances; the lighter tube topped up to 600 µL, or the heavier one
-        // reduced to 300 µL, are both exact. The first exact one found is kept.
         match fix {
             Some(BalanceFix::Fill { tube, volume_ul }) => {
-                assert!(
-                    (tube == "lysate" && (volume_ul - 300.0).abs() < 1e-6)
-                        || (tube == "balance" && (volume_ul - 600.0).abs() < 1e-6),
-                    "{tube} {volume_ul}"
-                );
+                assert_eq!(tube, "balance");
+                assert!((volume_ul - 600.0).abs() < 1e-6, "{volume_ul}");
             }
             other => panic!("{other:?}"),
         }

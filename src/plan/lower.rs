@@ -74,6 +74,8 @@ struct Lowerer<'a> {
     by_name: HashMap<String, usize>,
     buckets: Vec<Option<usize>>,
     slots: HashMap<SlotRef, usize>,
+    /// Slots two tubes were declared in: reported once, not again at every later use.
+    double_booked: HashSet<SlotRef>,
     homed: bool,
     tool: bool,
     parked: bool,
@@ -98,6 +100,7 @@ impl<'a> Lowerer<'a> {
             by_name: HashMap::new(),
             buckets: vec![None; m.centrifuge.buckets as usize],
             slots: HashMap::new(),
+            double_booked: HashSet::new(),
             homed: false,
             tool: false,
             parked: false,
@@ -228,6 +231,7 @@ impl<'a> Lowerer<'a> {
                     .related(other_span, "placed here")
                     .help("give each tube its own slot"),
                 );
+                self.double_booked.insert(slot.clone());
             } else {
                 self.slots.insert(slot.clone(), index);
             }
@@ -255,27 +259,8 @@ impl<'a> Lowerer<'a> {
         let (q, via) = match arg {
             Arg::Quantity(q) => (*q, None),
             Arg::Ref(name) => {
-                let Some(def) = self.lets.get_mut(&name.name) else {
-                    let tube = self.by_name.contains_key(&name.name);
-                    let help = if tube {
-                        format!("`{}` is a tube; {want} is needed here", name.name)
-                    } else {
-                        let names: Vec<&str> = self.lets.keys().map(String::as_str).collect();
-                        did_you_mean(&name.name, names)
-                            .unwrap_or_else(|| format!("declare it first: `let {} = …`", name.name))
-                    };
-                    self.err(
-                        PlanCode::UnknownName,
-                        name.span,
-                        format!("no constant named `{}`", name.name),
-                        "unknown name",
-                        help,
-                    );
-                    return None;
-                };
-                def.used = true;
-                let def_span = def.span;
-                match def.value.clone() {
+                let (value, def_span) = self.constant(name, &format!("{want}"), "…")?;
+                match value {
                     Literal::Quantity(q) => (q, Some(def_span)),
                     Literal::Number(n) => {
                         self.report(
@@ -295,19 +280,6 @@ impl<'a> Lowerer<'a> {
                                 n.value,
                                 example_unit(want)
                             )),
-                        );
-                        return None;
-                    }
-                    Literal::Text(t) => {
-                        self.report(
-                            PlanError::new(
-                                PlanCode::UnitKind,
-                                name.span,
-                                format!("`{}` is a string; {want} is needed here", name.name),
-                            )
-                            .label("a string")
-                            .related(t.span, "defined here")
-                            .help(format!("use a quantity, e.g. `1 {}`", example_unit(want))),
                         );
                         return None;
                     }
@@ -333,6 +305,34 @@ impl<'a> Lowerer<'a> {
             return None;
         }
         Some((q.value * q.unit.to_base(), q.unit))
+    }
+
+    /// Looks up a `let` constant and marks it used, or reports that there is none.
+    fn constant(
+        &mut self,
+        name: &ast::Ident,
+        want: &str,
+        example: &str,
+    ) -> Option<(Literal, Span)> {
+        if let Some(def) = self.lets.get_mut(&name.name) {
+            def.used = true;
+            return Some((def.value.clone(), def.span));
+        }
+        let help = if self.by_name.contains_key(&name.name) {
+            format!("`{}` is a tube; {want} is needed here", name.name)
+        } else {
+            let names: Vec<&str> = self.lets.keys().map(String::as_str).collect();
+            did_you_mean(&name.name, names)
+                .unwrap_or_else(|| format!("declare it first: `let {} = {example}`", name.name))
+        };
+        self.err(
+            PlanCode::UnknownName,
+            name.span,
+            format!("no constant named `{}`", name.name),
+            "unknown name",
+            help,
+        );
+        None
     }
 
     fn volume(&mut self, arg: &Arg) -> Option<Volume> {
@@ -365,12 +365,17 @@ impl<'a> Lowerer<'a> {
     }
 
     fn duration(&mut self, arg: &Arg, max_s: f64, what: &str) -> Option<Duration> {
-        let (s, _) = self.quantity(arg, Dimension::Duration)?;
+        let (s, unit) = self.quantity(arg, Dimension::Duration)?;
         if s <= 0.0 {
+            let written = format!(
+                "{} {}",
+                crate::units::trim(s / unit.to_base()),
+                unit.symbol()
+            );
             self.err(
                 PlanCode::Duration,
                 arg.span(),
-                format!("a {what} of {} does nothing", Duration(s).human()),
+                format!("a {what} of {written} is not a positive duration"),
                 "not positive",
                 format!("a {what} lasts more than 0 s; remove it if it is not needed"),
             );
@@ -397,25 +402,13 @@ impl<'a> Lowerer<'a> {
         match count {
             Count::Literal(n) => Some(n.value),
             Count::Ref(name) => {
-                let Some(def) = self.lets.get_mut(&name.name) else {
-                    if !quiet {
-                        let names: Vec<String> = self.lets.keys().cloned().collect();
-                        let help = did_you_mean(&name.name, names.iter().map(String::as_str))
-                            .unwrap_or_else(|| {
-                                format!("declare it first: `let {} = 3`", name.name)
-                            });
-                        self.err(
-                            PlanCode::UnknownName,
-                            name.span,
-                            format!("no constant named `{}`", name.name),
-                            "unknown name",
-                            help,
-                        );
-                    }
-                    return None;
+                let (value, def_span) = if quiet {
+                    let def = self.lets.get(&name.name)?;
+                    (def.value.clone(), def.span)
+                } else {
+                    self.constant(name, "a repeat count", "3")?
                 };
-                def.used = true;
-                match def.value {
+                match value {
                     Literal::Number(ref n)
                         if n.value >= 0.0
                             && n.value.fract() == 0.0
@@ -425,7 +418,6 @@ impl<'a> Lowerer<'a> {
                     }
                     _ => {
                         if !quiet {
-                            let def_span = def.span;
                             self.report(
                                 PlanError::new(
                                     PlanCode::UnitKind,
@@ -448,11 +440,15 @@ impl<'a> Lowerer<'a> {
         let Some(rack) = self.m.rack(&loc.rack.name) else {
             let names: Vec<&str> = self.m.racks.iter().map(|r| r.name.as_str()).collect();
             let help = did_you_mean(&loc.rack.name, names.iter().copied()).unwrap_or_else(|| {
-                format!(
-                    "machine `{}` has the racks {}",
-                    self.m.name,
-                    names.join(", ")
-                )
+                let quoted: Vec<String> = names.iter().map(|n| format!("`{n}`")).collect();
+                match quoted.as_slice() {
+                    [one] => format!("machine `{}` has one rack: {one}", self.m.name),
+                    _ => format!(
+                        "machine `{}` has the racks {}",
+                        self.m.name,
+                        quoted.join(", ")
+                    ),
+                }
             });
             self.err(
                 PlanCode::UnknownLocation,
@@ -624,7 +620,9 @@ impl<'a> Lowerer<'a> {
     /// How many times to run a repeat's body: its count, or once (to check it) when the
     /// count is unusable or would make the plan too large.
     fn repeat_count(&mut self, count: &Count, body_size: u64) -> Option<u64> {
-        let n = self.count(count, false)?;
+        let Some(n) = self.count(count, false) else {
+            return Some(1);
+        };
         if n == 0 {
             self.err(
                 PlanCode::NeverRuns,
@@ -856,6 +854,9 @@ impl<'a> Lowerer<'a> {
     }
 
     fn free_slot(&mut self, slot: &SlotRef, tube: usize, span: Span) -> bool {
+        if self.double_booked.contains(slot) {
+            return true;
+        }
         match self.slots.get(slot) {
             Some(&other) if other != tube => {
                 let name = self.tubes[other].name.clone();
@@ -1319,7 +1320,7 @@ impl<'a> Lowerer<'a> {
 fn example_unit(d: Dimension) -> &'static str {
     match d {
         Dimension::Volume => "mL",
-        Dimension::Duration => "min",
+        Dimension::Duration => "s",
         Dimension::Speed => "xg",
         Dimension::Length => "mm",
     }

@@ -37,7 +37,6 @@ pub struct Let {
 pub enum Literal {
     Quantity(Quantity),
     Number(Spanned<f64>),
-    Text(Spanned<String>),
 }
 
 impl Literal {
@@ -45,7 +44,6 @@ impl Literal {
         match self {
             Literal::Quantity(q) => q.span,
             Literal::Number(n) => n.span,
-            Literal::Text(t) => t.span,
         }
     }
 }

@@ -90,8 +90,8 @@ pub fn decode(bytes: &[u8]) -> (String, Option<SyntaxError>) {
             SyntaxCode::TooLarge,
             Span::new(0, 0),
             format!(
-                "the file is {:.1} MB; protocols are limited to {} MB",
-                bytes.len() as f64 / 1e6,
+                "the file is {:.1} MiB; protocols are limited to {} MiB",
+                bytes.len() as f64 / (1024.0 * 1024.0),
                 MAX_SOURCE_BYTES / (1024 * 1024)
             ),
         )

@@ -20,8 +20,8 @@ type Result<T> = std::result::Result<T, SyntaxError>;
 pub fn parse_proto(text: &str) -> std::result::Result<Protocol, Vec<SyntaxError>> {
     check_depth(text).map_err(|e| vec![e])?;
     guard_call_limit(text.len());
-    let mut pairs =
-        ProtoParser::parse(Rule::file, text).map_err(|e| vec![from_pest(e, text, 0)])?;
+    let mut pairs = ProtoParser::parse(Rule::file, text)
+        .map_err(|e| vec![from_pest(e, text, 0, "the end of the file")])?;
     let file = pairs
         .next()
         .ok_or_else(|| vec![internal(Span::new(0, 0))])?;
@@ -43,7 +43,8 @@ pub(super) fn parse_fragment<'a>(
     offset: usize,
 ) -> Result<Pair<'a, Rule>> {
     guard_call_limit(text.len());
-    let mut pairs = ProtoParser::parse(rule, text).map_err(|e| from_pest(e, text, offset))?;
+    let mut pairs = ProtoParser::parse(rule, text)
+        .map_err(|e| from_pest(e, text, offset, "the end of the value"))?;
     let entry = pairs
         .next()
         .ok_or_else(|| internal(Span::new(offset, offset)))?;
@@ -334,7 +335,6 @@ pub(super) fn literal(pair: Pair<'_, Rule>) -> Result<Literal> {
     match pair.as_rule() {
         Rule::quantity => Ok(Literal::Quantity(quantity(pair)?)),
         Rule::number => Ok(Literal::Number(Spanned::new(number(pair)?, span))),
-        Rule::string => Ok(Literal::Text(string(pair)?)),
         _ => Err(internal(span)),
     }
 }
@@ -461,7 +461,13 @@ fn string(pair: Pair<'_, Rule>) -> Result<Spanned<String>> {
 }
 
 /// Turns a pest error into a diagnostic that names what was expected in words.
-pub(super) fn from_pest(err: pest::error::Error<Rule>, text: &str, offset: usize) -> SyntaxError {
+/// `end` names the end of the input ("the end of the file", or of a YAML value).
+pub(super) fn from_pest(
+    err: pest::error::Error<Rule>,
+    text: &str,
+    offset: usize,
+    end: &str,
+) -> SyntaxError {
     use pest::error::{ErrorVariant, InputLocation};
     let pos = match err.location {
         InputLocation::Pos(p) => p,
@@ -479,8 +485,11 @@ pub(super) fn from_pest(err: pest::error::Error<Rule>, text: &str, offset: usize
         ErrorVariant::ParsingError { positives, .. } => describe(positives),
         ErrorVariant::CustomError { message } => (message.clone(), None),
     };
+    if let Some(e) = refine(text, pos, &err.variant) {
+        return e.shifted(offset);
+    }
     let found_text = if found.is_empty() {
-        "the end of the file".to_owned()
+        end.to_owned()
     } else {
         format!("`{}`", shorten(&found))
     };
@@ -499,10 +508,112 @@ pub(super) fn from_pest(err: pest::error::Error<Rule>, text: &str, offset: usize
         format!("expected {expected}, found {found_text}"),
     )
     .label(format!("expected {expected}"));
+    // A misspelled keyword: say which one it resembles.
+    let words: &[&str] = if expected.contains("an action") {
+        &[
+            "detect", "load", "unload", "spin", "wait", "pause", "home", "fill", "place", "repeat",
+        ]
+    } else if expected.contains("a statement") {
+        &["machine", "let", "tube", "step", "repeat"]
+    } else {
+        &[]
+    };
+    let help = match crate::diag::did_you_mean(&found, words.iter().copied()) {
+        Some(dym) if !found.is_empty() => Some(dym),
+        _ => help,
+    };
     if let Some(h) = help {
         e = e.help(h);
     }
     e
+}
+
+/// Errors pest reports at the start of a token that went wrong further in: a string that is
+/// not closed, a bad escape, a number with a unit that is not one.
+fn refine(
+    text: &str,
+    pos: usize,
+    variant: &pest::error::ErrorVariant<Rule>,
+) -> Option<SyntaxError> {
+    let rest = text.get(pos..)?;
+    if rest.starts_with('"') {
+        let mut chars = rest.char_indices().skip(1);
+        while let Some((i, c)) = chars.next() {
+            match c {
+                '"' => return None,
+                '\\' => match chars.next() {
+                    Some((_, '"' | '\\' | 'n' | 't' | 'r' | '0' | 'u')) => {}
+                    Some((j, bad)) if bad != '\n' => {
+                        let span = Span::new(pos + i, pos + j + bad.len_utf8());
+                        return Some(
+                            SyntaxError::new(SyntaxCode::Escape, span, format!("`\\{bad}` is not an escape"))
+                                .label("unknown escape")
+                                .help("the escapes are \\\" \\\\ \\n \\t \\r \\0 and \\u{HEX}; write a plain `'` as it is"),
+                        );
+                    }
+                    _ => break,
+                },
+                '\n' | '\r' => break,
+                _ => {}
+            }
+        }
+        let line_end = rest.find(['\n', '\r']).unwrap_or(rest.len());
+        return Some(
+            SyntaxError::new(
+                SyntaxCode::Parse,
+                Span::new(pos, pos + line_end),
+                "this string is not closed",
+            )
+            .label("no closing `\"` on this line")
+            .help("close it with `\"`; a line break inside a string is written \\n"),
+        );
+    }
+    let wants_quantity = matches!(variant, pest::error::ErrorVariant::ParsingError { positives, .. }
+        if positives.iter().any(|r| matches!(r, Rule::quantity | Rule::unit | Rule::number)));
+    if wants_quantity {
+        let num_len = rest
+            .find(|c: char| !(c.is_ascii_digit() || matches!(c, '.' | '-' | '+' | 'e' | 'E')))
+            .unwrap_or(rest.len());
+        let after = &rest[num_len..];
+        let gap = after.len() - after.trim_start_matches([' ', '\t']).len();
+        let word: String = after[gap..]
+            .chars()
+            .take_while(|c| c.is_alphanumeric() || *c == '_' || *c == 'µ' || *c == '×')
+            .collect();
+        if num_len > 0 && !word.is_empty() && Unit::parse(&word).is_none() {
+            let start = pos + num_len + gap;
+            let span = Span::new(start, start + word.len());
+            let help = match unit_alias(&word) {
+                Some(u) => format!("write `{u}`"),
+                None => "units are µL (uL), mL, ms, s, min, h, rpm, ×g (xg) and mm".to_owned(),
+            };
+            return Some(
+                SyntaxError::new(
+                    SyntaxCode::Parse,
+                    span,
+                    format!("`{}` is not a unit", shorten(&word)),
+                )
+                .label("unknown unit")
+                .help(help),
+            );
+        }
+    }
+    None
+}
+
+/// The unit a common misspelling means.
+fn unit_alias(word: &str) -> Option<&'static str> {
+    Some(match word.to_ascii_lowercase().as_str() {
+        "sec" | "secs" | "second" | "seconds" => "s",
+        "m" | "mins" | "minute" | "minutes" => "min",
+        "hr" | "hrs" | "hour" | "hours" => "h",
+        "msec" | "millisecond" | "milliseconds" => "ms",
+        "l" | "ul" | "microlitre" | "microliter" | "microlitres" | "microliters" => "uL",
+        "millilitre" | "milliliter" | "millilitres" | "milliliters" => "mL",
+        "g" | "xg" | "rcf" => "xg",
+        "rpms" | "rev" => "rpm",
+        _ => return None,
+    })
 }
 
 /// The token at `pos`: a word, or one character.

@@ -7,7 +7,7 @@ use serde_yaml::{Mapping, Value};
 
 use super::ast::*;
 use super::proto::{self, parse_fragment};
-use super::{Rule, SyntaxCode, SyntaxError};
+use super::{Rule, SyntaxCode, SyntaxError, MAX_DEPTH};
 use crate::diag::did_you_mean;
 use crate::span::{Span, Spanned};
 use crate::yamlspan::{Seg, YamlIndex};
@@ -20,6 +20,7 @@ pub fn parse_yaml(text: &str) -> Result<Protocol, Vec<SyntaxError>> {
         text,
         path: Vec::new(),
         errors: Vec::new(),
+        depth: 1,
     };
     let protocol = w.protocol(&value);
     match protocol {
@@ -43,6 +44,9 @@ pub fn yaml_error(e: &serde_yaml::Error, text: &str) -> SyntaxError {
     let end = text[at..].find('\n').map(|n| at + n).unwrap_or(text.len());
     let msg = e.to_string();
     let msg = msg.split(" at line ").next().unwrap_or(&msg).to_owned();
+    if msg.contains("recursion limit exceeded") {
+        return too_deep(Span::new(at, end.max(at)));
+    }
     SyntaxError::new(
         SyntaxCode::Yaml,
         Span::new(at, end.max(at)),
@@ -50,6 +54,16 @@ pub fn yaml_error(e: &serde_yaml::Error, text: &str) -> SyntaxError {
     )
     .label("here")
     .help("check the indentation and quoting on this line")
+}
+
+fn too_deep(span: Span) -> SyntaxError {
+    SyntaxError::new(
+        SyntaxCode::TooDeep,
+        span,
+        format!("blocks are nested more than {MAX_DEPTH} deep"),
+    )
+    .label("too deep")
+    .help("flatten the nested `repeat` blocks: `repeat: 4` around `repeat: 5` is `repeat: 20`")
 }
 
 #[derive(Clone)]
@@ -63,10 +77,12 @@ struct Walker<'t> {
     text: &'t str,
     path: Vec<P>,
     errors: Vec<SyntaxError>,
+    /// How many blocks enclose the current node (the protocol is the first).
+    depth: usize,
 }
 
 const TOP_KEYS: &[&str] = &["protocol", "machine", "let", "tubes", "steps"];
-const TUBE_KEYS: &[&str] = &["name", "volume", "at", "color"];
+const TUBE_KEYS: &[&str] = &["name", "volume", "at", "color", "colour"];
 const ACTION_KEYS: &[&str] = &[
     "load", "unload", "spin", "wait", "pause", "fill", "place", "repeat",
 ];
@@ -88,6 +104,21 @@ impl<'t> Walker<'t> {
 
     fn value_here(&self) -> Span {
         self.idx.value_span(&self.segs())
+    }
+
+    /// Runs `f` one block deeper, refusing nesting beyond [`MAX_DEPTH`] as `.proto` does.
+    fn nested<T>(&mut self, f: impl FnOnce(&mut Self) -> Option<T>) -> Option<T> {
+        if self.depth >= MAX_DEPTH {
+            let span = self.here();
+            if !self.errors.iter().any(|e| e.code == SyntaxCode::TooDeep) {
+                self.errors.push(too_deep(span));
+            }
+            return None;
+        }
+        self.depth += 1;
+        let r = f(self);
+        self.depth -= 1;
+        r
     }
 
     fn with<T>(&mut self, p: P, f: impl FnOnce(&mut Self) -> T) -> T {
@@ -390,11 +421,20 @@ impl<'t> Walker<'t> {
                                 }
                                 Some(lit)
                             }
-                            Err(_) => Some(Literal::Text(Spanned::new(s.clone(), value_span))),
+                            Err(_) => {
+                                w.error(
+                                    SyntaxCode::YamlValue,
+                                    value_span,
+                                    format!("`{}` is not a quantity or a number", s.escape_debug()),
+                                    "not a value",
+                                    Some("`let` holds a quantity such as `90 s` or a whole number such as `3`".into()),
+                                );
+                                None
+                            }
                         }
                     }
                     other => {
-                        w.wrong_type("a quantity, a number or a string", other);
+                        w.wrong_type("a quantity or a number", other);
                         None
                     }
                 };
@@ -426,9 +466,14 @@ impl<'t> Walker<'t> {
                 let name = w.required(map, "name", "a tube", |w, v| w.new_name(v));
                 let volume = w.required(map, "volume", "a tube", |w, v| w.arg(v));
                 let at = map.get("at").and_then(|v| w.key("at", |w| w.location(v)));
+                let color_key = if map.contains_key("colour") {
+                    "colour"
+                } else {
+                    "color"
+                };
                 let color = map
-                    .get("color")
-                    .and_then(|v| w.key("color", |w| w.ident(v)));
+                    .get(color_key)
+                    .and_then(|v| w.key(color_key, |w| w.ident(v)));
                 if let (Some(name), Some(volume)) = (name, volume) {
                     items.push(Item::Tube(Tube {
                         name,
@@ -488,14 +533,14 @@ impl<'t> Walker<'t> {
             self.check_keys(map, &["repeat", "steps"], "a repeat of steps");
             let count = self.required(map, "repeat", "a repeat", |w, v| w.count(v))?;
             let body = self.required(map, "steps", "a repeat of steps", |w, v| {
-                Some(w.step_items(v))
+                w.nested(|w| Some(w.step_items(v)))
             })?;
             return Some(Item::Repeat(Repeat { count, body, span }));
         }
         self.check_keys(map, &["step", "do"], "a step");
         let name = self.required(map, "step", "a step", |w, v| w.string(v))?;
         let actions = match map.get("do") {
-            Some(v) => self.key("do", |w| w.actions(v)),
+            Some(v) => self.key("do", |w| w.nested(|w| Some(w.actions(v))))?,
             None => Vec::new(),
         };
         Some(Item::Step(Step {
@@ -629,7 +674,8 @@ impl<'t> Walker<'t> {
             }
             _ => {
                 let count = self.required(map, "repeat", context, |w, v| w.count(v));
-                let body = self.required(map, "do", context, |w, v| Some(w.actions(v)));
+                let body =
+                    self.required(map, "do", context, |w, v| w.nested(|w| Some(w.actions(v))));
                 ActionKind::Repeat(Repeat {
                     count: count?,
                     body: body?,

@@ -1,0 +1,186 @@
+//! The binary: exit codes, bad input of every kind, output files, plain diagnostics.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn labrun(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_labrun"))
+        .args(args)
+        .current_dir(common::root())
+        .env("NO_COLOR", "1")
+        .output()
+        .expect("runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A scratch directory of this test's own.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("labrun-test-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn write(dir: &Path, name: &str, bytes: &[u8]) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, bytes).unwrap();
+    p.display().to_string()
+}
+
+#[test]
+fn valid_protocols_check_clean() {
+    let o = labrun(&[
+        "check",
+        "protocols/dna_extraction.proto",
+        "protocols/dna_extraction.yaml",
+        "protocols/minimal.proto",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .filter(|l| l.starts_with("ok: "))
+            .count(),
+        3
+    );
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    assert_eq!(labrun(&[]).status.code(), Some(2));
+    assert_eq!(
+        labrun(&["--no-such-flag", "x.proto"]).status.code(),
+        Some(2)
+    );
+    assert_eq!(labrun(&["check"]).status.code(), Some(2));
+    assert_eq!(
+        labrun(&["protocols/minimal.proto", "--rotor-angle", "north"])
+            .status
+            .code(),
+        Some(2)
+    );
+    assert_eq!(labrun(&["--help"]).status.code(), Some(0));
+}
+
+#[test]
+fn dry_run_and_gcode_agree_and_take_the_rotor_angle() {
+    let a = labrun(&["protocols/minimal.proto", "--dry-run"]);
+    let b = labrun(&["gcode", "protocols/minimal.proto"]);
+    assert_eq!(a.status.code(), Some(0), "{}", stderr(&a));
+    assert_eq!(a.stdout, b.stdout);
+    let turned = labrun(&["gcode", "protocols/minimal.proto", "--rotor-angle", "-90"]);
+    assert_eq!(turned.status.code(), Some(0));
+    assert_ne!(
+        turned.stdout, b.stdout,
+        "the rotor angle moves the bucket targets"
+    );
+    // Bucket 1 at -90° on the benchtop rotor (centre 150,150, radius 40) is at (150, 110).
+    assert!(String::from_utf8_lossy(&turned.stdout).contains("G1 X150 Y110 F6000 ; over bucket 1"));
+}
+
+#[test]
+fn output_file_is_written_whole() {
+    let dir = scratch("out");
+    let out = dir.join("dna.gcode");
+    let o = labrun(&[
+        "gcode",
+        "protocols/dna_extraction.proto",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.starts_with("; labrun"));
+    assert!(text.trim_end().ends_with("centrifuge off"));
+    assert!(!dir.join("dna.gcode.tmp").exists());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn plan_json_is_json() {
+    let o = labrun(&["plan", "protocols/dna_extraction.proto", "--json"]);
+    assert_eq!(o.status.code(), Some(0));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
+    assert_eq!(v["protocol"], "DNA extraction, spin column");
+    let steps = v["steps"].as_array().unwrap();
+    assert!(steps.iter().any(|s| s["added"] == "rotor_moved_by_spin"));
+    assert!(steps.iter().all(|s| s["line"].as_u64().unwrap() > 0));
+}
+
+#[test]
+fn errors_exit_1_with_plain_coded_diagnostics() {
+    let o = labrun(&["check", "protocols/invalid/unbalanced.proto"]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("labrun::plan::unbalanced"), "{e}");
+    assert!(!e.contains('\u{1b}'), "NO_COLOR output has no escapes");
+}
+
+#[test]
+fn missing_files_and_machines_are_diagnosed() {
+    let o = labrun(&["check", "no/such/file.proto"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("labrun::input::read"));
+    let o = labrun(&[
+        "check",
+        "protocols/minimal.proto",
+        "--machine",
+        "no_such_machine",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("labrun::machine::unknown"));
+    let o = labrun(&["check", "protocols"]);
+    assert_eq!(o.status.code(), Some(1), "a directory is not a protocol");
+}
+
+#[test]
+fn the_six_bucket_machine_can_be_chosen_on_the_command_line() {
+    let o = labrun(&[
+        "plan",
+        "protocols/minimal.proto",
+        "--machine",
+        "examples/machines/six_bucket.yaml",
+    ]);
+    // Buckets 1 and 2 are adjacent on six: the spin is unbalanced there.
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("labrun::plan::unbalanced"));
+}
+
+/// Bad input of every kind: a diagnostic and exit 1, never a panic, a hang or a crash.
+#[test]
+fn hostile_files_get_diagnostics() {
+    let dir = scratch("hostile");
+    let mut nested = String::from("protocol \"deep\" {\n step \"s\" {\n");
+    nested.push_str(&"repeat 2 {\n".repeat(10_000));
+    nested.push_str(&"}\n".repeat(10_002));
+    nested.push('}');
+    let big = "# padding\n".repeat(1_100_000);
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        ("empty.proto", vec![], "labrun::syntax::parse"),
+        ("binary.proto", (0u8..=255).cycle().take(4096).collect(), "labrun::syntax::"),
+        ("latin1.proto", b"protocol \"caf\xe9\" { }".to_vec(), "labrun::syntax::encoding"),
+        ("big.proto", big.into_bytes(), "labrun::syntax::too_large"),
+        ("nested.proto", nested.into_bytes(), "labrun::syntax::too_deep"),
+        (
+            "billion.proto",
+            b"protocol \"p\" { tube a 1 mL at rack.A1\n step \"s\" { repeat 1000000000 { detect } } }".to_vec(),
+            "labrun::plan::too_large",
+        ),
+        ("huge_count.proto", b"protocol \"p\" { step \"s\" { repeat 99999999999999999999999 { detect } } }".to_vec(), "labrun::syntax::number"),
+        ("yaml_bomb.yaml", b"a: &a [1,2]\nb: &b [*a,*a,*a,*a,*a,*a,*a,*a,*a]\nc: &c [*b,*b,*b,*b,*b,*b,*b,*b,*b]\nd: [*c,*c,*c,*c,*c,*c,*c,*c,*c]\n".to_vec(), "labrun::syntax::"),
+        ("deep.yaml", format!("{}{}", "[".repeat(10_000), "]".repeat(10_000)).into_bytes(), "labrun::syntax::too_deep"),
+    ];
+    for (name, bytes, code) in cases {
+        let path = write(&dir, name, &bytes);
+        let o = labrun(&["check", &path]);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{name}: {e}");
+        assert!(e.contains(code), "{name}: expected {code} in\n{e}");
+        assert!(!e.contains("panicked"), "{name} panicked: {e}");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -1,0 +1,53 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+use labrun::diag::Style;
+use labrun::plan::Plan;
+
+/// Snapshots render diagnostics without colour, at a fixed width.
+pub const SNAPSHOT_STYLE: Style = Style::Plain { width: 80 };
+
+pub fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A path relative to the crate root, as the tests name files (never a machine's path).
+pub fn rel(path: &Path) -> PathBuf {
+    path.strip_prefix(root()).unwrap_or(path).to_path_buf()
+}
+
+/// The protocols every stage is snapshot-tested on: `protocols/*.proto` and `*.yaml`.
+pub fn protocols() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(root().join("protocols"))
+        .expect("protocols/ exists")
+        .map(|e| e.expect("readable entry").path())
+        .filter(|p| {
+            p.is_file()
+                && matches!(
+                    p.extension().and_then(|e| e.to_str()),
+                    Some("proto" | "yaml" | "yml")
+                )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// A plan with everything that depends on where the text stood removed, so that the two
+/// front ends' plans compare equal when they mean the same.
+pub fn without_positions(plan: &Plan) -> Plan {
+    let mut p = plan.clone();
+    for s in &mut p.steps {
+        s.span = Default::default();
+        s.line = 0;
+    }
+    for t in &mut p.tubes {
+        t.span = Default::default();
+    }
+    for b in &mut p.blocks {
+        b.span = Default::default();
+    }
+    p
+}

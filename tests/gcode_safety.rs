@@ -1,0 +1,172 @@
+//! The G-code every protocol produces is checked line by line by a small independent reader
+//! of RRF G-code: only known commands, absolute positioning only (so any line is safe to send
+//! twice), every target inside the soft limits at any rotor angle, no line over 255
+//! characters, and no user text that escapes its comment or string.
+
+mod common;
+
+use labrun::codegen::Options;
+use labrun::driver::{compile_bytes, compile_file, gcode};
+use labrun::machine::Machine;
+use labrun::syntax::Format;
+
+/// Commands labrun may emit. Anything that changes a mode (G91, M83), a counter (G92, M110)
+/// or the board's state in a way a repeat would compound is absent.
+const ALLOWED: &[&str] = &[
+    "G1", "G4", "G21", "G28", "G90", "M42", "M280", "M291", "M400", "M564", "M950",
+];
+
+/// Splits a line into its command and its comment, honouring RRF quoted strings ("" is an
+/// escaped quote inside one).
+fn split(line: &str) -> (String, Option<String>) {
+    let mut code = String::new();
+    let mut in_str = false;
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match c {
+            '"' if in_str && chars.peek() == Some(&'"') => {
+                code.push_str("\"\"");
+                chars.next();
+            }
+            '"' => {
+                in_str = !in_str;
+                code.push(c);
+            }
+            ';' if !in_str => return (code.trim().to_owned(), Some(chars.collect())),
+            _ => code.push(c),
+        }
+    }
+    assert!(!in_str, "unterminated string in {line:?}");
+    (code.trim().to_owned(), None)
+}
+
+fn check_program(text: &str, m: &Machine, what: &str) {
+    let axes = &m.gantry.axes;
+    let mut absolute = false;
+    for (n, line) in text.lines().enumerate() {
+        let at = format!("{what}:{}: {line:?}", n + 1);
+        assert!(line.len() <= 255, "{at}: longer than RRF accepts");
+        assert!(!line.contains('*'), "{at}: `*` would start a checksum");
+        assert!(line.is_ascii(), "{at}: not ASCII");
+        let (code, _comment) = split(line);
+        if code.is_empty() {
+            continue;
+        }
+        let word = code.split_whitespace().next().unwrap();
+        assert!(
+            ALLOWED.contains(&word),
+            "{at}: `{word}` is not a command labrun may send"
+        );
+        match word {
+            "G90" => absolute = true,
+            "G1" => {
+                assert!(absolute, "{at}: a move before G90");
+                for field in code.split_whitespace().skip(1) {
+                    let (axis, value) = field.split_at(1);
+                    let v: f64 = value
+                        .parse()
+                        .unwrap_or_else(|_| panic!("{at}: bad number in {field}"));
+                    let range = match axis {
+                        "X" => axes.x,
+                        "Y" => axes.y,
+                        "Z" => axes.z,
+                        "A" => axes.a,
+                        "F" => {
+                            assert!(v > 0.0, "{at}: feed rate");
+                            continue;
+                        }
+                        _ => panic!("{at}: unexpected word {field}"),
+                    };
+                    assert!(
+                        range.contains(v),
+                        "{at}: {axis}{v} outside {}..{}",
+                        range.min,
+                        range.max
+                    );
+                }
+            }
+            "M291" => {
+                // One P"…" and one R"…", whose contents hold no quote at all.
+                let quotes = code.matches('"').count();
+                assert_eq!(quotes, 4, "{at}: a message broke out of its string");
+            }
+            _ => {}
+        }
+    }
+    assert!(absolute, "{what}: never sets G90");
+}
+
+#[test]
+fn every_protocol_is_safe_at_every_rotor_angle() {
+    std::env::set_current_dir(common::root()).unwrap();
+    for path in common::protocols() {
+        let rel = common::rel(&path);
+        let c = compile_file(&rel, None).expect("compiles");
+        for deg in (0..360).step_by(15) {
+            let program = gcode(
+                &c,
+                Options {
+                    rotor_deg: deg as f64,
+                },
+            )
+            .expect("G-code");
+            check_program(
+                &program.render(),
+                &c.machine,
+                &format!("{} at {deg}°", rel.display()),
+            );
+        }
+    }
+}
+
+#[test]
+fn user_strings_cannot_inject_gcode() {
+    let hostile = [
+        "done\"\nG91\nG1 Z-100",
+        "ok ; M112",
+        "a*57",
+        "x\" R\"y\" S0 ; G91",
+        "{global.x}\\",
+        "line\rG92 Z0",
+        "\u{2028}G91\u{2029}",
+    ];
+    for h in hostile {
+        let esc = h.escape_default().to_string();
+        let text = format!(
+            "protocol \"{esc}\" {{\n  tube s 1 mL at rack.A1\n  tube b 1 mL at rack.A2\n  step \"{esc}\" {{\n    pause \"{esc}\"\n    load s into bucket 1\n    load b into bucket 2\n    spin 10000 rpm for 10 s\n    unload s\n    unload b\n  }}\n}}\n"
+        );
+        let c = compile_bytes(
+            "hostile.proto",
+            text.as_bytes(),
+            Format::Proto,
+            std::path::Path::new(""),
+            None,
+        )
+        .unwrap_or_else(|d| panic!("{h:?}: {}", d.render(common::SNAPSHOT_STYLE)));
+        let program = gcode(&c, Options::default()).unwrap().render();
+        check_program(&program, &c.machine, &format!("hostile {h:?}"));
+        for line in program.lines() {
+            let (code, _) = split(line);
+            assert!(
+                !code.starts_with("G91") && !code.starts_with("G92") && !code.starts_with("M112"),
+                "{h:?} injected {line:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_checker_catches_what_it_should() {
+    let m = labrun::machine::load_machine(labrun::machine::builtin("benchtop").unwrap()).unwrap();
+    let bad = [
+        "G90\nG91\n",
+        "G90\nG1 X999\n",
+        "G1 X10\n",
+        "G90\nM291 P\"a\"\"\" R\"b\" S2\n",
+        "G90\nG92 Z0\n",
+    ];
+    for text in bad {
+        let caught = std::panic::catch_unwind(|| check_program(text, &m, "sample"));
+        assert!(caught.is_err(), "{text:?} passed the checker");
+    }
+}

@@ -1,0 +1,134 @@
+//! Properties: the front ends and the planner never panic on any input, and every protocol
+//! that compiles produces G-code.
+
+use labrun::codegen::Options;
+use labrun::driver::{compile_bytes, gcode};
+use labrun::syntax::Format;
+use proptest::prelude::*;
+
+fn run(bytes: &[u8], format: Format) {
+    if let Ok(c) = compile_bytes("prop", bytes, format, std::path::Path::new(""), None) {
+        gcode(&c, Options::default()).expect("a compiled plan always has G-code");
+    }
+}
+
+/// Words of the language, so that random sequences get deep into the grammar.
+const WORDS: &[&str] = &[
+    "protocol",
+    "\"p\"",
+    "{",
+    "}",
+    "machine",
+    "\"benchtop\"",
+    "let",
+    "=",
+    "tube",
+    "a",
+    "b",
+    "at",
+    "rack.A1",
+    "rack.A2",
+    "rack.Z9",
+    "color",
+    "red",
+    "step",
+    "\"s\"",
+    "repeat",
+    "3",
+    "0",
+    "detect",
+    "home",
+    "load",
+    "into",
+    "bucket",
+    "any",
+    "opposite",
+    "1",
+    "2",
+    "unload",
+    "to",
+    "spin",
+    "10000 rpm",
+    "6708 xg",
+    "for",
+    "1 min",
+    "-5 s",
+    "0 s",
+    "wait",
+    "pause",
+    "\"msg\"",
+    "fill",
+    "place",
+    "1.5 mL",
+    "600 uL",
+    "1e999",
+    "#",
+    "\n",
+    "\"",
+    "\\",
+    "µL",
+    "×g",
+];
+
+fn soup() -> impl Strategy<Value = String> {
+    prop::collection::vec(prop::sample::select(WORDS), 0..60).prop_map(|w| w.join(" "))
+}
+
+/// Well-formed protocols with random loads, spins and unloads on the benchtop machine.
+fn shaped() -> impl Strategy<Value = String> {
+    let action = prop_oneof![
+        Just("detect".to_owned()),
+        Just("home".to_owned()),
+        (
+            prop::sample::select(&["a", "b", "c"][..]),
+            prop_oneof![
+                Just("any".to_owned()),
+                Just("opposite a".to_owned()),
+                (0u8..4).prop_map(|n| n.to_string())
+            ]
+        )
+            .prop_map(|(t, b)| format!("load {t} into bucket {b}")),
+        prop::sample::select(&["a", "b", "c"][..]).prop_map(|t| format!("unload {t}")),
+        (
+            prop::sample::select(&["10000 rpm", "6708 xg", "5000 xg"][..]),
+            1u32..300
+        )
+            .prop_map(|(s, d)| format!("spin {s} for {d} s")),
+        (1u32..100).prop_map(|d| format!("wait {d} s")),
+        Just("pause \"check\"".to_owned()),
+        (prop::sample::select(&["a", "b", "c"][..]), 0u32..2500)
+            .prop_map(|(t, v)| format!("fill {t} to {v} uL")),
+    ];
+    prop::collection::vec(action, 0..30).prop_map(|acts| {
+        format!(
+            "protocol \"p\" {{\n tube a 600 uL at rack.A1\n tube b 600 uL at rack.A2\n tube c 300 uL at rack.B1\n step \"s\" {{\n {}\n }}\n}}\n",
+            acts.join("\n ")
+        )
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, .. ProptestConfig::default() })]
+
+    #[test]
+    fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..512)) {
+        run(&bytes, Format::Proto);
+        run(&bytes, Format::Yaml);
+    }
+
+    #[test]
+    fn arbitrary_text_never_panics(text in "\\PC{0,300}") {
+        run(text.as_bytes(), Format::Proto);
+        run(text.as_bytes(), Format::Yaml);
+    }
+
+    #[test]
+    fn word_soup_never_panics(text in soup()) {
+        run(text.as_bytes(), Format::Proto);
+    }
+
+    #[test]
+    fn shaped_protocols_never_panic_and_always_generate(text in shaped()) {
+        run(text.as_bytes(), Format::Proto);
+    }
+}
