@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Installs what labrun needs on a Debian or Ubuntu machine that has Rust, builds labrun, and
+# runs the main job: protocols/dna_extraction.proto. Safe to run again: it installs only
+# what is missing. Uses sudo only when not root.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# System packages: a C toolchain and pkg-config for the crates that build C.
+packages=(build-essential pkg-config)
+
+if command -v dpkg-query >/dev/null 2>&1; then
+  missing=()
+  for p in "${packages[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  if [ ${#missing[@]} -gt 0 ]; then
+    sudo=""
+    if [ "$(id -u)" -ne 0 ]; then sudo="sudo"; fi
+    echo "setup: installing ${missing[*]}"
+    $sudo apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  fi
+else
+  echo "setup: not a Debian-family system; make sure these are installed: ${packages[*]}" >&2
+fi
+
+if ! command -v cargo >/dev/null 2>&1; then
+  echo "setup: Rust is not installed; install it with rustup (https://rustup.rs), then run this again" >&2
+  exit 1
+fi
+
+cargo build --release --locked
+./target/release/labrun protocols/dna_extraction.proto
