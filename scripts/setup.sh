@@ -5,8 +5,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# System packages: a C toolchain and pkg-config for the crates that build C.
-packages=(build-essential pkg-config)
+# System packages: a C toolchain and pkg-config for the crates that build C, OpenCV (the
+# `opencv` crate binds the system's libopencv-dev, 4.6 on Debian 12) and libclang, which the
+# `opencv` crate uses to generate its bindings.
+packages=(build-essential pkg-config libopencv-dev clang libclang-dev)
 
 if command -v dpkg-query >/dev/null 2>&1; then
   missing=()

@@ -14,4 +14,5 @@ pub mod plan;
 pub mod span;
 pub mod syntax;
 pub mod units;
+pub mod vision;
 pub mod yamlspan;

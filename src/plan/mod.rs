@@ -10,7 +10,7 @@ mod render;
 
 pub use balance::{imbalance, suggest_balance, BalanceFix, Load};
 pub use error::{PlanCode, PlanError};
-pub use lower::{lower, Lowered, MAX_PLAN_STEPS};
+pub use lower::{lower, Lowered, COLORS, MAX_PLAN_STEPS};
 
 use std::fmt;
 

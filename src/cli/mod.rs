@@ -8,6 +8,8 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 
+mod vision;
+
 use crate::codegen;
 use crate::diag::{Diagnostics, Style};
 use crate::driver::{self, Compiled};
@@ -43,10 +45,10 @@ struct RunArgs {
 }
 
 #[derive(Args, Debug, Clone)]
-struct MachineArg {
+pub(crate) struct MachineArg {
     /// A built-in machine (benchtop) or a machine YAML file; overrides the protocol's.
     #[arg(long, value_name = "M")]
-    machine: Option<String>,
+    pub(crate) machine: Option<String>,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -90,6 +92,8 @@ enum Command {
         #[command(flatten)]
         gen: GenArgs,
     },
+    #[command(flatten)]
+    Vision(vision::VisionCommand),
 }
 
 /// How diagnostics are drawn on this terminal: graphical when stderr is a terminal and
@@ -103,7 +107,7 @@ pub fn style() -> Style {
     }
 }
 
-fn report(d: &Diagnostics) {
+pub(crate) fn report(d: &Diagnostics) {
     if !d.is_empty() {
         eprint!("{}", d.render(style()));
     }
@@ -130,6 +134,7 @@ fn run(cli: Cli) -> u8 {
             machine,
         }) => plan(&file, json, machine.machine.as_deref()),
         Some(Command::Gcode { file, gen }) => gcode(&file, &gen),
+        Some(Command::Vision(v)) => vision::run(v),
         None => {
             let Some(file) = cli.run.file else {
                 eprintln!("labrun: give a protocol to run, or a command; see `labrun --help`");
@@ -227,7 +232,7 @@ fn gcode(file: &Path, gen: &GenArgs) -> u8 {
 
 /// Writes to standard output, or atomically to a file (a temporary file renamed over it,
 /// so a failed write never leaves half a program behind).
-fn emit(text: &str, out: Option<&Path>) -> u8 {
+pub(crate) fn emit(text: &str, out: Option<&Path>) -> u8 {
     let result = match out {
         None => {
             let mut stdout = std::io::stdout().lock();

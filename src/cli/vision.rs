@@ -1,0 +1,432 @@
+//! The vision commands: render, detect, eval, calibrate.
+
+use std::path::{Path, PathBuf};
+
+use clap::{Subcommand, ValueEnum};
+
+use super::{emit, report, MachineArg, EXIT_INPUT, EXIT_OK, EXIT_USAGE};
+use crate::diag::Source;
+use crate::driver::resolve_machine;
+use crate::machine::{Machine, Preset};
+use crate::vision::camera::PlaneCamera;
+use crate::vision::detect::{annotate, load_image, Detector};
+use crate::vision::{calibrate, eval, render, VisionError};
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub(crate) enum PresetArg {
+    /// labrun's own pipeline.
+    Default,
+    /// The published prototype's pipeline, step for step.
+    Paper,
+}
+
+impl From<PresetArg> for Preset {
+    fn from(p: PresetArg) -> Self {
+        match p {
+            PresetArg::Default => Preset::Default,
+            PresetArg::Paper => Preset::Paper,
+        }
+    }
+}
+
+#[derive(Subcommand, Debug)]
+pub(crate) enum VisionCommand {
+    /// Render bench-camera frames with their ground truth (PNG + JSON pairs).
+    Render {
+        outdir: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long, default_value_t = 10)]
+        n: usize,
+        /// Clean conditions only: even light, no glare, no distractors, no pose error.
+        #[arg(long)]
+        clean: bool,
+        #[command(flatten)]
+        machine: MachineArg,
+    },
+    /// Find the buckets and tell which hold tubes, in one or more frames.
+    Detect {
+        #[arg(required = true, value_name = "IMAGE")]
+        images: Vec<PathBuf>,
+        #[command(flatten)]
+        machine: MachineArg,
+        /// The vision pipeline; the machine file's preset when not given.
+        #[arg(long, value_enum)]
+        preset: Option<PresetArg>,
+        /// One JSON object per image, one per line.
+        #[arg(long)]
+        json: bool,
+        /// Write annotated frames into this folder.
+        #[arg(long, value_name = "DIR")]
+        annotate: Option<PathBuf>,
+    },
+    /// Measure a preset's accuracy on a rendered set (both presets when none is given).
+    Eval {
+        dir: PathBuf,
+        #[command(flatten)]
+        machine: MachineArg,
+        #[arg(long, value_enum)]
+        preset: Option<PresetArg>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Calibrate the camera or register the rotor, and write the result into a machine file.
+    Calibrate {
+        #[command(subcommand)]
+        what: CalibrateCommand,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+pub(crate) enum CalibrateCommand {
+    /// Camera intrinsics from chessboard views.
+    Chessboard {
+        #[arg(required = true, value_name = "IMAGE")]
+        images: Vec<PathBuf>,
+        /// The side of one square, with its unit (e.g. 25mm).
+        #[arg(long)]
+        square: String,
+        /// Inner corners, columns x rows.
+        #[arg(long, default_value = "9x6")]
+        pattern: String,
+        /// The machine file to update (a built-in machine needs -o).
+        #[command(flatten)]
+        machine: MachineArg,
+        /// Write the updated machine file here instead of in place.
+        #[arg(short = 'o', long, value_name = "OUT")]
+        output: Option<PathBuf>,
+    },
+    /// The rotor centre in the gantry frame, from points on the bucket circle.
+    Rotor {
+        /// A point on the bucket circle: the gantry position over a bucket (mm), or with
+        /// --pixels the bucket's centre in a frame captured at the capture pose.
+        #[arg(long = "point", value_name = "X,Y", required = true)]
+        points: Vec<String>,
+        #[arg(long)]
+        pixels: bool,
+        #[command(flatten)]
+        machine: MachineArg,
+        #[arg(short = 'o', long, value_name = "OUT")]
+        output: Option<PathBuf>,
+    },
+}
+
+pub(crate) fn run(cmd: VisionCommand) -> u8 {
+    match cmd {
+        VisionCommand::Render {
+            outdir,
+            seed,
+            n,
+            clean,
+            machine,
+        } => with_machine(&machine, |m| {
+            let cond = if clean {
+                render::Conditions::Clean
+            } else {
+                render::Conditions::Hard
+            };
+            render::write_set(m, seed, n, &outdir, cond)?;
+            println!(
+                "wrote {n} frames and their ground truth to {}",
+                outdir.display()
+            );
+            Ok(EXIT_OK)
+        }),
+        VisionCommand::Detect {
+            images,
+            machine,
+            preset,
+            json,
+            annotate,
+        } => with_machine(&machine, |m| {
+            detect(
+                m,
+                &images,
+                preset.map(Into::into),
+                json,
+                annotate.as_deref(),
+            )
+        }),
+        VisionCommand::Eval {
+            dir,
+            machine,
+            preset,
+            json,
+        } => with_machine(&machine, |m| {
+            let presets = match preset {
+                Some(p) => vec![p.into()],
+                None => vec![Preset::Default, Preset::Paper],
+            };
+            for p in presets {
+                let r = eval::evaluate(m, p, &dir)?;
+                if json {
+                    println!("{}", serde_json::to_string(&r).unwrap_or_default());
+                } else {
+                    print!("{}", r.render_text());
+                }
+            }
+            Ok(EXIT_OK)
+        }),
+        VisionCommand::Calibrate { what } => match what {
+            CalibrateCommand::Chessboard {
+                images,
+                square,
+                pattern,
+                machine,
+                output,
+            } => chessboard(&images, &square, &pattern, &machine, output.as_deref()),
+            CalibrateCommand::Rotor {
+                points,
+                pixels,
+                machine,
+                output,
+            } => rotor(&points, pixels, &machine, output.as_deref()),
+        },
+    }
+}
+
+/// Loads `--machine` (default `benchtop`) and runs `f`, printing any error as a diagnostic.
+fn with_machine(arg: &MachineArg, f: impl FnOnce(&Machine) -> Result<u8, VisionError>) -> u8 {
+    let spec = arg.machine.as_deref().unwrap_or("benchtop");
+    let machine = match resolve_machine(spec, Path::new(""), None, &Source::new("--machine", "")) {
+        Ok(m) => m,
+        Err(d) => {
+            report(&d);
+            return EXIT_INPUT;
+        }
+    };
+    match f(&machine) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("{:?}", miette::Report::new(e));
+            EXIT_INPUT
+        }
+    }
+}
+
+fn detect(
+    m: &Machine,
+    images: &[PathBuf],
+    preset: Option<Preset>,
+    json: bool,
+    annotate_dir: Option<&Path>,
+) -> Result<u8, VisionError> {
+    let detector = Detector::new(m, preset.unwrap_or(m.vision.preset));
+    if let Some(dir) = annotate_dir {
+        std::fs::create_dir_all(dir).map_err(|e| VisionError::Write {
+            path: dir.display().to_string(),
+            why: e.to_string(),
+        })?;
+    }
+    let mut failed = 0;
+    for path in images {
+        let name = path.display().to_string();
+        let result = load_image(&name, m).and_then(|img| {
+            let d = detector.detect(&img, &name)?;
+            if let Some(dir) = annotate_dir {
+                let out = annotate(&img, &d)?;
+                let file = dir
+                    .join(path.file_name().unwrap_or_default())
+                    .with_extension("png");
+                let file_s = file.display().to_string();
+                let ok = opencv::imgcodecs::imwrite(&file_s, &out, &opencv::core::Vector::new())
+                    .map_err(|e| VisionError::Write {
+                        path: file_s.clone(),
+                        why: e.message,
+                    })?;
+                if !ok {
+                    return Err(VisionError::Write {
+                        path: file_s,
+                        why: "OpenCV could not encode it".into(),
+                    });
+                }
+            }
+            Ok(d)
+        });
+        match result {
+            Ok(d) if json => println!("{}", serde_json::to_string(&d).unwrap_or_default()),
+            Ok(d) => {
+                match d.rotor_center_px {
+                    None => println!("{name}: no rotor found"),
+                    Some([u, v]) => println!(
+                        "{name}: rotor at ({u:.1}, {v:.1}) px, {} buckets, {:.2} ms",
+                        d.buckets.len(),
+                        d.elapsed_ms
+                    ),
+                }
+                for (i, b) in d.buckets.iter().enumerate() {
+                    let what = if b.occupied {
+                        format!("tube ({})", b.color.as_deref().unwrap_or("?"))
+                    } else {
+                        "empty".into()
+                    };
+                    println!(
+                        "  bucket {}: ({:.1}, {:.1}) px = ({:.2}, {:.2}) mm, {what}, confidence {:.2}",
+                        i + 1,
+                        b.center_px[0],
+                        b.center_px[1],
+                        b.gantry_mm[0],
+                        b.gantry_mm[1],
+                        b.confidence
+                    );
+                }
+            }
+            Err(e) => {
+                failed += 1;
+                eprintln!("{:?}", miette::Report::new(e));
+            }
+        }
+    }
+    Ok(if failed > 0 { EXIT_INPUT } else { EXIT_OK })
+}
+
+/// The machine file to rewrite: its text and where the result goes.
+fn machine_target(
+    arg: &MachineArg,
+    output: Option<&Path>,
+) -> Result<(String, Option<PathBuf>), u8> {
+    let spec = arg.machine.as_deref().unwrap_or("benchtop");
+    if let Some(text) = crate::machine::builtin(spec) {
+        return Ok((text.to_owned(), output.map(Path::to_path_buf)));
+    }
+    match std::fs::read_to_string(spec) {
+        Ok(text) => Ok((
+            text,
+            Some(output.map_or_else(|| PathBuf::from(spec), Path::to_path_buf)),
+        )),
+        Err(e) => {
+            eprintln!("labrun: cannot read the machine file {spec}: {e}");
+            Err(EXIT_INPUT)
+        }
+    }
+}
+
+fn write_machine(text: &str, to: Option<&Path>) -> u8 {
+    if let Err(errs) = crate::machine::load_machine(text) {
+        eprintln!(
+            "labrun: the updated machine file does not load ({} problems); nothing written",
+            errs.len()
+        );
+        return EXIT_INPUT;
+    }
+    let code = emit(text, to);
+    if let (Some(p), EXIT_OK) = (to, code) {
+        eprintln!("wrote {}", p.display());
+    }
+    code
+}
+
+fn chessboard(
+    images: &[PathBuf],
+    square: &str,
+    pattern: &str,
+    arg: &MachineArg,
+    output: Option<&Path>,
+) -> u8 {
+    let Some(square_mm) = parse_mm(square) else {
+        eprintln!("labrun: --square takes a length such as 25mm");
+        return EXIT_USAGE;
+    };
+    let Some((cols, rows)) = pattern
+        .split_once(['x', 'X'])
+        .and_then(|(a, b)| Some((a.trim().parse().ok()?, b.trim().parse().ok()?)))
+    else {
+        eprintln!("labrun: --pattern takes inner corners as COLSxROWS, such as 9x6");
+        return EXIT_USAGE;
+    };
+    let (text, to) = match machine_target(arg, output) {
+        Ok(t) => t,
+        Err(code) => return code,
+    };
+    let cal = match calibrate::calibrate_chessboard(images, (cols, rows), square_mm) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("{:?}", miette::Report::new(e));
+            return EXIT_INPUT;
+        }
+    };
+    eprintln!(
+        "calibrated from {} of {} views: fx {:.3}, fy {:.3}, cx {:.3}, cy {:.3}, RMS {:.4} px",
+        cal.used.len(),
+        images.len(),
+        cal.fx,
+        cal.fy,
+        cal.cx,
+        cal.cy,
+        cal.rms
+    );
+    for (img, why) in &cal.rejected {
+        eprintln!("  skipped {img}: {why}");
+    }
+    match calibrate::write_intrinsics(&text, &cal) {
+        Ok(updated) => write_machine(&updated, to.as_deref()),
+        Err(e) => {
+            eprintln!("{:?}", miette::Report::new(e));
+            EXIT_INPUT
+        }
+    }
+}
+
+fn rotor(points: &[String], pixels: bool, arg: &MachineArg, output: Option<&Path>) -> u8 {
+    let mut pts = Vec::new();
+    for p in points {
+        match p
+            .split_once(',')
+            .and_then(|(a, b)| Some([a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?]))
+        {
+            Some(xy) if xy.iter().all(|v| v.is_finite()) => pts.push(xy),
+            _ => {
+                eprintln!("labrun: --point takes X,Y (numbers), not {p:?}");
+                return EXIT_USAGE;
+            }
+        }
+    }
+    let (text, to) = match machine_target(arg, output) {
+        Ok(t) => t,
+        Err(code) => return code,
+    };
+    let machine = match crate::machine::load_machine(&text) {
+        Ok(m) => m,
+        Err(_) => {
+            eprintln!("labrun: the machine file does not load; check it with `labrun check`");
+            return EXIT_INPUT;
+        }
+    };
+    let fit = if pixels {
+        calibrate::register_rotor_from_pixels(&pts, &PlaneCamera::at_capture(&machine))
+    } else {
+        calibrate::register_rotor(&pts)
+    };
+    let fit = match fit {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("{:?}", miette::Report::new(e));
+            return EXIT_INPUT;
+        }
+    };
+    eprintln!(
+        "rotor centre ({:.3}, {:.3}) mm, bucket circle radius {:.3} mm (machine file: {} mm), fit RMS {:.3} mm over {} points",
+        fit.center[0], fit.center[1], fit.radius, machine.centrifuge.bucket_radius, fit.rms_mm, fit.points
+    );
+    match calibrate::write_rotor_center(&text, fit.center) {
+        Ok(updated) => write_machine(&updated, to.as_deref()),
+        Err(e) => {
+            eprintln!("{:?}", miette::Report::new(e));
+            EXIT_INPUT
+        }
+    }
+}
+
+/// "25mm", "25 mm", "2.5cm" in mm.
+fn parse_mm(s: &str) -> Option<f64> {
+    let s = s.trim();
+    let (num, scale) = if let Some(n) = s.strip_suffix("mm") {
+        (n, 1.0)
+    } else if let Some(n) = s.strip_suffix("cm") {
+        (n, 10.0)
+    } else {
+        (s, 1.0)
+    };
+    let v: f64 = num.trim().parse().ok()?;
+    (v.is_finite() && v > 0.0).then_some(v * scale)
+}

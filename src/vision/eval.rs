@@ -1,0 +1,264 @@
+//! Accuracy over a rendered set: every frame's detection against its ground truth.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Point2;
+use serde::Serialize;
+
+use super::detect::{load_image, Detector, LOW_CONFIDENCE};
+use super::render::Truth;
+use super::{Detection, VisionError};
+use crate::machine::{Machine, Preset};
+
+/// How one frame went.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct FrameResult {
+    pub image: String,
+    pub no_rotor: bool,
+    pub spurious: usize,
+    pub missed: usize,
+    pub false_empty: usize,
+    pub false_occupied: usize,
+    pub wrong_color: usize,
+    /// A wrong reading that the detector itself flagged as low-confidence.
+    pub flagged_wrong: usize,
+    /// Buckets flagged low-confidence (right or wrong).
+    pub low_confidence: usize,
+    pub center_errors_px: Vec<f64>,
+    pub elapsed_ms: f64,
+}
+
+impl FrameResult {
+    /// Every bucket found, none invented, every occupancy and colour right.
+    pub fn all_right(&self) -> bool {
+        !self.no_rotor
+            && self.spurious
+                + self.missed
+                + self.false_empty
+                + self.false_occupied
+                + self.wrong_color
+                == 0
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Quantiles {
+    pub p50: f64,
+    pub p95: f64,
+    pub max: f64,
+}
+
+fn quantiles(mut v: Vec<f64>) -> Quantiles {
+    if v.is_empty() {
+        return Quantiles {
+            p50: 0.0,
+            p95: 0.0,
+            max: 0.0,
+        };
+    }
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    Quantiles {
+        p50: q(0.5),
+        p95: q(0.95),
+        max: v[v.len() - 1],
+    }
+}
+
+/// The figures of one preset over one set.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub preset: Preset,
+    pub frames: usize,
+    pub all_right: usize,
+    pub all_right_rate: f64,
+    pub frames_with_spurious: usize,
+    pub frames_with_missed: usize,
+    pub frames_no_rotor: usize,
+    pub spurious_buckets: usize,
+    pub missed_buckets: usize,
+    pub false_empty: usize,
+    pub false_occupied: usize,
+    pub wrong_color: usize,
+    /// Wrong readings the detector flagged as low-confidence (it said so rather than guess).
+    pub flagged_wrong: usize,
+    pub low_confidence_buckets: usize,
+    pub center_error_px: Quantiles,
+    pub elapsed_ms: Quantiles,
+    /// The frames that were not all right, for a look.
+    pub failures: Vec<String>,
+}
+
+/// Compares a detection with its ground truth.
+pub fn score(d: &Detection, t: &Truth, hole_px: f64) -> FrameResult {
+    let mut r = FrameResult {
+        image: d.image.clone(),
+        elapsed_ms: d.elapsed_ms,
+        ..Default::default()
+    };
+    if d.rotor_center_px.is_none() {
+        r.no_rotor = true;
+        r.missed = t.buckets.len();
+        return r;
+    }
+    let tol = (0.5 * hole_px).max(6.0);
+    let mut used = vec![false; d.buckets.len()];
+    for tb in &t.buckets {
+        let tp = Point2::new(tb.center_px[0], tb.center_px[1]);
+        let best = d
+            .buckets
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !used[*i])
+            .map(|(i, b)| (i, (Point2::new(b.center_px[0], b.center_px[1]) - tp).norm()))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        match best {
+            Some((i, dist)) if dist <= tol => {
+                used[i] = true;
+                let b = &d.buckets[i];
+                r.center_errors_px.push(dist);
+                let wrong = match (tb.occupied, b.occupied) {
+                    (true, false) => {
+                        r.false_empty += 1;
+                        true
+                    }
+                    (false, true) => {
+                        r.false_occupied += 1;
+                        true
+                    }
+                    (true, true) if tb.color != b.color => {
+                        r.wrong_color += 1;
+                        true
+                    }
+                    _ => false,
+                };
+                if b.confidence < LOW_CONFIDENCE {
+                    r.low_confidence += 1;
+                    if wrong {
+                        r.flagged_wrong += 1;
+                    }
+                }
+            }
+            _ => r.missed += 1,
+        }
+    }
+    r.spurious = used.iter().filter(|u| !**u).count();
+    r
+}
+
+/// The frames of a rendered set: `*.png` with a `*.json` truth beside each.
+pub fn frames(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>, VisionError> {
+    let entries = std::fs::read_dir(dir).map_err(|e| VisionError::Unreadable {
+        path: dir.display().to_string(),
+        why: e.to_string(),
+    })?;
+    let mut v: Vec<(PathBuf, PathBuf)> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .map(|p| {
+            let j = p.with_extension("json");
+            (p, j)
+        })
+        .filter(|(_, j)| j.exists())
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+/// Runs a preset over every frame of a rendered set.
+pub fn evaluate(m: &Machine, preset: Preset, dir: &Path) -> Result<Report, VisionError> {
+    let detector = Detector::new(m, preset);
+    let hole_px = m.centrifuge.hole_radius * m.camera.fx / m.camera.capture_height;
+    let mut results = Vec::new();
+    for (png, json) in frames(dir)? {
+        let name = png.display().to_string();
+        let text = std::fs::read_to_string(&json).map_err(|e| VisionError::Unreadable {
+            path: json.display().to_string(),
+            why: e.to_string(),
+        })?;
+        let truth: Truth = serde_json::from_str(&text).map_err(|e| VisionError::Unreadable {
+            path: json.display().to_string(),
+            why: e.to_string(),
+        })?;
+        let img = load_image(&name, m)?;
+        let d = detector.detect(&img, &name)?;
+        results.push(score(&d, &truth, hole_px));
+    }
+    Ok(summarize(preset, results))
+}
+
+fn summarize(preset: Preset, results: Vec<FrameResult>) -> Report {
+    let frames = results.len();
+    let all_right = results.iter().filter(|r| r.all_right()).count();
+    let sum = |f: fn(&FrameResult) -> usize| results.iter().map(f).sum::<usize>();
+    Report {
+        preset,
+        frames,
+        all_right,
+        all_right_rate: if frames == 0 {
+            0.0
+        } else {
+            all_right as f64 / frames as f64
+        },
+        frames_with_spurious: results.iter().filter(|r| r.spurious > 0).count(),
+        frames_with_missed: results
+            .iter()
+            .filter(|r| r.missed > 0 && !r.no_rotor)
+            .count(),
+        frames_no_rotor: results.iter().filter(|r| r.no_rotor).count(),
+        spurious_buckets: sum(|r| r.spurious),
+        missed_buckets: sum(|r| r.missed),
+        false_empty: sum(|r| r.false_empty),
+        false_occupied: sum(|r| r.false_occupied),
+        wrong_color: sum(|r| r.wrong_color),
+        flagged_wrong: sum(|r| r.flagged_wrong),
+        low_confidence_buckets: sum(|r| r.low_confidence),
+        center_error_px: quantiles(
+            results
+                .iter()
+                .flat_map(|r| r.center_errors_px.iter().copied())
+                .collect(),
+        ),
+        elapsed_ms: quantiles(results.iter().map(|r| r.elapsed_ms).collect()),
+        failures: results
+            .iter()
+            .filter(|r| !r.all_right())
+            .map(|r| r.image.clone())
+            .take(50)
+            .collect(),
+    }
+}
+
+impl Report {
+    pub fn render_text(&self) -> String {
+        let pct = |n: usize| {
+            if self.frames == 0 {
+                0.0
+            } else {
+                100.0 * n as f64 / self.frames as f64
+            }
+        };
+        format!(
+            "preset {:?}: {} frames\n  all buckets and occupancies right: {} ({:.2}%)\n  frames with a spurious bucket: {} ({:.2}%), with a missed bucket: {}, no rotor found: {}\n  occupancy: {} occupied read as empty, {} empty read as occupied; wrong colour: {}\n  low-confidence buckets: {} (of which wrong: {})\n  centre error px: p50 {:.2}, p95 {:.2}, max {:.2}\n  analysis ms per frame: p50 {:.2}, p95 {:.2}, max {:.2}\n",
+            self.preset,
+            self.frames,
+            self.all_right,
+            100.0 * self.all_right_rate,
+            self.frames_with_spurious,
+            pct(self.frames_with_spurious),
+            self.frames_with_missed,
+            self.frames_no_rotor,
+            self.false_empty,
+            self.false_occupied,
+            self.wrong_color,
+            self.low_confidence_buckets,
+            self.flagged_wrong,
+            self.center_error_px.p50,
+            self.center_error_px.p95,
+            self.center_error_px.max,
+            self.elapsed_ms.p50,
+            self.elapsed_ms.p95,
+            self.elapsed_ms.max,
+        )
+    }
+}

@@ -1,0 +1,44 @@
+//! Stage: camera frames to bucket poses and occupancy (OpenCV). `render` draws the bench
+//! camera's view of a scene with its ground truth; `detect` finds the buckets and tells which
+//! hold tubes, with two presets (`paper`, the prototype's pipeline; `default`, labrun's own);
+//! `calibrate` fits camera intrinsics from chessboard views and registers the rotor in the
+//! gantry frame; `camera` maps pixels to the bucket plane.
+
+pub mod calibrate;
+pub mod camera;
+pub mod detect;
+mod error;
+pub mod eval;
+pub mod render;
+
+pub use error::{Context, VisionError};
+
+use serde::{Deserialize, Serialize};
+
+/// Tube colours the renderer draws and the detectors name; `clear` is an uncoloured,
+/// translucent tube.
+pub const COLORS: &[&str] = crate::plan::COLORS;
+
+/// One bucket as seen in a frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BucketSeen {
+    pub center_px: [f64; 2],
+    pub radius_px: f64,
+    pub occupied: bool,
+    pub color: Option<String>,
+    /// 0..1: how sure the detector is of this bucket's position and occupancy together.
+    pub confidence: f64,
+    /// The bucket's centre in the gantry frame.
+    pub gantry_mm: [f64; 2],
+}
+
+/// What a detector found in one frame (the JSON of `labrun detect --json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Detection {
+    pub image: String,
+    /// `None` when no rotor was found in the frame.
+    pub rotor_center_px: Option<[f64; 2]>,
+    pub buckets: Vec<BucketSeen>,
+    /// Analysis time of the frame (decoding excluded).
+    pub elapsed_ms: f64,
+}
