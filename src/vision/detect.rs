@@ -23,7 +23,7 @@ use opencv::core::{self, Mat, Point, Scalar, Size, Vector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
 
-use super::camera::PlaneCamera;
+use super::camera::{Lens, PlaneCamera};
 use super::{BucketSeen, Context, Detection, VisionError};
 use crate::machine::{Machine, Preset};
 
@@ -122,12 +122,7 @@ impl<'m> Detector<'m> {
     /// The paper's pixel-to-world step: the angle from the rotor centre to the bucket, times
     /// the known bucket radius, in the rotor frame, then into the gantry frame.
     fn angle_radius_to_gantry(&self, rotor_px: Point2<f64>, px: Point2<f64>) -> [f64; 2] {
-        let a = (px.y - rotor_px.y).atan2(px.x - rotor_px.x);
-        let c = &self.m.centrifuge;
-        [
-            c.center[0] + c.bucket_radius * a.cos(),
-            c.center[1] + c.bucket_radius * a.sin(),
-        ]
+        angle_radius_to_gantry(self.m, rotor_px, px)
     }
 
     // ---- the paper's pipeline --------------------------------------------------------
@@ -389,6 +384,22 @@ impl<'m> Detector<'m> {
         }
         Ok((Some(model.center), buckets))
     }
+}
+
+/// The angle-plus-radius method: the direction from the rotor centre to the bucket (in
+/// undistorted image coordinates, image axes along the gantry's), times the known bucket
+/// radius, from the rotor axis in the gantry frame. It needs no camera height, so a height
+/// error does not move it; it needs the rotor centre in the image, which is why the default
+/// preset refits it in every frame.
+pub fn angle_radius_to_gantry(m: &Machine, rotor_px: Point2<f64>, px: Point2<f64>) -> [f64; 2] {
+    let lens = Lens::of(m);
+    let (r, p) = (lens.undistort(rotor_px), lens.undistort(px));
+    let a = (p.y - r.y).atan2(p.x - r.x);
+    let c = &m.centrifuge;
+    [
+        c.center[0] + c.bucket_radius * a.cos(),
+        c.center[1] + c.bucket_radius * a.sin(),
+    ]
 }
 
 /// HSV ranges (OpenCV: H 0..180, S and V 0..255) of the paper preset's six colours.

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::Point2;
 use serde::Serialize;
 
-use super::detect::{load_image, Detector, LOW_CONFIDENCE};
+use super::camera::{Lens, PlaneCamera, PlaneMap};
+use super::detect::{angle_radius_to_gantry, load_image, Detector, LOW_CONFIDENCE};
 use super::render::Truth;
 use super::{Detection, VisionError};
 use crate::machine::{Machine, Preset};
@@ -25,6 +26,10 @@ pub struct FrameResult {
     /// Buckets flagged low-confidence (right or wrong).
     pub low_confidence: usize,
     pub center_errors_px: Vec<f64>,
+    /// Gantry-frame error of each found bucket, mm, by pixel-to-gantry method: the reported
+    /// one (angle from the refitted rotor centre), the paper's (angle from the rotor centre
+    /// the nominal camera pose gives), and the calibrated plane homography.
+    pub gantry_errors_mm: [Vec<f64>; 3],
     pub elapsed_ms: f64,
 }
 
@@ -65,6 +70,13 @@ fn quantiles(mut v: Vec<f64>) -> Quantiles {
     }
 }
 
+#[derive(Debug, Clone, Serialize)]
+pub struct GantryErrors {
+    pub reported: Quantiles,
+    pub angle_from_nominal_centre: Quantiles,
+    pub plane_homography: Quantiles,
+}
+
 /// The figures of one preset over one set.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
@@ -84,6 +96,9 @@ pub struct Report {
     pub flagged_wrong: usize,
     pub low_confidence_buckets: usize,
     pub center_error_px: Quantiles,
+    /// Gantry error, mm: as reported, by the paper's angle-from-nominal-centre method, and by
+    /// the plane homography calibrated at the nominal capture pose.
+    pub gantry_error_mm: GantryErrors,
     pub elapsed_ms: Quantiles,
     /// The frames that were not all right, for a look.
     pub failures: Vec<String>,
@@ -169,6 +184,7 @@ pub fn frames(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>, VisionError> {
 pub fn evaluate(m: &Machine, preset: Preset, dir: &Path) -> Result<Report, VisionError> {
     let detector = Detector::new(m, preset);
     let hole_px = m.centrifuge.hole_radius * m.camera.fx / m.camera.capture_height;
+    let plane = calibrated_plane(m)?;
     let mut results = Vec::new();
     for (png, json) in frames(dir)? {
         let name = png.display().to_string();
@@ -182,9 +198,64 @@ pub fn evaluate(m: &Machine, preset: Preset, dir: &Path) -> Result<Report, Visio
         })?;
         let img = load_image(&name, m)?;
         let d = detector.detect(&img, &name)?;
-        results.push(score(&d, &truth, hole_px));
+        let mut r = score(&d, &truth, hole_px);
+        r.gantry_errors_mm = gantry_errors(m, &d, &truth, &plane, hole_px);
+        results.push(r);
     }
     Ok(summarize(preset, results))
+}
+
+/// The plane homography as a calibration at the bucket height would give it: fitted to a
+/// 9x6 grid of 10 mm squares on the bucket plane, imaged at the nominal capture pose.
+pub fn calibrated_plane(m: &Machine) -> Result<PlaneMap, VisionError> {
+    let cam = PlaneCamera::at_capture(m);
+    let c = m.centrifuge.center;
+    let pairs: Vec<(Point2<f64>, Point2<f64>)> = (0..9)
+        .flat_map(|i| {
+            (0..6).map(move |j| {
+                Point2::new(c[0] - 40.0 + 10.0 * i as f64, c[1] - 25.0 + 10.0 * j as f64)
+            })
+        })
+        .map(|w| (cam.to_px(w), w))
+        .collect();
+    PlaneMap::fit(Lens::of(m), &pairs)
+        .map(|(map, _)| map)
+        .ok_or(VisionError::OpenCv {
+            during: "fitting the plane homography",
+            message: "degenerate calibration grid".into(),
+        })
+}
+
+/// Gantry errors of the matched buckets, by the three methods (see [`FrameResult`]).
+fn gantry_errors(
+    m: &Machine,
+    d: &Detection,
+    t: &Truth,
+    plane: &PlaneMap,
+    hole_px: f64,
+) -> [Vec<f64>; 3] {
+    let mut out: [Vec<f64>; 3] = Default::default();
+    let nominal = PlaneCamera::at_capture(m)
+        .to_px(Point2::new(m.centrifuge.center[0], m.centrifuge.center[1]));
+    let tol = (0.5 * hole_px).max(6.0);
+    for (i, tb) in t.buckets.iter().enumerate() {
+        let tp = Point2::new(tb.center_px[0], tb.center_px[1]);
+        let Some(b) = d
+            .buckets
+            .iter()
+            .find(|b| (Point2::new(b.center_px[0], b.center_px[1]) - tp).norm() <= tol)
+        else {
+            continue;
+        };
+        let truth = m.bucket_xy(i, t.scene.rotor_deg);
+        let px = Point2::new(b.center_px[0], b.center_px[1]);
+        let err = |g: [f64; 2]| (Point2::new(g[0], g[1]) - truth).norm();
+        out[0].push(err(b.gantry_mm));
+        out[1].push(err(angle_radius_to_gantry(m, nominal, px)));
+        let p = plane.to_plane(px);
+        out[2].push(err([p.x, p.y]));
+    }
+    out
 }
 
 fn summarize(preset: Preset, results: Vec<FrameResult>) -> Report {
@@ -219,6 +290,26 @@ fn summarize(preset: Preset, results: Vec<FrameResult>) -> Report {
                 .flat_map(|r| r.center_errors_px.iter().copied())
                 .collect(),
         ),
+        gantry_error_mm: GantryErrors {
+            reported: quantiles(
+                results
+                    .iter()
+                    .flat_map(|r| r.gantry_errors_mm[0].iter().copied())
+                    .collect(),
+            ),
+            angle_from_nominal_centre: quantiles(
+                results
+                    .iter()
+                    .flat_map(|r| r.gantry_errors_mm[1].iter().copied())
+                    .collect(),
+            ),
+            plane_homography: quantiles(
+                results
+                    .iter()
+                    .flat_map(|r| r.gantry_errors_mm[2].iter().copied())
+                    .collect(),
+            ),
+        },
         elapsed_ms: quantiles(results.iter().map(|r| r.elapsed_ms).collect()),
         failures: results
             .iter()
@@ -239,7 +330,7 @@ impl Report {
             }
         };
         format!(
-            "preset {:?}: {} frames\n  all buckets and occupancies right: {} ({:.2}%)\n  frames with a spurious bucket: {} ({:.2}%), with a missed bucket: {}, no rotor found: {}\n  occupancy: {} occupied read as empty, {} empty read as occupied; wrong colour: {}\n  low-confidence buckets: {} (of which wrong: {})\n  centre error px: p50 {:.2}, p95 {:.2}, max {:.2}\n  analysis ms per frame: p50 {:.2}, p95 {:.2}, max {:.2}\n",
+            "preset {:?}: {} frames\n  all buckets and occupancies right: {} ({:.2}%)\n  frames with a spurious bucket: {} ({:.2}%), with a missed bucket: {}, no rotor found: {}\n  occupancy: {} occupied read as empty, {} empty read as occupied; wrong colour: {}\n  low-confidence buckets: {} (of which wrong: {})\n  centre error px: p50 {:.2}, p95 {:.2}, max {:.2}\n  gantry error mm (p50 / p95 / max): reported {:.3} / {:.3} / {:.3}; paper's angle from the nominal centre {:.3} / {:.3} / {:.3}; plane homography {:.3} / {:.3} / {:.3}\n  analysis ms per frame: p50 {:.2}, p95 {:.2}, max {:.2}\n",
             self.preset,
             self.frames,
             self.all_right,
@@ -256,6 +347,15 @@ impl Report {
             self.center_error_px.p50,
             self.center_error_px.p95,
             self.center_error_px.max,
+            self.gantry_error_mm.reported.p50,
+            self.gantry_error_mm.reported.p95,
+            self.gantry_error_mm.reported.max,
+            self.gantry_error_mm.angle_from_nominal_centre.p50,
+            self.gantry_error_mm.angle_from_nominal_centre.p95,
+            self.gantry_error_mm.angle_from_nominal_centre.max,
+            self.gantry_error_mm.plane_homography.p50,
+            self.gantry_error_mm.plane_homography.p95,
+            self.gantry_error_mm.plane_homography.max,
             self.elapsed_ms.p50,
             self.elapsed_ms.p95,
             self.elapsed_ms.max,
