@@ -834,12 +834,20 @@ fn occupancy(bgr: &Plane<'_>, g: &Plane<'_>, c: Point2<f64>, rh: f64, rim: f64) 
     // 0 at the rotor level, negative when brighter.
     let darkness = (rotor_level - mean) / contrast;
     let texture = var.sqrt() / contrast;
+    // Specular highlight: a bright spot in the hole brighter than the rim (a cap's gloss; an
+    // empty hole's walls are matt).
+    let bright = rim_level + 0.25 * contrast;
+    let specular = grays.iter().filter(|v| **v > bright).count() as f64 / grays.len() as f64;
     chroma_hue.sort_by(|a, b| b.0.total_cmp(&a.0));
     let top = &chroma_hue[..chroma_hue.len().div_ceil(3)];
     let chroma = top.iter().map(|(c, _)| c).sum::<f64>() / top.len() as f64 / contrast;
-    // Empty: darker than the rotor, flat and grey. A tube cap, coloured or clear, lifts the
-    // hole towards or above the rotor level, adds texture (its rim, a highlight) or colour.
-    let evidence = 2.2 * (0.35 - darkness) + 2.0 * (texture - 0.18) + 1.2 * (chroma - 0.35);
+    // Empty: darker than the rotor, flat, grey and matt. A tube cap, coloured or clear, lifts
+    // the hole towards or above the rotor level, adds texture (its rim, a plug ring), colour
+    // or a specular highlight.
+    let evidence = 2.2 * (0.35 - darkness)
+        + 2.0 * (texture - 0.18)
+        + 1.2 * (chroma - 0.35)
+        + 1.0 * (specular.min(0.3) - 0.02);
     let occupied = evidence > 0.0;
     let mut confidence = (evidence.abs() / 0.6).clamp(0.0, 1.0);
     // Colour: the chroma (max − min channel) of the cap's most colourful third. Additive glare
