@@ -17,10 +17,10 @@ gantry:
   feed: {xy: 6000, z: 1200, a: 1800}
   accel: {xy: 1500, z: 300, a: 600}
 
-ports:                        # RRF 3: M950 creates them, M42 / M280 drive them
-  centrifuge_power: {port: 0, pin: "out1"}       # relay in the Gyro's supply
-  tool_magnet: {port: 1, pin: "out2"}            # electromagnet that holds the tool
-  gripper_servo: {servo: 0, pin: "exp.heater3"}  # two-finger gripper
+ports:                        # RRF 3 on a Duet 2: M950 creates them, M42 / M280 drive them
+  centrifuge_power: {port: 0, pin: "fan2"}       # relay in the Gyro's supply (FAN2 header)
+  tool_magnet: {port: 1, pin: "e1heat"}          # electromagnet that holds the tool (E1 heater MOSFET)
+  gripper_servo: {servo: 0, pin: "exp.heater3"}  # two-finger gripper (expansion header)
 
 tool:
   dock: [20, 280, 60]         # the gripper waits here; x, y, z of the magnet contact

@@ -1,5 +1,6 @@
 # A larger bench: a 6-bucket swing-out rotor on a variable-speed centrifuge whose speed
-# follows a PWM input. It shows that nothing in labrun assumes two buckets or one speed.
+# follows a PWM input, driven by a Duet 3 Mainboard 6HC (hence its out1..out9 pin names). It
+# shows that nothing in labrun assumes two buckets, one speed or one board.
 name: six_bucket
 description: 400 mm gantry and a variable-speed 6-bucket centrifuge
 
