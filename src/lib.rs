@@ -11,6 +11,7 @@ pub mod diag;
 pub mod driver;
 pub mod machine;
 pub mod plan;
+pub mod sim;
 pub mod span;
 pub mod syntax;
 pub mod units;

@@ -1,0 +1,17 @@
+//! The simulated bench (DESIGN.md, "Simulator"): one model that both the in-process backend
+//! and the pty-served firmware use.
+//!
+//! Built so far: [`firmware`], the Duet 2 running RepRapFirmware 3.5 as labrun drives it over
+//! USB. It reads one line at a time and answers as RRF does (`ok`, `Error: …`, `Warning: …`,
+//! M114, M115, M409 JSON), enforces the soft limits and the homing rule, times every move as a
+//! trapezoid from the machine file's feed rates and accelerations on a simulated clock, and
+//! adds a little repeatability noise to where the arm really ends up. The world (tubes,
+//! rotor) and the camera come next and read the firmware's actual positions and output
+//! events; no I/O happens here and nothing in it panics on any input.
+
+pub mod firmware;
+
+pub use firmware::{
+    checksum, trapezoid_time, with_line_number, Config, Event, EventKind, Executed, Firmware,
+    MessageBox, OutputPort, Reply, ReplyKind, Servo, AXIS_LETTERS, MAX_LINE, QUEUE_MOVES,
+};
