@@ -5,6 +5,7 @@
 //! describes the bench; [`driver`] does the file I/O around the stages, and [`cli`] is the
 //! command line. See ARCHITECTURE.md.
 
+pub mod backend;
 pub mod cli;
 pub mod codegen;
 pub mod diag;

@@ -1,0 +1,199 @@
+//! The executor's view of the hardware: a [`Gantry`] that takes G-code lines one at a time
+//! and acknowledges them, and a [`Camera`] that gives frames. Every failure carries an
+//! [`ErrorKind`], and the executor decides from the kind whether to retry or stop safely.
+//!
+//! Backends so far: [`SimGantry`] (the simulated firmware, in process), [`Recorder`] (a dry
+//! run that only writes lines down), [`FileCamera`] (frames from image files) and
+//! [`DeviceCamera`] (a V4L2 device through OpenCV videoio). The serial and HTTP links to a
+//! real Duet come with issue 5. Only this module touches video capture.
+
+mod camera;
+
+pub use camera::{Camera, DeviceCamera, FileCamera};
+
+use miette::Diagnostic;
+use thiserror::Error;
+
+use crate::sim::{Firmware, ReplyKind};
+
+/// What went wrong, as far as the executor needs to know.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ErrorKind {
+    /// No acknowledgement in time: the line may or may not have been executed.
+    Timeout,
+    /// The link or device went away.
+    Disconnected,
+    /// The board refused the command (`Error:`), or ignored one it does not support.
+    Rejected,
+    /// The machine reports a fault (emergency stop, halted, a failed capture).
+    Fault,
+}
+
+impl ErrorKind {
+    /// Worth another try once the state is known: a timeout or a lost link. A refusal or a
+    /// fault is not, since the same command would meet the same answer.
+    pub fn retryable(self) -> bool {
+        matches!(self, ErrorKind::Timeout | ErrorKind::Disconnected)
+    }
+
+    fn code(self) -> &'static str {
+        match self {
+            ErrorKind::Timeout => "labrun::backend::timeout",
+            ErrorKind::Disconnected => "labrun::backend::disconnected",
+            ErrorKind::Rejected => "labrun::backend::rejected",
+            ErrorKind::Fault => "labrun::backend::fault",
+        }
+    }
+}
+
+/// A backend failure: its kind, what happened, and the line being sent, if any.
+#[derive(Debug, Clone, Error)]
+#[error("{message}")]
+pub struct BackendError {
+    pub kind: ErrorKind,
+    pub message: String,
+    pub line: Option<String>,
+}
+
+impl BackendError {
+    pub fn new(kind: ErrorKind, message: impl Into<String>) -> Self {
+        BackendError {
+            kind,
+            message: message.into(),
+            line: None,
+        }
+    }
+
+    pub fn on_line(mut self, line: &str) -> Self {
+        self.line = Some(line.to_owned());
+        self
+    }
+}
+
+impl Diagnostic for BackendError {
+    fn code<'a>(&'a self) -> Option<Box<dyn std::fmt::Display + 'a>> {
+        Some(Box::new(self.kind.code()))
+    }
+
+    fn help<'a>(&'a self) -> Option<Box<dyn std::fmt::Display + 'a>> {
+        let help = match self.kind {
+            ErrorKind::Timeout => "the line may not have run: query the machine's state before sending anything that moves it",
+            ErrorKind::Disconnected => "check the cable or the device; the run can be resumed once it is back",
+            ErrorKind::Rejected => "the firmware refused the command: check the machine file against the board's config.g",
+            ErrorKind::Fault => "the machine stopped itself; see where every tube is before going on",
+        };
+        Some(Box::new(help))
+    }
+}
+
+/// A gantry that takes G-code, one line at a time.
+pub trait Gantry {
+    /// Sends one line and waits for its acknowledgement; returns the reply text that came
+    /// before the `ok` (empty for most commands).
+    fn send(&mut self, line: &str) -> Result<String, BackendError>;
+
+    /// Seconds of machine time since the link opened: simulated, or the wall clock.
+    fn clock(&self) -> f64;
+}
+
+/// The simulated firmware as a gantry, in process.
+pub struct SimGantry {
+    pub firmware: Firmware,
+}
+
+impl SimGantry {
+    pub fn new(firmware: Firmware) -> Self {
+        SimGantry { firmware }
+    }
+}
+
+impl Gantry for SimGantry {
+    fn send(&mut self, line: &str) -> Result<String, BackendError> {
+        let reply = self.firmware.line(line);
+        let text = reply.message().to_owned();
+        match reply.kind {
+            ReplyKind::Ok => Ok(text),
+            // RRF answers a command it does not know with a warning and goes on; labrun sends
+            // only commands it means, so one the board ignores is a refusal.
+            ReplyKind::Warning if text.contains("not supported") => Err(BackendError::new(
+                ErrorKind::Rejected,
+                format!("the board ignored `{line}`: {text}"),
+            )
+            .on_line(line)),
+            ReplyKind::Warning => Ok(text),
+            ReplyKind::Error => Err(BackendError::new(
+                ErrorKind::Rejected,
+                format!("the board refused `{line}`: {text}"),
+            )
+            .on_line(line)),
+            ReplyKind::Silent => Err(BackendError::new(
+                ErrorKind::Timeout,
+                format!("no answer to `{line}`"),
+            )
+            .on_line(line)),
+            ReplyKind::Reset => {
+                Err(BackendError::new(ErrorKind::Disconnected, "the board reset").on_line(line))
+            }
+        }
+    }
+
+    fn clock(&self) -> f64 {
+        self.firmware.clock()
+    }
+}
+
+/// A dry-run gantry: every line is acknowledged and written down; nothing moves.
+#[derive(Debug, Default)]
+pub struct Recorder {
+    pub lines: Vec<String>,
+}
+
+impl Gantry for Recorder {
+    fn send(&mut self, line: &str) -> Result<String, BackendError> {
+        self.lines.push(line.to_owned());
+        Ok(String::new())
+    }
+
+    fn clock(&self) -> f64 {
+        0.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::machine::{builtin, load_machine};
+    use crate::sim::Config;
+
+    fn sim() -> SimGantry {
+        let m = load_machine(builtin("benchtop").unwrap()).unwrap();
+        SimGantry::new(Firmware::with_config(&m, Config::exact(1)))
+    }
+
+    #[test]
+    fn replies_map_to_kinds_the_executor_can_act_on() {
+        let mut g = sim();
+        assert_eq!(g.send("G90").unwrap(), "");
+        assert!(g.send("M115").unwrap().contains("RepRapFirmware"));
+        // Moving before homing under M564 H1 is refused.
+        g.send("M564 S1 H1").unwrap();
+        let e = g.send("G1 X10 F6000").unwrap_err();
+        assert_eq!(e.kind, ErrorKind::Rejected);
+        assert!(!e.kind.retryable());
+        // A command the board does not know.
+        assert_eq!(g.send("M5555").unwrap_err().kind, ErrorKind::Rejected);
+        // A corrupted line is dropped in silence: a timeout, worth a retry after a query.
+        let e = g.send("N5 G28*1").unwrap_err();
+        assert_eq!(e.kind, ErrorKind::Timeout);
+        assert!(e.kind.retryable());
+        assert!(g.clock() >= 0.0);
+    }
+
+    #[test]
+    fn the_recorder_keeps_every_line() {
+        let mut r = Recorder::default();
+        r.send("G28").unwrap();
+        r.send("G1 Z160 F1200").unwrap();
+        assert_eq!(r.lines, ["G28", "G1 Z160 F1200"]);
+    }
+}
