@@ -289,12 +289,11 @@ impl<'m> Detector<'m> {
 
         // 1. The rotor disc, from its rim (dark rotor, lighter body around it).
         let rotor_r0 = rb0 + ROTOR_MARGIN * rh0;
-        let Some((center, rotor_r)) = find_rotor(&g, nominal, rotor_r0) else {
-            return Ok((None, Vec::new()));
-        };
         // The disc's edge is soft (bevel, shadow), so its radius is no measure of scale: the
         // buckets give the scale below.
-        let _ = rotor_r;
+        let Some((center, _disc_radius)) = find_rotor(&g, nominal, rotor_r0) else {
+            return Ok((None, Vec::new()));
+        };
         let (rb, rh, rim) = (rb0, rh0, RIM_RADIUS * rh0);
 
         // 2. The rotor angle: all buckets at once, on the bucket circle only.
