@@ -5,13 +5,18 @@
 //! USB. It reads one line at a time and answers as RRF does (`ok`, `Error: …`, `Warning: …`,
 //! M114, M115, M409 JSON), enforces the soft limits and the homing rule, times every move as a
 //! trapezoid from the machine file's feed rates and accelerations on a simulated clock, and
-//! adds a little repeatability noise to where the arm really ends up. The world (tubes,
-//! rotor) and the camera come next and read the firmware's actual positions and output
-//! events; no I/O happens here and nothing in it panics on any input.
+//! adds a little repeatability noise to where the arm really ends up. [`world`] is the bench
+//! around it (tubes, tool, rotor, faults), driven by the firmware's output events and the
+//! arm's actual positions. The camera comes next. No I/O happens here and nothing in it
+//! panics on any input.
 
 pub mod firmware;
+pub mod world;
 
 pub use firmware::{
     checksum, trapezoid_time, with_line_number, Config, Event, EventKind, Executed, Firmware,
     MessageBox, OutputPort, Reply, ReplyKind, Servo, AXIS_LETTERS, MAX_LINE, QUEUE_MOVES,
+};
+pub use world::{
+    Fault, FaultKind, Location, Spin, Tolerances, ToolState, Tube, World, WorldConfig, WorldError,
 };
