@@ -10,6 +10,7 @@ pub mod cli;
 pub mod codegen;
 pub mod diag;
 pub mod driver;
+pub mod exec;
 pub mod machine;
 pub mod plan;
 pub mod sim;

@@ -8,13 +8,15 @@
 //! real Duet come with issue 5. Only this module touches video capture.
 
 mod camera;
+mod sim;
 
 pub use camera::{Camera, DeviceCamera, FileCamera};
+pub use sim::{Bench, SimBench};
 
 use miette::Diagnostic;
 use thiserror::Error;
 
-use crate::sim::{Firmware, ReplyKind};
+use crate::sim::{Firmware, Reply, ReplyKind};
 
 /// What went wrong, as far as the executor needs to know.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -110,35 +112,40 @@ impl SimGantry {
 impl Gantry for SimGantry {
     fn send(&mut self, line: &str) -> Result<String, BackendError> {
         let reply = self.firmware.line(line);
-        let text = reply.message().to_owned();
-        match reply.kind {
-            ReplyKind::Ok => Ok(text),
-            // RRF answers a command it does not know with a warning and goes on; labrun sends
-            // only commands it means, so one the board ignores is a refusal.
-            ReplyKind::Warning if text.contains("not supported") => Err(BackendError::new(
-                ErrorKind::Rejected,
-                format!("the board ignored `{line}`: {text}"),
-            )
-            .on_line(line)),
-            ReplyKind::Warning => Ok(text),
-            ReplyKind::Error => Err(BackendError::new(
-                ErrorKind::Rejected,
-                format!("the board refused `{line}`: {text}"),
-            )
-            .on_line(line)),
-            ReplyKind::Silent => Err(BackendError::new(
-                ErrorKind::Timeout,
-                format!("no answer to `{line}`"),
-            )
-            .on_line(line)),
-            ReplyKind::Reset => {
-                Err(BackendError::new(ErrorKind::Disconnected, "the board reset").on_line(line))
-            }
-        }
+        classify(&reply, line)
     }
 
     fn clock(&self) -> f64 {
         self.firmware.clock()
+    }
+}
+
+/// What an RRF reply means for the executor.
+pub(crate) fn classify(reply: &Reply, line: &str) -> Result<String, BackendError> {
+    let text = reply.message().to_owned();
+    match reply.kind {
+        ReplyKind::Ok => Ok(text),
+        // RRF answers a command it does not know with a warning and goes on; labrun sends
+        // only commands it means, so one the board ignores is a refusal.
+        ReplyKind::Warning if text.contains("not supported") => Err(BackendError::new(
+            ErrorKind::Rejected,
+            format!("the board ignored `{line}`: {text}"),
+        )
+        .on_line(line)),
+        ReplyKind::Warning => Ok(text),
+        ReplyKind::Error => Err(BackendError::new(
+            ErrorKind::Rejected,
+            format!("the board refused `{line}`: {text}"),
+        )
+        .on_line(line)),
+        ReplyKind::Silent => Err(BackendError::new(
+            ErrorKind::Timeout,
+            format!("no answer to `{line}`"),
+        )
+        .on_line(line)),
+        ReplyKind::Reset => {
+            Err(BackendError::new(ErrorKind::Disconnected, "the board reset").on_line(line))
+        }
     }
 }
 

@@ -182,6 +182,37 @@ pub fn generate(plan: &Plan, m: &Machine, opts: Options) -> Result<Program, Vec<
     }
 }
 
+/// The command lines of one plan step, generated for the rotor angle in `opts` (a live run
+/// generates each step with the angle vision last saw).
+pub fn step_commands(
+    plan: &Plan,
+    m: &Machine,
+    opts: Options,
+    i: usize,
+) -> Result<Vec<String>, Vec<CodegenError>> {
+    let Some(step) = plan.steps.get(i) else {
+        return Ok(Vec::new());
+    };
+    let mut g = Gen {
+        m,
+        opts,
+        text: String::with_capacity(1024),
+        lines: Vec::with_capacity(24),
+        errors: Vec::new(),
+        span: step.span,
+        z_at: None,
+    };
+    g.step(plan, i, plan.steps.len(), step);
+    if !g.errors.is_empty() {
+        return Err(g.errors);
+    }
+    Ok(g.lines
+        .iter()
+        .filter(|l| l.code_end > l.start)
+        .map(|l| g.text[l.start..l.code_end].to_owned())
+        .collect())
+}
+
 /// A number as G-code writes it: at most 3 decimals, no trailing zeros, no allocation.
 struct Num(f64);
 

@@ -1,0 +1,90 @@
+//! The simulated bench as a backend: one shared bench (firmware model and world) seen both
+//! as the gantry and as the camera, so that what the camera renders is what the gantry did.
+
+use std::cell::RefCell;
+use std::rc::Rc;
+
+use opencv::core::Mat;
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+
+use super::{classify, BackendError, Camera, ErrorKind, Gantry};
+use crate::machine::Machine;
+use crate::sim::{Firmware, World};
+use crate::vision::render::{random_conditions, render, Conditions};
+
+/// The simulated bench: the board, the world it moves, and the camera's conditions.
+pub struct Bench {
+    pub machine: Machine,
+    pub firmware: Firmware,
+    pub world: World,
+    pub conditions: Conditions,
+    rng: StdRng,
+}
+
+/// A shared handle on a [`Bench`]: clone it to have a gantry and a camera on the same bench.
+#[derive(Clone)]
+pub struct SimBench(pub Rc<RefCell<Bench>>);
+
+impl SimBench {
+    pub fn new(
+        machine: Machine,
+        firmware: Firmware,
+        world: World,
+        conditions: Conditions,
+        seed: u64,
+    ) -> Self {
+        SimBench(Rc::new(RefCell::new(Bench {
+            machine,
+            firmware,
+            world,
+            conditions,
+            rng: StdRng::seed_from_u64(seed),
+        })))
+    }
+}
+
+impl Gantry for SimBench {
+    fn send(&mut self, line: &str) -> Result<String, BackendError> {
+        let mut b = self.0.borrow_mut();
+        let reply = b.firmware.line(line);
+        let Bench {
+            firmware, world, ..
+        } = &mut *b;
+        world.apply(firmware);
+        classify(&reply, line)
+    }
+
+    fn clock(&self) -> f64 {
+        self.0.borrow().firmware.clock()
+    }
+}
+
+impl Camera for SimBench {
+    fn capture(&mut self) -> Result<Mat, BackendError> {
+        let mut b = self.0.borrow_mut();
+        let clean = b.world.scene();
+        let Bench {
+            machine,
+            rng,
+            conditions,
+            ..
+        } = &mut *b;
+        let mut scene = random_conditions(
+            machine,
+            rng,
+            *conditions,
+            clean.rotor_deg,
+            clean.tubes.clone(),
+        );
+        scene.distractors.extend(clean.distractors);
+        render(machine, &scene)
+            .map(|(img, _truth)| img)
+            .map_err(|e| {
+                BackendError::new(
+                    ErrorKind::Fault,
+                    format!("the simulated camera failed: {e}"),
+                )
+            })
+    }
+}

@@ -1,0 +1,111 @@
+//! Every protocol runs end to end on the simulated bench with vision in the loop, seeded,
+//! and ends with every tube where the plan says.
+
+mod common;
+
+use labrun::backend::SimBench;
+use labrun::driver::compile_file;
+use labrun::exec::Executor;
+use labrun::plan::StepAction;
+use labrun::sim::{Config, Firmware, World, WorldConfig};
+use labrun::vision::render::Conditions;
+
+fn run(
+    protocol: &str,
+    seed: u64,
+    conditions: Conditions,
+) -> (
+    labrun::exec::RunReport,
+    Vec<(String, Option<labrun::plan::Place>)>,
+    usize,
+) {
+    std::env::set_current_dir(common::root()).unwrap();
+    let c = compile_file(std::path::Path::new(protocol), None)
+        .unwrap_or_else(|d| panic!("{}", d.render(common::SNAPSHOT_STYLE)));
+    let fw = Firmware::with_config(&c.machine, Config::new(seed));
+    let world = World::from_plan(&c.machine, &c.plan, WorldConfig::new(seed));
+    let bench = SimBench::new(c.machine.clone(), fw, world, conditions, seed);
+    let handle = bench.clone();
+    let operator = move |a: &StepAction| {
+        let mut b = handle.0.borrow_mut();
+        if let StepAction::Pause { .. } = a {
+            b.firmware.acknowledge();
+        }
+        b.world
+            .operator_step(a)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    };
+    let mut ex = Executor::new(&c.plan, &c.machine, bench.clone(), bench.clone(), operator);
+    let report = ex.run().unwrap_or_else(|e| panic!("{protocol}: {e}"));
+    let b = bench.0.borrow();
+    let ledger = b
+        .world
+        .ledger()
+        .into_iter()
+        .map(|(n, l)| (n, l.to_place()))
+        .collect();
+    let expected: Vec<(String, Option<labrun::plan::Place>)> = c
+        .plan
+        .final_locations
+        .iter()
+        .map(|(n, p)| (n.clone(), Some(p.clone())))
+        .collect();
+    assert_eq!(
+        ledger, expected,
+        "{protocol}: the world's ledger differs from the plan's"
+    );
+    (report, ledger, b.world.faults().len())
+}
+
+#[test]
+fn every_benchtop_protocol_runs_on_the_simulator() {
+    for p in [
+        "protocols/minimal.proto",
+        "protocols/balance_demo.proto",
+        "protocols/repeat_wash.proto",
+        "protocols/dna_extraction.proto",
+    ] {
+        let (report, _, faults) = run(p, 7, Conditions::Hard);
+        assert_eq!(faults, 0, "{p}");
+        assert!(report.captures >= report.rotor_angles_deg.len());
+        assert!(report.machine_time_s > 0.0);
+    }
+}
+
+#[test]
+fn the_six_bucket_protocol_runs_on_its_machine() {
+    let (_, _, faults) = run("protocols/six_bucket.proto", 3, Conditions::Hard);
+    assert_eq!(faults, 0);
+}
+
+#[test]
+fn a_failed_grip_is_caught_at_the_next_detect_and_the_run_stops() {
+    std::env::set_current_dir(common::root()).unwrap();
+    let c = compile_file(std::path::Path::new("protocols/minimal.proto"), None).unwrap();
+    let fw = Firmware::with_config(&c.machine, Config::new(1));
+    let mut world = World::from_plan(&c.machine, &c.plan, WorldConfig::new(1));
+    world.fail_next_grip();
+    let bench = SimBench::new(c.machine.clone(), fw, world, Conditions::Clean, 1);
+    let mut ex = Executor::new(
+        &c.plan,
+        &c.machine,
+        bench.clone(),
+        bench.clone(),
+        |_: &StepAction| Ok(()),
+    );
+    let err = ex.run().expect_err("the sample never reached its bucket");
+    let text = err.to_string();
+    assert!(
+        text.contains("disagrees with where the ledger says"),
+        "{text}"
+    );
+    // The world still knows where every tube is.
+    let b = bench.0.borrow();
+    assert_eq!(b.world.ledger().len(), 2);
+    assert!(b
+        .world
+        .faults()
+        .iter()
+        .any(|f| format!("{:?}", f.kind).contains("Grip")));
+}
