@@ -184,3 +184,16 @@ fn hostile_files_get_diagnostics() {
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn the_main_job_runs_on_the_simulated_bench() {
+    let o = labrun(&["protocols/minimal.proto", "--seed", "3"]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{}\n{out}", stderr(&o));
+    assert!(out.contains("ran 11 steps"), "{out}");
+    assert!(
+        out.contains("sample       rack.A1") && out.contains("balance      rack.A2"),
+        "{out}"
+    );
+    assert!(out.contains("vision: "), "{out}");
+}

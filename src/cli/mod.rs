@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 
+mod simulate;
 mod vision;
 
 use crate::codegen;
@@ -17,6 +18,7 @@ use crate::driver::{self, Compiled};
 pub const EXIT_OK: u8 = 0;
 pub const EXIT_INPUT: u8 = 1;
 pub const EXIT_USAGE: u8 = 2;
+pub const EXIT_ABORTED: u8 = 3;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -40,6 +42,9 @@ struct RunArgs {
     /// Print the G-code preview instead of running.
     #[arg(long)]
     dry_run: bool,
+    /// Seed of the simulated bench (rotor angles, lighting, noise): the same seed, the same run.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
     #[command(flatten)]
     gen: GenArgs,
 }
@@ -140,18 +145,16 @@ fn run(cli: Cli) -> u8 {
                 eprintln!("labrun: give a protocol to run, or a command; see `labrun --help`");
                 return EXIT_USAGE;
             };
-            if !cli.run.dry_run {
-                eprintln!(
-                    "labrun: the simulated bench is not built yet, so this shows the dry-run G-code; \
-                     use --dry-run to ask for it explicitly"
-                );
+            if cli.run.dry_run {
+                gcode(&file, &cli.run.gen)
+            } else {
+                simulate::run(&file, cli.run.gen.machine.machine.as_deref(), cli.run.seed)
             }
-            gcode(&file, &cli.run.gen)
         }
     }
 }
 
-fn compile(file: &Path, machine: Option<&str>) -> Result<Compiled, u8> {
+pub(crate) fn compile(file: &Path, machine: Option<&str>) -> Result<Compiled, u8> {
     match driver::compile_file(file, machine) {
         Ok(c) => {
             report(&c.warnings);
