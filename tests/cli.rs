@@ -197,3 +197,16 @@ fn the_main_job_runs_on_the_simulated_bench() {
     );
     assert!(out.contains("vision: "), "{out}");
 }
+
+#[test]
+fn plan_shows_a_run_time_estimate() {
+    let o = labrun(&["plan", "protocols/dna_extraction.proto"]);
+    assert_eq!(o.status.code(), Some(0));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("estimated machine time: "), "{out}");
+    assert!(
+        out.lines()
+            .any(|l| l.trim_start().starts_with("spin") && l.contains(" 7 ×")),
+        "{out}"
+    );
+}

@@ -205,7 +205,28 @@ fn plan(file: &Path, json: bool, machine: Option<&str>) -> u8 {
             }
         }
     } else {
-        c.plan.render_text(&c.machine)
+        let mut text = c.plan.render_text(&c.machine);
+        if let Some(e) = crate::sim::estimate::estimate(&c.plan, &c.machine) {
+            let human = |s: f64| {
+                if s < 120.0 {
+                    format!("{s:.0} s")
+                } else {
+                    format!("{:.1} min", s / 60.0)
+                }
+            };
+            text.push_str(&format!(
+                "estimated machine time: {} (operator pauses not counted)\n",
+                human(e.total_s)
+            ));
+            for (kind, n, s) in &e.by_kind {
+                text.push_str(&format!(
+                    "  {kind:8} {n:4} × {:6.1} s = {}\n",
+                    s / *n as f64,
+                    human(*s)
+                ));
+            }
+        }
+        text
     };
     emit(&text, None)
 }

@@ -7,6 +7,7 @@ use super::{compile, EXIT_ABORTED, EXIT_OK};
 use crate::backend::SimBench;
 use crate::exec::Executor;
 use crate::plan::StepAction;
+use crate::sim::estimate::kind;
 use crate::sim::{Config, Firmware, World, WorldConfig};
 use crate::units::Duration;
 use crate::vision::render::Conditions;
@@ -77,20 +78,4 @@ pub(crate) fn run(file: &Path, machine: Option<&str>, seed: u64) -> u8 {
         eprintln!("fault at {:.1} s: {}", f.at, f.message);
     }
     code
-}
-
-fn kind(a: &StepAction) -> &'static str {
-    match a {
-        StepAction::Home => "home",
-        StepAction::AttachTool => "attach",
-        StepAction::Detect { .. } => "detect",
-        StepAction::Park => "park",
-        StepAction::Load { .. } => "load",
-        StepAction::Unload { .. } => "unload",
-        StepAction::Spin { .. } => "spin",
-        StepAction::Wait { .. } => "wait",
-        StepAction::Pause { .. } => "pause",
-        StepAction::Fill { .. } => "fill",
-        StepAction::Place { .. } => "place",
-    }
 }

@@ -10,6 +10,7 @@
 //! arm's actual positions. The camera comes next. No I/O happens here and nothing in it
 //! panics on any input.
 
+pub mod estimate;
 pub mod firmware;
 pub mod world;
 
