@@ -193,16 +193,38 @@ pub fn step_commands(
     let Some(step) = plan.steps.get(i) else {
         return Ok(Vec::new());
     };
+    commands(m, opts, step.span, |g| {
+        g.step(plan, i, plan.steps.len(), step)
+    })
+}
+
+/// The header's command lines (units, absolute mode, ports), sent once before the steps.
+pub fn header_commands(plan: &Plan, m: &Machine) -> Result<Vec<String>, Vec<CodegenError>> {
+    commands(m, Options::default(), Span::default(), |g| g.header(plan))
+}
+
+/// The footer's command lines (finish motion, centrifuge off), sent once after the steps.
+pub fn footer_commands(m: &Machine) -> Result<Vec<String>, Vec<CodegenError>> {
+    commands(m, Options::default(), Span::default(), |g| g.footer())
+}
+
+/// Runs one part of the generator alone and returns its command lines.
+fn commands(
+    m: &Machine,
+    opts: Options,
+    span: Span,
+    part: impl FnOnce(&mut Gen<'_>),
+) -> Result<Vec<String>, Vec<CodegenError>> {
     let mut g = Gen {
         m,
         opts,
         text: String::with_capacity(1024),
         lines: Vec::with_capacity(24),
         errors: Vec::new(),
-        span: step.span,
+        span,
         z_at: None,
     };
-    g.step(plan, i, plan.steps.len(), step);
+    part(&mut g);
     if !g.errors.is_empty() {
         return Err(g.errors);
     }

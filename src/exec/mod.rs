@@ -125,23 +125,12 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
     /// Runs the whole plan: header, every step, footer.
     pub fn run(&mut self) -> Result<RunReport, ExecError> {
         let mut report = RunReport::default();
-        let program = codegen::generate(
-            self.plan,
-            self.m,
-            Options {
-                rotor_deg: self.rotor_deg,
-            },
-        )
-        .map_err(|e| ExecError::Codegen {
+        let codegen_error = |e: Vec<codegen::CodegenError>| ExecError::Codegen {
             step: 0,
             line: 0,
-            why: format!("{} problems", e.len()),
-        })?;
-        let header: Vec<String> = program
-            .header()
-            .map(|l| l.code.to_owned())
-            .filter(|c| !c.is_empty())
-            .collect();
+            why: e.first().map_or_else(String::new, |e| e.message.clone()),
+        };
+        let header = codegen::header_commands(self.plan, self.m).map_err(codegen_error)?;
         self.send_all(&header, 0)?;
         for i in 0..self.plan.steps.len() {
             let start = self.gantry.clock();
@@ -149,11 +138,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             report.step_times_s.push(self.gantry.clock() - start);
             report.steps += 1;
         }
-        let footer: Vec<String> = program
-            .footer()
-            .map(|l| l.code.to_owned())
-            .filter(|c| !c.is_empty())
-            .collect();
+        let footer = codegen::footer_commands(self.m).map_err(codegen_error)?;
         self.send_all(&footer, self.plan.steps.len().saturating_sub(1))?;
         report.machine_time_s = self.gantry.clock();
         Ok(report)
