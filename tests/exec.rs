@@ -22,20 +22,8 @@ fn run(
     std::env::set_current_dir(common::root()).unwrap();
     let c = compile_file(std::path::Path::new(protocol), None)
         .unwrap_or_else(|d| panic!("{}", d.render(common::SNAPSHOT_STYLE)));
-    let fw = Firmware::with_config(&c.machine, Config::new(seed));
-    let world = World::from_plan(&c.machine, &c.plan, WorldConfig::new(seed));
-    let bench = SimBench::new(c.machine.clone(), fw, world, conditions, seed);
-    let handle = bench.clone();
-    let operator = move |a: &StepAction| {
-        let mut b = handle.0.borrow_mut();
-        if let StepAction::Pause { .. } = a {
-            b.firmware.acknowledge();
-        }
-        b.world
-            .operator_step(a)
-            .map(|_| ())
-            .map_err(|e| e.to_string())
-    };
+    let bench = SimBench::for_plan(&c.machine, &c.plan, conditions, seed);
+    let operator = bench.operator(|_| {});
     let mut ex = Executor::new(&c.plan, &c.machine, bench.clone(), bench.clone(), operator);
     let report = ex.run().unwrap_or_else(|e| panic!("{protocol}: {e}"));
     let b = bench.0.borrow();

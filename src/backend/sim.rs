@@ -10,7 +10,8 @@ use rand::SeedableRng;
 
 use super::{classify, BackendError, Camera, ErrorKind, Gantry};
 use crate::machine::Machine;
-use crate::sim::{Firmware, World};
+use crate::plan::{Plan, StepAction};
+use crate::sim::{Config, Firmware, World, WorldConfig};
 use crate::vision::render::{random_conditions, render, Conditions};
 
 /// The simulated bench: the board, the world it moves, and the camera's conditions.
@@ -27,6 +28,34 @@ pub struct Bench {
 pub struct SimBench(pub Rc<RefCell<Bench>>);
 
 impl SimBench {
+    /// A bench set up for a plan: its machine, a firmware with the default noise, and the
+    /// plan's tubes at their start slots, all seeded from `seed`.
+    pub fn for_plan(machine: &Machine, plan: &Plan, conditions: Conditions, seed: u64) -> Self {
+        let firmware = Firmware::with_config(machine, Config::new(seed));
+        let world = World::from_plan(machine, plan, WorldConfig::new(seed));
+        SimBench::new(machine.clone(), firmware, world, conditions, seed)
+    }
+
+    /// The simulated operator: does what each pause, fill and place says, at once, and
+    /// presses OK on the pause's message box. `on_pause` sees each message first.
+    pub fn operator(
+        &self,
+        mut on_pause: impl FnMut(&str),
+    ) -> impl FnMut(&StepAction) -> Result<(), String> {
+        let bench = self.clone();
+        move |a: &StepAction| {
+            let mut b = bench.0.borrow_mut();
+            if let StepAction::Pause { message } = a {
+                on_pause(message);
+                b.firmware.acknowledge();
+            }
+            b.world
+                .operator_step(a)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        }
+    }
+
     pub fn new(
         machine: Machine,
         firmware: Firmware,

@@ -6,9 +6,6 @@ use std::path::Path;
 use super::{compile, EXIT_ABORTED, EXIT_OK};
 use crate::backend::SimBench;
 use crate::exec::Executor;
-use crate::plan::StepAction;
-use crate::sim::estimate::kind;
-use crate::sim::{Config, Firmware, World, WorldConfig};
 use crate::units::Duration;
 use crate::vision::render::Conditions;
 
@@ -17,22 +14,8 @@ pub(crate) fn run(file: &Path, machine: Option<&str>, seed: u64) -> u8 {
         Ok(c) => c,
         Err(code) => return code,
     };
-    let fw = Firmware::with_config(&c.machine, Config::new(seed));
-    let world = World::from_plan(&c.machine, &c.plan, WorldConfig::new(seed));
-    let bench = SimBench::new(c.machine.clone(), fw, world, Conditions::Hard, seed);
-    let handle = bench.clone();
-    // The simulated operator does what each pause asks, at once.
-    let operator = move |a: &StepAction| {
-        let mut b = handle.0.borrow_mut();
-        if let StepAction::Pause { message } = a {
-            eprintln!("operator: {message}");
-            b.firmware.acknowledge();
-        }
-        b.world
-            .operator_step(a)
-            .map(|_| ())
-            .map_err(|e| e.to_string())
-    };
+    let bench = SimBench::for_plan(&c.machine, &c.plan, Conditions::Hard, seed);
+    let operator = bench.operator(|message| eprintln!("operator: {message}"));
     eprintln!(
         "labrun: running {} on the simulated bench `{}` (seed {seed})",
         file.display(),
@@ -45,7 +28,7 @@ pub(crate) fn run(file: &Path, machine: Option<&str>, seed: u64) -> u8 {
         Ok(report) => {
             let mut by_kind: BTreeMap<&str, (usize, f64)> = BTreeMap::new();
             for (s, t) in c.plan.steps.iter().zip(&report.step_times_s) {
-                let e = by_kind.entry(kind(&s.action)).or_default();
+                let e = by_kind.entry(s.action.kind()).or_default();
                 e.0 += 1;
                 e.1 += t;
             }

@@ -211,6 +211,23 @@ pub enum StepAction {
 }
 
 impl StepAction {
+    /// The kind of step, as one word (`load`, `spin`, …), for summaries.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            StepAction::Home => "home",
+            StepAction::AttachTool => "attach",
+            StepAction::Detect { .. } => "detect",
+            StepAction::Park => "park",
+            StepAction::Load { .. } => "load",
+            StepAction::Unload { .. } => "unload",
+            StepAction::Spin { .. } => "spin",
+            StepAction::Wait { .. } => "wait",
+            StepAction::Pause { .. } => "pause",
+            StepAction::Fill { .. } => "fill",
+            StepAction::Place { .. } => "place",
+        }
+    }
+
     /// Does this step move the gantry?
     pub fn moves(&self) -> bool {
         !matches!(

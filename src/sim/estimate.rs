@@ -4,7 +4,7 @@
 use super::{Config, Firmware, ReplyKind};
 use crate::codegen::{self, Options};
 use crate::machine::Machine;
-use crate::plan::{Plan, StepAction};
+use crate::plan::Plan;
 
 /// Machine time, in all and by kind of step.
 #[derive(Debug, Clone, PartialEq)]
@@ -12,22 +12,6 @@ pub struct Estimate {
     pub total_s: f64,
     /// (kind, steps, seconds), in plan order of first appearance.
     pub by_kind: Vec<(&'static str, usize, f64)>,
-}
-
-pub fn kind(a: &StepAction) -> &'static str {
-    match a {
-        StepAction::Home => "home",
-        StepAction::AttachTool => "attach",
-        StepAction::Detect { .. } => "detect",
-        StepAction::Park => "park",
-        StepAction::Load { .. } => "load",
-        StepAction::Unload { .. } => "unload",
-        StepAction::Spin { .. } => "spin",
-        StepAction::Wait { .. } => "wait",
-        StepAction::Pause { .. } => "pause",
-        StepAction::Fill { .. } => "fill",
-        StepAction::Place { .. } => "place",
-    }
 }
 
 /// Times a plan. Each step ends with its motion finished (an M400), so each step's time is
@@ -57,7 +41,7 @@ pub fn estimate(plan: &Plan, m: &Machine) -> Option<Estimate> {
         if !send(&mut fw, "M400") {
             return None;
         }
-        let k = kind(&plan.steps[s.step].action);
+        let k = plan.steps[s.step].action.kind();
         let dt = fw.clock() - start;
         match by_kind.iter_mut().find(|(name, _, _)| *name == k) {
             Some(e) => {

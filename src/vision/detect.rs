@@ -119,12 +119,6 @@ impl<'m> Detector<'m> {
         self.m.centrifuge.hole_radius * self.cam.scale()
     }
 
-    /// The paper's pixel-to-world step: the angle from the rotor centre to the bucket, times
-    /// the known bucket radius, in the rotor frame, then into the gantry frame.
-    fn angle_radius_to_gantry(&self, rotor_px: Point2<f64>, px: Point2<f64>) -> [f64; 2] {
-        angle_radius_to_gantry(self.m, rotor_px, px)
-    }
-
     // ---- the paper's pipeline --------------------------------------------------------
 
     fn paper(&self, img: &Mat) -> Result<(Option<Point2<f64>>, Vec<BucketSeen>), VisionError> {
@@ -264,7 +258,7 @@ impl<'m> Detector<'m> {
                     occupied: hit.is_some(),
                     color: hit.map(|(_, n)| (*n).to_owned()),
                     confidence: 1.0,
-                    gantry_mm: self.angle_radius_to_gantry(center, px),
+                    gantry_mm: angle_radius_to_gantry(self.m, center, px),
                 }
             })
             .collect();
@@ -378,7 +372,7 @@ impl<'m> Detector<'m> {
                 occupied: cues.occupied,
                 color: cues.color.map(str::to_owned),
                 confidence: (confidence * 1000.0).round() / 1000.0,
-                gantry_mm: self.angle_radius_to_gantry(model.center, at),
+                gantry_mm: angle_radius_to_gantry(self.m, model.center, at),
             });
         }
         Ok((Some(model.center), buckets))

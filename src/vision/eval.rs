@@ -116,20 +116,10 @@ pub fn score(d: &Detection, t: &Truth, hole_px: f64) -> FrameResult {
         r.missed = t.buckets.len();
         return r;
     }
-    let tol = (0.5 * hole_px).max(6.0);
-    let mut used = vec![false; d.buckets.len()];
-    for tb in &t.buckets {
-        let tp = Point2::new(tb.center_px[0], tb.center_px[1]);
-        let best = d
-            .buckets
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| !used[*i])
-            .map(|(i, b)| (i, (Point2::new(b.center_px[0], b.center_px[1]) - tp).norm()))
-            .min_by(|a, b| a.1.total_cmp(&b.1));
-        match best {
-            Some((i, dist)) if dist <= tol => {
-                used[i] = true;
+    let matches = match_buckets(d, t, hole_px);
+    for (tb, m) in t.buckets.iter().zip(&matches) {
+        match *m {
+            Some((i, dist)) => {
                 let b = &d.buckets[i];
                 r.center_errors_px.push(dist);
                 let wrong = match (tb.occupied, b.occupied) {
@@ -157,8 +147,33 @@ pub fn score(d: &Detection, t: &Truth, hole_px: f64) -> FrameResult {
             _ => r.missed += 1,
         }
     }
-    r.spurious = used.iter().filter(|u| !**u).count();
+    r.spurious = d.buckets.len() - matches.iter().flatten().count();
     r
+}
+
+/// Pairs each true bucket with the nearest unclaimed detection within half a hole radius
+/// (at least 6 px): its index and distance, or `None` when it was missed.
+pub fn match_buckets(d: &Detection, t: &Truth, hole_px: f64) -> Vec<Option<(usize, f64)>> {
+    let tol = (0.5 * hole_px).max(6.0);
+    let mut used = vec![false; d.buckets.len()];
+    t.buckets
+        .iter()
+        .map(|tb| {
+            let tp = Point2::new(tb.center_px[0], tb.center_px[1]);
+            let best = d
+                .buckets
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !used[*i])
+                .map(|(i, b)| (i, (Point2::new(b.center_px[0], b.center_px[1]) - tp).norm()))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .filter(|(_, dist)| *dist <= tol);
+            if let Some((i, _)) = best {
+                used[i] = true;
+            }
+            best
+        })
+        .collect()
 }
 
 /// The frames of a rendered set: `*.png` with a `*.json` truth beside each.
@@ -237,16 +252,9 @@ fn gantry_errors(
     let mut out: [Vec<f64>; 3] = Default::default();
     let nominal = PlaneCamera::at_capture(m)
         .to_px(Point2::new(m.centrifuge.center[0], m.centrifuge.center[1]));
-    let tol = (0.5 * hole_px).max(6.0);
-    for (i, tb) in t.buckets.iter().enumerate() {
-        let tp = Point2::new(tb.center_px[0], tb.center_px[1]);
-        let Some(b) = d
-            .buckets
-            .iter()
-            .find(|b| (Point2::new(b.center_px[0], b.center_px[1]) - tp).norm() <= tol)
-        else {
-            continue;
-        };
+    for (i, found) in match_buckets(d, t, hole_px).into_iter().enumerate() {
+        let Some((j, _)) = found else { continue };
+        let b = &d.buckets[j];
         let truth = m.bucket_xy(i, t.scene.rotor_deg);
         let px = Point2::new(b.center_px[0], b.center_px[1]);
         let err = |g: [f64; 2]| (Point2::new(g[0], g[1]) - truth).norm();
