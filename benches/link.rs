@@ -20,6 +20,12 @@ use labrun::sim::{Config, Firmware};
 use labrun::vision::render::Conditions;
 
 fn main() {
+    // `cargo bench` passes `--bench`; `cargo test --all-targets` runs this too, without it,
+    // and gets a short smoke run that checks the bench still works.
+    let full = std::env::args().any(|a| a == "--bench");
+    if !full {
+        println!("smoke run (give --bench, as `cargo bench` does, for the figures)");
+    }
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let c = compile_file(&root.join("tests/data/protocols/load_unload.proto"), None)
         .expect("the bench protocol compiles");
@@ -30,7 +36,7 @@ fn main() {
     for l in ["G21", "G90", "G28"] {
         g.send(l).expect("sends");
     }
-    let n = 20_000;
+    let n = if full { 20_000 } else { 500 };
     let start = Instant::now();
     for i in 0..n {
         let x = 10.0 + (i % 280) as f64 + 0.001 * (i / 280) as f64;
@@ -46,7 +52,8 @@ fn main() {
     drop(server);
 
     // 2. Link share of an insertion and a removal.
-    for delay_ms in [1.0, 4.0] {
+    let delays: &[f64] = if full { &[1.0, 4.0] } else { &[1.0] };
+    for &delay_ms in delays {
         let faults = LinkFaults {
             delay_ms,
             ..LinkFaults::default()
@@ -75,6 +82,9 @@ fn main() {
         run(&header, &mut g, &mut fw);
         for i in 0..c.plan.steps.len() {
             let kind = c.plan.steps[i].action.kind();
+            if !full && kind == "load" {
+                break;
+            }
             let lines = step(i);
             let (wall, motion) = run(&lines, &mut g, &mut fw);
             if matches!(kind, "load" | "unload" | "detect") {

@@ -245,3 +245,51 @@ fn plan_shows_a_run_time_estimate() {
         "{out}"
     );
 }
+
+#[test]
+fn send_refuses_a_file_the_motion_guard_refuses_before_opening_the_port() {
+    let dir = scratch("send-guard");
+    // Homed and parked, then the centrifuge on and a move straight over the rotor.
+    let hostile = write(
+        &dir,
+        "over_the_rotor.gcode",
+        b"G21\nG90\nG28\nG1 Z160 F3000\nG1 X280 Y20 F9000\nM42 P0 S1\nG1 X150 Y150 ; over the rotor\n",
+    );
+    // The port does not exist: a file that got as far as opening it would exit 3.
+    let o = labrun(&["send", &hostile, "--port", "/dev/labrun-none"]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("labrun::guard::keep_out"), "{err}");
+    assert!(err.contains("over_the_rotor.gcode:7:"), "{err}");
+    assert!(!err.contains("cannot open serial port"), "{err}");
+    // Beyond a soft limit of the machine chosen: 350 is inside six_bucket's X, not benchtop's.
+    let far = write(&dir, "far.gcode", b"G90\nG28\nG1 X350 Y20\n");
+    let o = labrun(&["send", &far, "--port", "/dev/labrun-none"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("labrun::guard::soft_limit"));
+    let o = labrun(&[
+        "send",
+        &far,
+        "--port",
+        "/dev/labrun-none",
+        "--machine",
+        "examples/machines/six_bucket.yaml",
+    ]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    // A machine that does not exist is an input error too.
+    let o = labrun(&[
+        "send",
+        &far,
+        "--port",
+        "/dev/labrun-none",
+        "--machine",
+        "nope",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("labrun::machine::unknown"),
+        "{}",
+        stderr(&o)
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}

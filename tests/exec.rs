@@ -27,18 +27,7 @@ fn run(
     let mut ex = Executor::new(&c.plan, &c.machine, bench.clone(), bench.clone(), operator);
     let report = ex.run().unwrap_or_else(|e| panic!("{protocol}: {e}"));
     let b = bench.0.borrow();
-    let ledger = b
-        .world
-        .ledger()
-        .into_iter()
-        .map(|(n, l)| (n, l.to_place()))
-        .collect();
-    let expected: Vec<(String, Option<labrun::plan::Place>)> = c
-        .plan
-        .final_locations
-        .iter()
-        .map(|(n, p)| (n.clone(), Some(p.clone())))
-        .collect();
+    let (ledger, expected) = common::world_and_protocol_ends(&c, &b);
     assert_eq!(
         ledger, expected,
         "{protocol}: the world's ledger differs from the plan's"

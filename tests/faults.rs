@@ -242,8 +242,50 @@ fn a_stuck_rotor_stops_the_run_at_the_detect_after_the_spin() {
     );
     assert_journal_knows_every_tube(&o, "labrun::exec::rotor_still");
     assert!(o.world_faults.is_empty(), "{:?}", o.world_faults);
-    // Nothing was unloaded from a rotor that did not spin.
+    // It spun again before it gave up, and nothing was unloaded from a rotor that did not
+    // spin.
+    assert_eq!(o.spins, 2);
     assert!(o.world.iter().all(|(_, at)| at.starts_with("bucket")));
+}
+
+#[test]
+fn a_rotor_that_seems_still_once_is_spun_again_and_the_run_goes_on() {
+    // The rotor sticks for the first spin only, as a rotor that turned and stopped where it
+    // started would look: the executor spins again, and the run finishes.
+    let c = compile_file(&common::root().join("protocols/minimal.proto"), None).unwrap();
+    let bench = SimBench::for_plan(&c.machine, &c.plan, Conditions::Hard, 2);
+    bench.inject(&Injection::StuckRotor);
+    struct FreeAfterFirstSpin(SimBench);
+    impl labrun::exec::Observer for FreeAfterFirstSpin {
+        fn step_finished(
+            &mut self,
+            _n: usize,
+            _t: f64,
+            _ledger: &labrun::exec::Ledger,
+        ) -> std::io::Result<()> {
+            let mut b = self.0 .0.borrow_mut();
+            if !b.world.spins().is_empty() {
+                b.world.set_stuck_rotor(false);
+            }
+            Ok(())
+        }
+    }
+    let mut ex = Executor::new(
+        &c.plan,
+        &c.machine,
+        bench.clone(),
+        bench.clone(),
+        bench.operator(|_| {}),
+    )
+    .observe(FreeAfterFirstSpin(bench.clone()));
+    let report = ex.run().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(report.respins, 1);
+    drop(ex);
+    let b = bench.0.borrow();
+    assert_eq!(b.world.spins().len(), 2);
+    let (world, want) = common::world_and_protocol_ends(&c, &b);
+    assert_eq!(world, want);
+    assert!(b.world.faults().is_empty(), "{:?}", b.world.faults());
 }
 
 #[test]

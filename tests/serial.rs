@@ -46,26 +46,13 @@ fn served_as(
     faults: LinkFaults,
     marlin: bool,
 ) -> (labrun::driver::Compiled, Arc<Mutex<Bench>>, PtyServer) {
-    let c = compile_file(&common::root().join("protocols/minimal.proto"), None).unwrap();
-    let bench = Arc::new(Mutex::new(Bench::for_plan(
-        &c.machine,
-        &c.plan,
-        Conditions::Hard,
+    common::serve_protocol(
+        "protocols/minimal.proto",
+        link_path(name),
         5,
-    )));
-    let server = pty::serve(
-        bench.clone(),
-        PtyOptions {
-            link: link_path(name),
-            faults,
-            realtime: false,
-            seed: 9,
-            plan: Some(c.plan.clone()),
-            marlin,
-        },
+        faults,
+        marlin,
     )
-    .unwrap();
-    (c, bench, server)
 }
 
 /// Commands the host sends to settle a lost `ok` or set the link up, not part of a stream.
@@ -213,18 +200,7 @@ fn a_protocol_runs_end_to_end_across_the_pty() {
     let report = ex.run().unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(report.steps, c.plan.steps.len());
     let b = bench.lock().unwrap();
-    let ledger: Vec<_> = b
-        .world
-        .ledger()
-        .into_iter()
-        .map(|(n, l)| (n, l.to_place()))
-        .collect();
-    let want: Vec<_> = c
-        .plan
-        .final_locations
-        .iter()
-        .map(|(n, p)| (n.clone(), Some(p.clone())))
-        .collect();
+    let (ledger, want) = common::world_and_protocol_ends(&c, &b);
     assert_eq!(ledger, want);
     assert!(b.world.faults().is_empty(), "{:?}", b.world.faults());
 }

@@ -47,6 +47,12 @@ centrifuge:
   spin_up_s: 4
   spin_down_s: 12
   balance_tolerance_g: 0.1
+  # The keep-out: a cylinder over the rotor axis, from the deck to the top of travel, that no
+  # move may enter while the rotor turns, nor until the G-code has dwelt spin_down_s after
+  # the off. Here the swung-out tubes' reach (swing_radius + hole_radius = 65.5) plus 20 mm
+  # for the gripper's fingers and a held tube, which is the default when the field is left
+  # out. gantry.park must lie outside it.
+  keep_out_radius: 85.5
 
 racks:
   - name: rack

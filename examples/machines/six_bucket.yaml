@@ -43,6 +43,9 @@ centrifuge:
   spin_up_s: 8
   spin_down_s: 15
   balance_tolerance_g: 0.1
+  # No move enters this cylinder over the rotor axis while the rotor turns or coasts:
+  # swing_radius + hole_radius + 20 mm, the default (park, 206 mm out, is clear of it).
+  keep_out_radius: 109.5
 
 racks:
   - name: rack

@@ -10,7 +10,7 @@
 //! capture, serial ports and the network on the host's side.
 
 mod camera;
-mod gcode;
+pub(crate) mod gcode;
 pub mod http;
 pub mod serial;
 mod sidedoor;
@@ -115,6 +115,16 @@ pub trait Gantry {
 
     /// Seconds of machine time since the link opened: simulated, or the wall clock.
     fn clock(&self) -> f64;
+}
+
+impl<G: Gantry + ?Sized> Gantry for Box<G> {
+    fn send(&mut self, line: &str) -> Result<String, BackendError> {
+        (**self).send(line)
+    }
+
+    fn clock(&self) -> f64 {
+        (**self).clock()
+    }
 }
 
 /// The simulated firmware as a gantry, in process.

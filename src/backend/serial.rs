@@ -457,7 +457,7 @@ fn word_value(words: &[&str], letter: char) -> Option<f64> {
 }
 
 /// The user position from an M114 reply: `X:1.000 Y:2.000 Z:3.000 A:0.000 E:0.000 Count …`.
-fn parse_m114(text: &str) -> Option<[f64; 4]> {
+pub(crate) fn parse_m114(text: &str) -> Option<[f64; 4]> {
     let mut at = [None; 4];
     for w in text.split_ascii_whitespace() {
         if w.starts_with("Count") {

@@ -19,6 +19,7 @@ use crate::backend::serial::{SerialGantry, SerialOptions};
 use crate::backend::{
     side_door_operator, Bench, Camera, DeviceCamera, Gantry, Injection, SideDoorCamera,
 };
+use crate::exec::Start;
 use crate::plan::StepAction;
 use crate::server::pty::{self, PtyOptions};
 use crate::sim::link::LinkFaults;
@@ -201,32 +202,44 @@ pub(crate) fn run_on_board(
         Err(code) => return code,
     };
     let camera = camera.unwrap_or("sim");
-    let record = match board {
+    let mut record = match board {
         Board::Port(port) => json!({"backend": "serial", "port": port, "camera": camera}),
         Board::Duet(url) => json!({"backend": "http", "duet": url, "camera": camera}),
     };
+    record["machine_arg"] = machine.into();
     let journal = match run_folder(runs, file, &c, record) {
         Ok(j) => j,
         Err(code) => return code,
     };
     let dir = journal.dir().to_path_buf();
+    eprintln!("labrun: running {}", file.display());
+    let code = on_board(&c, board, camera, journal, Start::Fresh);
+    println!("run folder: {}", dir.display());
+    code
+}
+
+/// Connects to the board and runs (or resumes) the plan on it, journalled in `journal`.
+pub(crate) fn on_board(
+    c: &crate::driver::Compiled,
+    board: Board<'_>,
+    camera: &str,
+    journal: crate::exec::Journal,
+    start: Start<'_>,
+) -> u8 {
     let running = |on: String| {
-        eprintln!(
-            "labrun: running {} on {on}; run folder {}",
-            file.display(),
-            dir.display()
-        );
+        eprintln!("labrun: on {on}; run folder {}", journal.dir().display());
     };
-    let code = match board {
+    match board {
         Board::Port(port) => match SerialGantry::open(port, SerialOptions::default()) {
             Ok(g) => {
                 running(format!("{port} ({:?})", g.dialect()));
                 drive(
-                    &c,
+                    c,
                     g,
                     camera,
                     SimDoor::Pty(pty::side_door(Path::new(port))),
                     journal,
+                    start,
                 )
             }
             Err(e) => aborted(e),
@@ -234,13 +247,11 @@ pub(crate) fn run_on_board(
         Board::Duet(url) => match crate::backend::HttpGantry::connect(url, "") {
             Ok(g) => {
                 running(url.to_owned());
-                drive(&c, g, camera, SimDoor::Http(url), journal)
+                drive(c, g, camera, SimDoor::Http(url), journal, start)
             }
             Err(e) => aborted(e),
         },
-    };
-    println!("run folder: {}", dir.display());
-    code
+    }
 }
 
 /// Where a served simulator's camera and operator are reached, for `--camera sim`.
@@ -257,13 +268,14 @@ fn drive<G: Gantry>(
     camera: &str,
     door: SimDoor<'_>,
     journal: crate::exec::Journal,
+    start: Start<'_>,
 ) -> u8 {
     let progress = Progress::new(c.plan.steps.len());
     let stop = stop_flag();
     if camera != "sim" {
         let [w, h] = c.machine.camera.resolution;
         return match DeviceCamera::open(camera, w, h) {
-            Ok(cam) => run_with_person(c, gantry, cam, journal, progress, stop),
+            Ok(cam) => run_with_person(c, gantry, cam, journal, progress, stop, start),
             Err(e) => aborted(e),
         };
     }
@@ -276,6 +288,7 @@ fn drive<G: Gantry>(
             journal,
             progress,
             stop,
+            start,
         ),
         SimDoor::Http(url) => {
             let sim = crate::backend::HttpCamera::new(url).and_then(|cam| {
@@ -286,7 +299,7 @@ fn drive<G: Gantry>(
                 Err(e) => return aborted(e),
             };
             let operator = move |a: &StepAction| op.step(a);
-            execute(c, gantry, cam, operator, journal, progress, stop)
+            execute(c, gantry, cam, operator, journal, progress, stop, start)
         }
     };
     finish(c, outcome)
@@ -299,6 +312,7 @@ fn run_with_person<G: Gantry, C: Camera>(
     journal: crate::exec::Journal,
     progress: Progress,
     stop: Arc<std::sync::atomic::AtomicBool>,
+    start: Start<'_>,
 ) -> u8 {
     let operator = |a: &StepAction| -> Result<(), String> {
         if let StepAction::Pause { message } = a {
@@ -316,7 +330,7 @@ fn run_with_person<G: Gantry, C: Camera>(
     };
     finish(
         c,
-        execute(c, gantry, camera, operator, journal, progress, stop),
+        execute(c, gantry, camera, operator, journal, progress, stop, start),
     )
 }
 
@@ -327,6 +341,10 @@ pub(crate) struct SendArgs {
     /// The serial port (or the simulator's pty link).
     #[arg(long, value_name = "PATH")]
     port: String,
+    /// The machine whose soft limits and keep-out every line is checked against: a built-in
+    /// machine (benchtop) or a machine YAML file.
+    #[arg(long, value_name = "M", default_value = "benchtop")]
+    machine: String,
 }
 
 /// The command part of a G-code line: no comment, no surrounding space.
@@ -354,9 +372,19 @@ pub(crate) fn send(a: SendArgs) -> u8 {
             return EXIT_INPUT;
         }
     };
-    let lines: Vec<&str> = text
-        .lines()
-        .map(code_of)
+    // Each line with the byte offset it starts at, for a diagnostic that points into the file.
+    let mut offset = 0;
+    let numbered: Vec<(usize, &str)> = text
+        .split_inclusive('\n')
+        .map(|raw| {
+            let at = offset;
+            offset += raw.len();
+            (at, raw.trim_end_matches(['\n', '\r']))
+        })
+        .collect();
+    let lines: Vec<&str> = numbered
+        .iter()
+        .map(|(_, l)| code_of(l))
         .filter(|l| !l.is_empty())
         .collect();
     if let Some(l) = lines.iter().find(|l| l.len() > crate::sim::MAX_LINE) {
@@ -367,6 +395,38 @@ pub(crate) fn send(a: SendArgs) -> u8 {
             &l[..40.min(l.len())]
         );
         return EXIT_INPUT;
+    }
+    // Every line goes through the motion guard before anything is sent, so that a file with a
+    // line the guard refuses is refused whole: never cut off half-way with a tube in the
+    // gripper. The guard reads only the lines, so this is the check each would meet before
+    // it was sent.
+    let machine = match crate::driver::resolve_machine(
+        &a.machine,
+        Path::new(""),
+        None,
+        &crate::diag::Source::new("--machine", ""),
+    ) {
+        Ok(m) => m,
+        Err(d) => {
+            super::report(&d);
+            return EXIT_INPUT;
+        }
+    };
+    let mut guard = crate::codegen::guard::Guard::new(&machine);
+    for &(at, raw) in &numbered {
+        if let Err(e) = guard.check(raw) {
+            let mut d = crate::diag::Diagnostics::new();
+            let source = crate::diag::Source::new(a.file.display().to_string(), text.as_str());
+            let line = crate::span::LineIndex::new(&text).line(at);
+            d.push(&source, e.shifted(at));
+            super::report(&d);
+            eprintln!(
+                "labrun: nothing sent: line {line} of {} is refused by the motion guard (machine `{}`)",
+                a.file.display(),
+                machine.name
+            );
+            return EXIT_INPUT;
+        }
     }
     let mut g = match SerialGantry::open(&a.port, SerialOptions::default()) {
         Ok(g) => g,

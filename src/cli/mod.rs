@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 
 mod link;
+mod resume;
 mod simulate;
 mod trials;
 mod vision;
@@ -67,22 +68,29 @@ struct RunArgs {
     /// stuck-rotor, firmware-error[@N] (the N-th command is refused).
     #[arg(long, value_name = "KIND")]
     fault: Vec<crate::backend::Injection>,
-    /// Run on a board over USB serial (a Duet, or `labrun sim serve`'s pty link) instead of
-    /// the built-in simulator.
-    #[arg(long, value_name = "PATH", conflicts_with = "duet")]
-    port: Option<String>,
-    /// Run on a Duet over its HTTP API (http://HOST, or `labrun sim serve --http`).
-    #[arg(long, value_name = "URL")]
-    duet: Option<String>,
-    /// With --port or --duet: `sim` (the served simulator's camera, the default) or a V4L2
-    /// device.
-    #[arg(long, value_name = "sim|DEVICE")]
-    camera: Option<String>,
+    #[command(flatten)]
+    board: BoardArgs,
     /// Where run folders (journal, annotated frames) are written.
     #[arg(long, value_name = "DIR", default_value = "runs")]
     runs: PathBuf,
     #[command(flatten)]
     gen: GenArgs,
+}
+
+/// The board to run on, instead of the built-in simulator.
+#[derive(Args, Debug, Clone)]
+pub(crate) struct BoardArgs {
+    /// Run on a board over USB serial (a Duet, or `labrun sim serve`'s pty link) instead of
+    /// the built-in simulator.
+    #[arg(long, value_name = "PATH", conflicts_with = "duet")]
+    pub(crate) port: Option<String>,
+    /// Run on a Duet over its HTTP API (http://HOST, or `labrun sim serve --http`).
+    #[arg(long, value_name = "URL")]
+    pub(crate) duet: Option<String>,
+    /// With --port or --duet: `sim` (the served simulator's camera, the default) or a V4L2
+    /// device.
+    #[arg(long, value_name = "sim|DEVICE")]
+    pub(crate) camera: Option<String>,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -140,6 +148,11 @@ enum Command {
         #[command(subcommand)]
         command: SimCommand,
     },
+    /// Carry on an interrupted run from its journal: settle the line in flight, home if the
+    /// board lost its position, detect afresh, then go on from the first unfinished step.
+    Resume(resume::ResumeArgs),
+    /// Show where every tube is, as a run's journal says, and what a resume would do.
+    Status(resume::StatusArgs),
     /// Stream a G-code file to a board over USB serial, as Printrun and OctoPrint do.
     Send(link::SendArgs),
     /// Reproduce the paper's experiments (detection, insertion, removal, run time) on the
@@ -196,6 +209,8 @@ fn run(cli: Cli) -> u8 {
             command: SimCommand::Serve(a),
         }) => link::serve(a),
         Some(Command::Send(a)) => link::send(a),
+        Some(Command::Resume(a)) => resume::resume(a),
+        Some(Command::Status(a)) => resume::status(a),
         Some(Command::Trials(a)) => trials::run(a),
         None => {
             let Some(file) = cli.run.file else {
@@ -204,8 +219,9 @@ fn run(cli: Cli) -> u8 {
             };
             if cli.run.dry_run {
                 gcode(&file, &cli.run.gen)
-            } else if let Some(board) = cli.run.port.as_deref().map(link::Board::Port).or(cli
+            } else if let Some(board) = cli.run.board.port.as_deref().map(link::Board::Port).or(cli
                 .run
+                .board
                 .duet
                 .as_deref()
                 .map(link::Board::Duet))
@@ -214,10 +230,10 @@ fn run(cli: Cli) -> u8 {
                     &file,
                     cli.run.gen.machine.machine.as_deref(),
                     board,
-                    cli.run.camera.as_deref(),
+                    cli.run.board.camera.as_deref(),
                     &cli.run.runs,
                 )
-            } else if cli.run.camera.is_some() {
+            } else if cli.run.board.camera.is_some() {
                 link::usage_camera_without_port()
             } else {
                 simulate::run(

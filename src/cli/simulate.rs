@@ -10,7 +10,7 @@ use serde_json::json;
 
 use super::{compile, EXIT_ABORTED, EXIT_INPUT, EXIT_OK};
 use crate::backend::{Gantry, Injection, Paced, SimBench};
-use crate::exec::{Executor, Journal, Ledger, Observer, Part, RunReport};
+use crate::exec::{Executor, Journal, Ledger, Observer, Part, RunReport, Start};
 use crate::plan::PlanStep;
 use crate::units::Duration;
 use crate::vision::render::Conditions;
@@ -48,6 +48,7 @@ pub(crate) fn run(file: &Path, o: &SimOptions<'_>) -> u8 {
             "preset": format!("{:?}", c.machine.vision.preset).to_lowercase(),
             "realtime": o.realtime,
             "faults": o.faults.iter().map(|f| format!("{f:?}")).collect::<Vec<_>>(),
+            "machine_arg": o.machine,
         }),
     ) {
         Ok(j) => j,
@@ -69,13 +70,22 @@ pub(crate) fn run(file: &Path, o: &SimOptions<'_>) -> u8 {
     eprintln!("labrun: run folder {}", dir.display());
     let progress = Progress::new(c.plan.steps.len());
     let stop = super::stop_flag();
-    let result = if o.realtime {
-        let gantry = Paced::new(bench.clone()).until(stop.clone());
-        execute(&c, gantry, bench.clone(), operator, journal, progress, stop)
+    let gantry: Box<dyn Gantry> = if o.realtime {
+        Box::new(Paced::new(bench.clone()).until(stop.clone()))
     } else {
-        let gantry = bench.clone();
-        execute(&c, gantry, bench.clone(), operator, journal, progress, stop)
+        Box::new(bench.clone())
     };
+    let camera = bench.clone();
+    let result = execute(
+        &c,
+        gantry,
+        camera,
+        operator,
+        journal,
+        progress,
+        stop,
+        Start::Fresh,
+    );
     let code = finish(&c, result);
     for f in bench.0.borrow().world.faults() {
         eprintln!("simulated fault at {:.1} s: {}", f.at, f.message);
@@ -122,6 +132,8 @@ pub(crate) fn run_folder(
     let mut record = json!({
         "protocol": c.plan.protocol,
         "file": file.display().to_string(),
+        // For `labrun resume` from another directory.
+        "file_abs": std::fs::canonicalize(file).ok().map(|p| p.display().to_string()),
         "machine": c.machine.name,
         "steps": c.plan.steps.len(),
         "tubes": c.plan.tubes.iter().map(|t| json!({
@@ -132,6 +144,7 @@ pub(crate) fn run_folder(
         o.extend(extra);
     }
     Journal::create(runs, &file.to_string_lossy(), record)
+        .map(|j| j.sync_on(sync_lines(&c.machine)))
         .and_then(|j| {
             let plan = serde_json::to_vec_pretty(&c.plan).map_err(io::Error::other)?;
             std::fs::write(j.dir().join("plan.json"), plan)?;
@@ -146,14 +159,25 @@ pub(crate) fn run_folder(
         })
 }
 
+/// The lines around which a journal is synced to disk: the gripper's and the centrifuge's,
+/// the lines that change where a tube is or whether the rotor turns.
+pub(crate) fn sync_lines(m: &crate::machine::Machine) -> Vec<String> {
+    let open = crate::codegen::gripper_command(m, true).unwrap_or_default();
+    let close = crate::codegen::gripper_command(m, false).unwrap_or_default();
+    let mut out = vec![format!("M42 P{} ", m.ports.centrifuge_power.port)];
+    out.extend([open, close].into_iter().filter(|l| !l.is_empty()));
+    out
+}
+
 /// How a run ended, and where the executor believes every tube is.
 pub(crate) struct Outcome {
     result: Result<RunReport, crate::exec::ExecError>,
     ledger: Ledger,
 }
 
-/// Runs the plan with the journal and progress bars as observers, stopping safely once
-/// `stop` is set (see [`super::stop_flag`]).
+/// Runs the plan (or resumes it, as `start` says) with the journal and progress bars as
+/// observers, stopping safely once `stop` is set (see [`super::stop_flag`]).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn execute<G: Gantry, C: crate::backend::Camera>(
     c: &crate::driver::Compiled,
     gantry: G,
@@ -162,12 +186,13 @@ pub(crate) fn execute<G: Gantry, C: crate::backend::Camera>(
     journal: Journal,
     progress: Progress,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    start: Start<'_>,
 ) -> Outcome {
     let mut ex = Executor::new(&c.plan, &c.machine, gantry, camera, operator)
         .observe(journal)
         .observe(progress)
         .interrupt_on(stop);
-    let result = ex.run();
+    let result = ex.start(start);
     Outcome {
         result,
         ledger: ex.ledger().clone(),
@@ -176,7 +201,11 @@ pub(crate) fn execute<G: Gantry, C: crate::backend::Camera>(
 
 fn summary(steps: &[PlanStep], report: &RunReport) {
     let mut by_kind: BTreeMap<&str, (usize, f64)> = BTreeMap::new();
-    for (s, t) in steps.iter().zip(&report.step_times_s) {
+    for (s, t) in report
+        .step_times_s
+        .iter()
+        .filter_map(|(i, t)| Some((steps.get(*i)?, t)))
+    {
         let e = by_kind.entry(s.action.kind()).or_default();
         e.0 += 1;
         e.1 += t;
@@ -194,6 +223,12 @@ fn summary(steps: &[PlanStep], report: &RunReport) {
         "vision: {} frames, {:.2} ms each on average",
         report.captures, mean_ms
     );
+    if report.respins > 0 {
+        println!(
+            "spins run again because the rotor seemed not to have turned: {}",
+            report.respins
+        );
+    }
     if report.resends > 0 {
         println!("lines sent again after a timeout: {}", report.resends);
     }
@@ -237,6 +272,21 @@ impl Observer for Progress {
         self.step.set_length(lines as u64);
         self.step.set_prefix(format!("{n}"));
         self.step.set_message(step.action.kind());
+        Ok(())
+    }
+
+    fn resumed(&mut self, how: &crate::exec::Resume, _t: f64) -> io::Result<()> {
+        self.steps.set_position(how.step as u64);
+        self.steps.suspend(|| {
+            eprintln!(
+                "labrun: resuming at step {} from its line {}",
+                how.step + 1,
+                how.line + 1
+            );
+            for n in &how.notes {
+                eprintln!("  - {n}");
+            }
+        });
         Ok(())
     }
 

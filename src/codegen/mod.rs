@@ -1,9 +1,12 @@
 //! Stage 3: plan to RepRapFirmware 3 G-code. Every line is absolute (G90 only, no relative
 //! moves, no counters), so any line is safe to send twice: the serial link relies on this
 //! when an `ok` is lost. Every target is checked against the soft limits before it is
-//! written. User text (step names, pause messages) passes through [`sanitize_text`], so it
-//! can never end a comment or a quoted string. No I/O; never panics.
+//! written, and [`generate`] runs the whole program through the motion [`guard`], the check
+//! a sender makes of each line before it goes to a board. User text (step names, pause
+//! messages) passes through [`sanitize_text`], so it can never end a comment or a quoted
+//! string. No I/O; never panics.
 
+pub mod guard;
 mod sanitize;
 
 pub use sanitize::sanitize_text;
@@ -29,6 +32,9 @@ pub enum CodegenCode {
     OutOfReach,
     /// A line longer than the firmware accepts.
     LineTooLong,
+    /// A generated line the motion guard refuses (a machine file whose park is inside the
+    /// keep-out, or a bug in labrun).
+    Guard,
 }
 
 impl Code for CodegenCode {
@@ -36,6 +42,7 @@ impl Code for CodegenCode {
         match self {
             CodegenCode::OutOfReach => "labrun::codegen::out_of_reach",
             CodegenCode::LineTooLong => "labrun::codegen::line_too_long",
+            CodegenCode::Guard => "labrun::codegen::guard",
         }
     }
     fn severity(self) -> Severity {
@@ -169,17 +176,54 @@ pub fn generate(plan: &Plan, m: &Machine, opts: Options) -> Result<Program, Vec<
     let first = g.lines.len();
     g.footer();
     let footer = first..g.lines.len();
-    if g.errors.is_empty() {
-        Ok(Program {
-            text: g.text,
-            lines: g.lines,
-            header,
-            steps,
-            footer,
-        })
-    } else {
-        Err(g.errors)
+    if !g.errors.is_empty() {
+        return Err(g.errors);
     }
+    let program = Program {
+        text: g.text,
+        lines: g.lines,
+        header,
+        steps,
+        footer,
+    };
+    guard_program(&program, plan, m).map_err(|e| vec![e])?;
+    Ok(program)
+}
+
+/// Runs a whole program through the motion guard, as a sender would line by line: a refusal
+/// is reported at the plan step whose line it is.
+fn guard_program(p: &Program, plan: &Plan, m: &Machine) -> Result<(), CodegenError> {
+    let mut guard = guard::Guard::new(m);
+    let steps = p.steps.iter().map(|s| {
+        let span = plan.steps.get(s.step).map(|st| st.span).unwrap_or_default();
+        (span, s.lines.clone())
+    });
+    let parts = std::iter::once((Span::default(), p.header.clone()))
+        .chain(steps)
+        .chain(std::iter::once((Span::default(), p.footer.clone())));
+    for (span, lines) in parts {
+        for line in p.range(lines) {
+            if let Err(e) = guard.check(line.code) {
+                let mut err = CodegenError::new(
+                    CodegenCode::Guard,
+                    span,
+                    format!(
+                        "the motion guard refuses the G-code `{}` written for this step ({}): {}",
+                        line.code,
+                        crate::diag::Code::name(e.code),
+                        e.message
+                    ),
+                )
+                .label("this step");
+                err.help = Some(match e.help {
+                    Some(h) => format!("{h}; check the machine file (a bug in labrun otherwise)"),
+                    None => "check the machine file (a bug in labrun otherwise)".into(),
+                });
+                return Err(err);
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The command lines of one plan step, generated for the rotor angle in `opts` (a live run
@@ -213,6 +257,26 @@ pub fn footer_commands(m: &Machine) -> Result<Vec<String>, Vec<CodegenError>> {
 /// stop. Each line is absolute, so it is safe whatever the machine was doing.
 pub fn safe_stop_commands(m: &Machine) -> Result<Vec<String>, Vec<CodegenError>> {
     commands(m, Options::default(), Span::default(), |g| g.safe_stop())
+}
+
+/// The centrifuge off, then a wait for the rotor to coast to a stop: what a resumed run
+/// sends first when the journal says the centrifuge may have been left on.
+pub fn spin_down_commands(m: &Machine) -> Result<Vec<String>, Vec<CodegenError>> {
+    commands(m, Options::default(), Span::default(), |g| {
+        g.emit(
+            format_args!("M42 P{} S0", g.m.ports.centrifuge_power.port),
+            "centrifuge off",
+        );
+        g.emit(
+            format_args!("G4 S{}", Num(g.m.centrifuge.spin_down_s)),
+            "let the rotor coast to a stop",
+        );
+    })
+}
+
+/// The camera to its capture pose, as a detect step moves it (a resumed run's fresh detect).
+pub fn detect_commands(m: &Machine) -> Result<Vec<String>, Vec<CodegenError>> {
+    commands(m, Options::default(), Span::default(), |g| g.detect())
 }
 
 /// Moves the camera `dx`, `dy` mm off its capture pose, at capture height (above everything
@@ -467,6 +531,23 @@ impl Gen<'_> {
         );
     }
 
+    /// The camera to its capture pose, settled, for the host to capture a frame.
+    fn detect(&mut self) {
+        let m = self.m;
+        let [x, y, z] = m.capture_pose();
+        if z >= m.gantry.safe_z {
+            // Climbing from safe Z to capture height while travelling never goes below safe
+            // Z, so both happen in one move.
+            self.travel_rising(x, y, z, "camera over the rotor axis, up to capture height");
+        } else {
+            self.travel(x, y, "camera over the rotor axis");
+            self.z(z, "capture height");
+        }
+        self.emit(format_args!("M400"), "wait for motion to stop");
+        self.settle(m.camera.settle_ms, "let vibrations die down");
+        self.comment("the host captures a frame here and finds the buckets");
+    }
+
     fn recapture(&mut self, dx: f64, dy: f64) {
         let [x, y, _] = self.m.capture_pose();
         let (x, y) = (x + dx, y + dy);
@@ -543,20 +624,7 @@ impl Gen<'_> {
                 self.settle(m.tool.settle_ms, "let the magnet take hold");
                 self.z(safe, "lift the tool");
             }
-            StepAction::Detect { .. } => {
-                let [x, y, z] = m.capture_pose();
-                if z >= m.gantry.safe_z {
-                    // Climbing from safe Z to capture height while travelling never goes
-                    // below safe Z, so both happen in one move.
-                    self.travel_rising(x, y, z, "camera over the rotor axis, up to capture height");
-                } else {
-                    self.travel(x, y, "camera over the rotor axis");
-                    self.z(z, "capture height");
-                }
-                self.emit(format_args!("M400"), "wait for motion to stop");
-                self.settle(m.camera.settle_ms, "let vibrations die down");
-                self.comment("the host captures a frame here and finds the buckets");
-            }
+            StepAction::Detect { .. } => self.detect(),
             StepAction::Park => {
                 self.travel(
                     m.gantry.park[0],

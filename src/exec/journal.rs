@@ -7,7 +7,14 @@
 //! G-code line, before it goes and once it is acknowledged), `nak` (a line that failed),
 //! `detect` (every frame: what vision saw and the verdict), `done` (a step finished, with the
 //! ledger), `stop` (the run stopped early: the error and the ledger, tubes in doubt marked),
-//! `end` (the run finished, with the ledger). Every record has `t`, seconds of machine time.
+//! `end` (the run finished, with the ledger), `operator` (the operator carried out a step),
+//! `resume` (the run resumes: what it does first, see [`super::resume`]). A step a resume
+//! carries on from its middle has a `step` record with `from`, the first line it sends.
+//! Every record has `t`, seconds of machine time.
+//!
+//! Besides at every step's start and end, the file is synced before and after every line
+//! named by [`Journal::sync_on`] (the gripper's and the centrifuge's), so that even a power
+//! cut leaves the journal knowing whether a tube was gripped or released.
 
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Write};
@@ -28,6 +35,7 @@ use crate::vision::Detection;
 pub struct Journal {
     dir: PathBuf,
     file: File,
+    sync_on: Vec<String>,
 }
 
 impl Journal {
@@ -54,7 +62,11 @@ impl Journal {
             .create_new(true)
             .append(true)
             .open(dir.join("journal.jsonl"))?;
-        let mut j = Journal { dir, file };
+        let mut j = Journal {
+            dir,
+            file,
+            sync_on: Vec::new(),
+        };
         let mut run = run;
         if let Value::Object(o) = &mut run {
             o.insert("ev".into(), "run".into());
@@ -64,6 +76,32 @@ impl Journal {
         j.write(&run)?;
         j.file.sync_data()?;
         Ok(j)
+    }
+
+    /// Opens the journal of an existing run folder to append to it (a resume).
+    pub fn open(dir: &Path) -> io::Result<Journal> {
+        let file = OpenOptions::new()
+            .append(true)
+            .open(dir.join("journal.jsonl"))?;
+        Ok(Journal {
+            dir: dir.to_path_buf(),
+            file,
+            sync_on: Vec::new(),
+        })
+    }
+
+    /// Lines around which the journal is synced to disk (before sending, once acknowledged):
+    /// those that start with one of `prefixes`.
+    pub fn sync_on(mut self, prefixes: Vec<String>) -> Self {
+        self.sync_on = prefixes;
+        self
+    }
+
+    fn sync_if(&mut self, line: &str) -> io::Result<()> {
+        if self.sync_on.iter().any(|p| line.starts_with(p.as_str())) {
+            self.file.sync_data()?;
+        }
+        Ok(())
     }
 
     /// The run folder.
@@ -79,35 +117,78 @@ impl Journal {
         self.file.write_all(&line)
     }
 
-    fn frame_path(&self, part: Part, capture: usize) -> PathBuf {
-        let step = match part {
-            Part::Step(n) => n,
-            _ => 0,
-        };
-        self.dir
-            .join("frames")
-            .join(format!("step{step:04}-{capture}.jpg"))
-    }
-}
-
-impl Observer for Journal {
-    fn step_started(&mut self, n: usize, step: &PlanStep, lines: usize, t: f64) -> io::Result<()> {
+    /// A `step` record (with `from` when a resume carries the step on from its middle), on
+    /// disk before the step's first line goes out: after a crash the journal says which step
+    /// was under way.
+    fn step_record(
+        &mut self,
+        n: usize,
+        step: &PlanStep,
+        from: Option<usize>,
+        lines: usize,
+        t: f64,
+    ) -> io::Result<()> {
         let mut v = serde_json::to_value(step).map_err(io::Error::other)?;
         if let Value::Object(o) = &mut v {
             o.remove("span");
             o.insert("ev".into(), "step".into());
             o.insert("step".into(), n.into());
+            if let Some(from) = from {
+                o.insert("from".into(), from.into());
+            }
             o.insert("lines".into(), lines.into());
             o.insert("t".into(), t.into());
         }
-        // On disk before the step's first line goes out: after a crash the journal says
-        // which step was under way.
         self.write(&v)?;
         self.file.sync_data()
     }
 
+    fn frame_path(&self, part: Part, capture: usize) -> PathBuf {
+        let name = match part {
+            Part::Step(n) => format!("step{n:04}-{capture}.jpg"),
+            Part::Resume(n) => format!("resume{n}-{capture}.jpg"),
+            _ => format!("step0000-{capture}.jpg"),
+        };
+        self.dir.join("frames").join(name)
+    }
+}
+
+impl Observer for Journal {
+    fn step_started(&mut self, n: usize, step: &PlanStep, lines: usize, t: f64) -> io::Result<()> {
+        self.step_record(n, step, None, lines, t)
+    }
+
+    fn step_resumed(
+        &mut self,
+        n: usize,
+        step: &PlanStep,
+        from: usize,
+        lines: usize,
+        t: f64,
+    ) -> io::Result<()> {
+        self.step_record(n, step, Some(from), lines, t)
+    }
+
+    fn resumed(&mut self, how: &super::Resume, t: f64) -> io::Result<()> {
+        let mut v = serde_json::to_value(how).map_err(io::Error::other)?;
+        if let Value::Object(o) = &mut v {
+            o.insert("ev".into(), "resume".into());
+            o.insert("t".into(), t.into());
+            // 1-based, as every other record counts steps.
+            o.insert("step".into(), (how.step + 1).into());
+        }
+        self.write(&v)?;
+        self.file.sync_data()
+    }
+
+    fn operator_done(&mut self, n: usize, t: f64) -> io::Result<()> {
+        self.write(&json!({"ev": "operator", "step": n, "t": t}))?;
+        self.file.sync_data()
+    }
+
     fn sent(&mut self, part: Part, line: &str, t: f64) -> io::Result<()> {
-        self.write(&json!({"ev": "sent", "step": part, "gcode": line, "t": t}))
+        self.write(&json!({"ev": "sent", "step": part, "gcode": line, "t": t}))?;
+        self.sync_if(line)
     }
 
     fn acked(&mut self, part: Part, line: &str, reply: &str, t: f64) -> io::Result<()> {
@@ -115,7 +196,8 @@ impl Observer for Journal {
         if !reply.is_empty() {
             v["reply"] = reply.into();
         }
-        self.write(&v)
+        self.write(&v)?;
+        self.sync_if(line)
     }
 
     fn failed(&mut self, part: Part, line: &str, e: &BackendError, t: f64) -> io::Result<()> {

@@ -49,7 +49,7 @@ impl Serialize for Where {
 
 /// Where a load or unload is, line by line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Transfer {
+pub enum Transfer {
     Idle,
     /// The step has started; the gripper has not closed on the tube yet.
     Approaching,
@@ -100,6 +100,13 @@ impl Ledger {
 
     fn index(&self, tube: &str) -> Option<usize> {
         self.entries.iter().position(|e| e.tube == tube)
+    }
+
+    /// The load or unload under way: its tube and how far it has got.
+    pub fn transfer(&self) -> Option<(&str, Transfer)> {
+        self.moving
+            .as_ref()
+            .map(|(i, _, _)| (self.entries[*i].tube.as_str(), self.transfer))
     }
 
     /// Is any tube in doubt?

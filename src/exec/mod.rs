@@ -15,9 +15,11 @@
 
 pub mod journal;
 mod ledger;
+pub mod resume;
 
 pub use journal::Journal;
-pub use ledger::{Entry, Ledger, Where};
+pub use ledger::{Entry, Ledger, Transfer, Where};
+pub use resume::{Replay, Resume, ResumeError};
 
 use std::io;
 
@@ -28,6 +30,7 @@ use serde::{Serialize, Serializer};
 use thiserror::Error;
 
 use crate::backend::{BackendError, Camera, ErrorKind, Gantry};
+use crate::codegen::guard::{Guard, GuardError};
 use crate::codegen::{self, Options};
 use crate::machine::Machine;
 use crate::plan::{Plan, PlanStep, StepAction};
@@ -58,6 +61,8 @@ pub enum Part {
     Step(usize),
     Footer,
     SafeStop,
+    /// What a resumed run does before it carries on (the `n`-th resume of the run).
+    Resume(usize),
 }
 
 impl Serialize for Part {
@@ -67,6 +72,7 @@ impl Serialize for Part {
             Part::Step(n) => s.serialize_u64(*n as u64),
             Part::Footer => s.serialize_str("footer"),
             Part::SafeStop => s.serialize_str("safe_stop"),
+            Part::Resume(_) => s.serialize_str("resume"),
         }
     }
 }
@@ -86,6 +92,25 @@ impl Part {
 pub trait Observer {
     /// Step `n` (1-based) starts; it will send `lines` lines.
     fn step_started(&mut self, n: usize, step: &PlanStep, lines: usize, t: f64) -> io::Result<()> {
+        Ok(())
+    }
+    /// Step `n` carries on from its line `from` (0-based) after a resume; `lines` are left.
+    fn step_resumed(
+        &mut self,
+        n: usize,
+        step: &PlanStep,
+        from: usize,
+        lines: usize,
+        t: f64,
+    ) -> io::Result<()> {
+        self.step_started(n, step, lines, t)
+    }
+    /// A run resumes from its journal, as `how` says.
+    fn resumed(&mut self, how: &resume::Resume, t: f64) -> io::Result<()> {
+        Ok(())
+    }
+    /// The operator carried out step `n`.
+    fn operator_done(&mut self, n: usize, t: f64) -> io::Result<()> {
         Ok(())
     }
     fn sent(&mut self, part: Part, line: &str, t: f64) -> io::Result<()> {
@@ -192,6 +217,21 @@ pub enum ExecError {
     )]
     Interrupted { step: usize, line: usize },
 
+    #[error("step {step} (line {line}): a line was refused before it was sent: {source}")]
+    #[diagnostic(
+        code(labrun::exec::guard),
+        help("nothing was sent that would leave the soft limits or reach over a turning rotor; the run stopped safely")
+    )]
+    Guard {
+        step: usize,
+        line: usize,
+        source: Box<GuardError>,
+    },
+
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Resume(#[from] ResumeError),
+
     #[error("the run journal could not be written: {why}")]
     #[diagnostic(
         code(labrun::exec::journal),
@@ -209,8 +249,9 @@ impl ExecError {
             | ExecError::RotorStill { step, .. }
             | ExecError::Codegen { step, .. }
             | ExecError::Operator { step, .. }
+            | ExecError::Guard { step, .. }
             | ExecError::Interrupted { step, .. } => *step,
-            ExecError::Journal { .. } => 0,
+            ExecError::Journal { .. } | ExecError::Resume(_) => 0,
         }
     }
 }
@@ -219,9 +260,12 @@ impl ExecError {
 #[derive(Debug, Clone, Default)]
 pub struct RunReport {
     pub steps: usize,
-    /// Machine time of each step, seconds, from its first line sent to its last line
-    /// acknowledged (motion still queued at that point counts in the next step).
-    pub step_times_s: Vec<f64>,
+    /// Machine time of each step carried out, seconds, with its plan index (0-based), from
+    /// its first line sent to its last line acknowledged (motion still queued at that point
+    /// counts in the next step). A step run twice (a spin again) is here twice.
+    pub step_times_s: Vec<(usize, f64)>,
+    /// Spins run again because the rotor seemed not to have turned.
+    pub respins: usize,
     pub machine_time_s: f64,
     pub captures: usize,
     /// Analysis time of every frame, ms.
@@ -253,6 +297,8 @@ pub struct Executor<'a, G: Gantry, C: Camera> {
     spun_from: Option<f64>,
     /// Set (by a signal handler) to stop the run safely before the next line.
     interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// Every line goes through it before it is sent: soft limits, the keep-out.
+    guard: Guard,
 }
 
 impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
@@ -277,6 +323,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             rotor_deg: 0.0,
             spun_from: None,
             interrupt: None,
+            guard: Guard::new(m),
         }
     }
 
@@ -312,7 +359,17 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
     /// safe-stop lines, and its observers get the error and the ledger.
     pub fn run(&mut self) -> Result<RunReport, ExecError> {
         let mut report = RunReport::default();
-        match self.run_steps(&mut report) {
+        let result = self.run_steps(&mut report);
+        self.conclude(result, report)
+    }
+
+    /// Reports how a run ended to the observers: the report, or the safe stop and the error.
+    fn conclude(
+        &mut self,
+        result: Result<(), ExecError>,
+        mut report: RunReport,
+    ) -> Result<RunReport, ExecError> {
+        match result {
             Ok(()) => {
                 report.machine_time_s = self.gantry.clock();
                 notify(&mut self.observers, |o| o.finished(&report, &self.ledger))?;
@@ -337,23 +394,196 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
         };
         let header = codegen::header_commands(self.plan, self.m).map_err(codegen_error)?;
         self.send_all(&header, Part::Header, report)?;
-        for i in 0..self.plan.steps.len() {
+        self.steps_from(0, 0, report)?;
+        let footer = codegen::footer_commands(self.m).map_err(codegen_error)?;
+        self.send_all(&footer, Part::Footer, report)
+    }
+
+    /// Runs the plan's steps from step `first` (0-based), that one from its line `from`.
+    fn steps_from(
+        &mut self,
+        first: usize,
+        from: usize,
+        report: &mut RunReport,
+    ) -> Result<(), ExecError> {
+        let mut i = first;
+        let mut from = from;
+        // The spin already run again, so that a rotor still once more stops the run.
+        let mut respun: Option<usize> = None;
+        while i < self.plan.steps.len() {
             let step = &self.plan.steps[i];
             let start = self.gantry.clock();
-            self.ledger.step_started(&step.action);
-            if let Err(e) = self.step(i, report) {
-                self.ledger.step_aborted();
-                return Err(e);
+            if from == 0 {
+                self.ledger.step_started(&step.action);
+            }
+            match self.step(i, from, report) {
+                Ok(()) => {}
+                Err(e @ ExecError::RotorStill { .. }) if respun.is_none() => {
+                    // A rotor that turned stops where it started once in a few hundred
+                    // spins; one that did not turn will not turn the second time either.
+                    // So the spin runs again, from the park before it, before the run stops.
+                    let Some(spin) = self.plan.steps[..i]
+                        .iter()
+                        .rposition(|s| matches!(s.action, StepAction::Spin { .. }))
+                    else {
+                        self.ledger.step_aborted();
+                        return Err(e);
+                    };
+                    self.ledger.step_finished(&step.action);
+                    respun = Some(spin);
+                    report.respins += 1;
+                    i = match spin.checked_sub(1) {
+                        Some(p) if matches!(self.plan.steps[p].action, StepAction::Park) => p,
+                        _ => spin,
+                    };
+                    from = 0;
+                    continue;
+                }
+                Err(e) => {
+                    self.ledger.step_aborted();
+                    return Err(e);
+                }
             }
             self.ledger.step_finished(&step.action);
             let t = self.gantry.clock();
-            report.step_times_s.push(t - start);
+            report.step_times_s.push((i, t - start));
             report.steps += 1;
             notify(&mut self.observers, |o| {
                 o.step_finished(i + 1, t, &self.ledger)
             })?;
+            if respun.is_some_and(|s| i > s && matches!(step.action, StepAction::Detect { .. })) {
+                respun = None;
+            }
+            i += 1;
+            from = 0;
         }
-        let footer = codegen::footer_commands(self.m).map_err(codegen_error)?;
+        Ok(())
+    }
+
+    /// Runs the plan from the start, or resumes it from its journal's replay.
+    pub fn start(&mut self, how: Start<'_>) -> Result<RunReport, ExecError> {
+        let Start::Resume(replay) = how else {
+            return self.run();
+        };
+        let n = replay.resumes + 1;
+        let decided = self
+            .homed(n)
+            .and_then(|homed| Ok(Resume::decide(replay, self.plan, self.m, homed)?));
+        match decided {
+            Ok(r) => self.resume(&r, n),
+            Err(e) => {
+                // Nothing moves while the bench is in doubt, but a centrifuge that may have
+                // been left on is switched off.
+                if replay.centrifuge != resume::Centrifuge::Off {
+                    if let Ok(lines) = codegen::spin_down_commands(self.m) {
+                        let mut report = RunReport::default();
+                        let _ = self.send_all(&lines, Part::Resume(n), &mut report);
+                    }
+                }
+                Err(e)
+            }
+        }
+    }
+
+    /// Asks the board whether every axis is homed (`M409 K"move.axes[].homed"`): if so, it
+    /// kept its state since the journal ended. `false` if it says no or cannot say.
+    pub fn homed(&mut self, resume: usize) -> Result<bool, ExecError> {
+        let mut report = RunReport::default();
+        let reply = self.send_line(
+            "M409 K\"move.axes[].homed\"",
+            Part::Resume(resume),
+            &mut report,
+        )?;
+        let v: serde_json::Value = serde_json::from_str(reply.trim()).unwrap_or_default();
+        Ok(v["result"]
+            .as_array()
+            .is_some_and(|a| !a.is_empty() && a.iter().all(|h| h.as_bool() == Some(true))))
+    }
+
+    /// Resumes a run as `r` says (see [`resume`]): the line in flight settled, the centrifuge
+    /// off, the board homed again if need be, a fresh detect that must agree with the ledger,
+    /// then the plan from where it stopped, and the footer. Stops safely like [`Self::run`].
+    pub fn resume(&mut self, r: &resume::Resume, n: usize) -> Result<RunReport, ExecError> {
+        let mut report = RunReport::default();
+        self.ledger = r.ledger.clone();
+        self.rotor_deg = r.rotor_deg.unwrap_or(0.0);
+        self.spun_from = r.spun_from;
+        let result = self.resume_steps(r, n, &mut report);
+        self.conclude(result, report)
+    }
+
+    fn resume_steps(
+        &mut self,
+        r: &resume::Resume,
+        n: usize,
+        report: &mut RunReport,
+    ) -> Result<(), ExecError> {
+        let part = Part::Resume(n);
+        let line = self.line_of(r.step + 1);
+        let codegen_error = |step: usize| {
+            move |e: Vec<codegen::CodegenError>| ExecError::Codegen {
+                step,
+                line,
+                why: e.first().map_or_else(String::new, |e| e.message.clone()),
+            }
+        };
+        let t = self.gantry.clock();
+        notify(&mut self.observers, |o| o.resumed(r, t))?;
+        // The guard starts from what the journal says: the rotor may still be turning, and
+        // the arm is where the board says it is.
+        if r.spin_down {
+            self.guard.assume_spinning_down();
+        }
+        if !r.home {
+            let reply = self.send_line("M114", part, report)?;
+            if let Some([x, y, z, _]) = crate::backend::serial::parse_m114(&reply) {
+                self.guard.set_position([x, y, z]);
+            }
+        }
+        if let Some(l) = &r.resend {
+            // The arm has not moved since this line went out: it goes again, as its step's.
+            self.send_line(l, Part::Step(r.resend_step), report)?;
+        }
+        if r.spin_down {
+            let lines = codegen::spin_down_commands(self.m).map_err(codegen_error(0))?;
+            self.send_all(&lines, part, report)?;
+        }
+        if r.header {
+            let lines = codegen::header_commands(self.plan, self.m).map_err(codegen_error(0))?;
+            self.send_all(&lines, part, report)?;
+        }
+        let again =
+            |want: fn(&StepAction) -> bool| self.plan.steps.iter().position(|s| want(&s.action));
+        let mut setup = Vec::new();
+        if r.home {
+            setup.extend(again(|a| matches!(a, StepAction::Home)));
+        }
+        if r.attach_tool {
+            setup.extend(again(|a| matches!(a, StepAction::AttachTool)));
+        }
+        for i in setup {
+            let lines = codegen::step_commands(self.plan, self.m, Options::default(), i)
+                .map_err(codegen_error(i + 1))?;
+            self.send_all(&lines, part, report)?;
+        }
+        if r.detect {
+            let expect = self.ledger.buckets(self.m.centrifuge.buckets as usize);
+            let lines = codegen::detect_commands(self.m).map_err(codegen_error(0))?;
+            self.send_all(&lines, part, report)?;
+            self.detect(&expect, part, line, report)?;
+        }
+        let mut first = r.step;
+        if r.complete && first < self.plan.steps.len() {
+            self.ledger.step_finished(&self.plan.steps[first].action);
+            let t = self.gantry.clock();
+            notify(&mut self.observers, |o| {
+                o.step_finished(first + 1, t, &self.ledger)
+            })?;
+            first += 1;
+        }
+        let from = if r.complete { 0 } else { r.line };
+        self.steps_from(first, from, report)?;
+        let footer = codegen::footer_commands(self.m).map_err(codegen_error(0))?;
         self.send_all(&footer, Part::Footer, report)
     }
 
@@ -364,6 +594,11 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             return;
         };
         for l in &lines {
+            if self.guard.check(l).is_err() {
+                // A rise the guard cannot clear (the arm's place unknown while the rotor may
+                // turn) is left out; the centrifuge off always passes.
+                continue;
+            }
             let t = self.gantry.clock();
             let _ = notify(&mut self.observers, |o| o.sent(Part::SafeStop, l, t));
             match self.gantry.send(l) {
@@ -411,6 +646,14 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                 line: self.line_of(step),
             });
         }
+        if let Err(source) = self.guard.check(l) {
+            let step = part.step();
+            return Err(ExecError::Guard {
+                step,
+                line: self.line_of(step),
+                source: Box::new(source),
+            });
+        }
         let mut resends = 0;
         loop {
             let t = self.gantry.clock();
@@ -454,7 +697,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             .map_or(0, |s| s.line)
     }
 
-    fn step(&mut self, i: usize, report: &mut RunReport) -> Result<(), ExecError> {
+    fn step(&mut self, i: usize, from: usize, report: &mut RunReport) -> Result<(), ExecError> {
         let step = &self.plan.steps[i];
         let (n, line) = (i + 1, step.line);
         let lines = codegen::step_commands(
@@ -471,14 +714,25 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             why: e.first().map_or_else(String::new, |e| e.message.clone()),
         })?;
         let t = self.gantry.clock();
-        notify(&mut self.observers, |o| {
-            o.step_started(n, step, lines.len(), t)
-        })?;
-        self.send_all(&lines, Part::Step(n), report)?;
+        let from = from.min(lines.len());
+        if from == 0 {
+            notify(&mut self.observers, |o| {
+                o.step_started(n, step, lines.len(), t)
+            })?;
+        } else {
+            notify(&mut self.observers, |o| {
+                o.step_resumed(n, step, from, lines.len() - from, t)
+            })?;
+        }
+        self.send_all(&lines[from..], Part::Step(n), report)?;
+        if from > 0 {
+            // What follows a step's lines happened, or was settled, before the resume.
+            return Ok(());
+        }
         match &step.action {
             StepAction::Detect { expect } => {
                 let expect = expect.clone();
-                self.detect(&expect, n, line, report)?;
+                self.detect(&expect, Part::Step(n), line, report)?;
             }
             StepAction::Spin { .. } => self.spun_from = Some(self.rotor_deg),
             action @ (StepAction::Pause { .. }
@@ -489,6 +743,8 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                     line,
                     why,
                 })?;
+                let t = self.gantry.clock();
+                notify(&mut self.observers, |o| o.operator_done(n, t))?;
             }
             _ => {}
         }
@@ -499,10 +755,11 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
     fn detect(
         &mut self,
         expect: &[Option<String>],
-        step: usize,
+        part: Part,
         line: usize,
         report: &mut RunReport,
     ) -> Result<(), ExecError> {
+        let step = part.step();
         let n = self.m.centrifuge.buckets as usize;
         let mut why = String::new();
         let mut seen: Vec<Option<bool>> = vec![None; n];
@@ -510,7 +767,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             if capture > 1 {
                 // Another viewpoint; if the machine cannot reach it, the same one again.
                 if let Ok(lines) = codegen::recapture_commands(self.m, dx, dy) {
-                    self.send_all(&lines, Part::Step(step), report)?;
+                    self.send_all(&lines, part, report)?;
                 }
             }
             report.captures += 1;
@@ -526,7 +783,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                     why = e.to_string();
                     let w = why.as_str();
                     notify(&mut self.observers, |o| {
-                        o.detection(Part::Step(step), capture, &Mat::default(), None, Err(w), t)
+                        o.detection(part, capture, &Mat::default(), None, Err(w), t)
                     })?;
                     continue;
                 }
@@ -544,7 +801,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             let verdict = self.rotor_angle(&d, expect);
             let shown = verdict.as_ref().map(|a| *a).map_err(|f| f.why.as_str());
             notify(&mut self.observers, |o| {
-                o.detection(Part::Step(step), capture, &frame, Some(&d), shown, t)
+                o.detection(part, capture, &frame, Some(&d), shown, t)
             })?;
             match verdict {
                 Ok(angle) => {
@@ -719,6 +976,13 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             }
         }
     }
+}
+
+/// How a run starts: from its first step, or from where its journal ends.
+#[derive(Clone, Copy)]
+pub enum Start<'r> {
+    Fresh,
+    Resume(&'r Replay),
 }
 
 /// Why a frame was not taken, and what it showed of each bucket (`None`: not read).

@@ -27,6 +27,8 @@ pub enum MachineCode {
     Value,
     /// A pin name that is not an RRF pin name, or ports that collide.
     Port,
+    /// The park position inside the keep-out volume over the rotor.
+    KeepOut,
 }
 
 impl Code for MachineCode {
@@ -41,6 +43,7 @@ impl Code for MachineCode {
             MachineCode::Reach => "labrun::machine::reach",
             MachineCode::Value => "labrun::machine::value",
             MachineCode::Port => "labrun::machine::port",
+            MachineCode::KeepOut => "labrun::machine::keep_out",
         }
     }
 
@@ -111,6 +114,11 @@ fn serde_error(e: &serde_yaml::Error, text: &str) -> MachineError {
         err = err.help("check the indentation and quoting on this line");
     }
     err
+}
+
+/// A length as a message shows it: at most 3 decimals.
+fn round3(v: f64) -> f64 {
+    (v * 1000.0).round() / 1000.0
 }
 
 /// RRF pin names: letters, digits, `.` and `_`, optionally prefixed by `!` (invert) or `^`
@@ -319,6 +327,54 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
                 "times are seconds, masses grams",
             );
         }
+    }
+    let swept = c.swing_radius + c.hole_radius;
+    let keep_out_ok = match c.keep_out_radius {
+        Some(r) if !(finite(r) && r > 0.0) => {
+            err(
+                MachineCode::Value,
+                &["centrifuge", "keep_out_radius"],
+                format!("keep_out_radius is {r}; it must be a positive number of mm"),
+                "the radius of the cylinder over the rotor axis that no move may enter while the rotor turns",
+            );
+            false
+        }
+        Some(r) if finite(swept) && r < swept => {
+            err(
+                MachineCode::Value,
+                &["centrifuge", "keep_out_radius"],
+                format!(
+                    "keep_out_radius {r} mm is smaller than the swung-out tubes' reach, {} mm (swing_radius + hole_radius)",
+                    round3(swept)
+                ),
+                &format!(
+                    "the keep-out must hold everything the rotor sweeps; leave the field out for the default, {} mm",
+                    round3(swept + super::KEEP_OUT_MARGIN_MM)
+                ),
+            );
+            false
+        }
+        _ => finite(m.keep_out_radius()),
+    };
+    if keep_out_ok && reach(g.park[0], g.park[1]) && m.in_keep_out(g.park[0], g.park[1]) {
+        let d = (g.park[0] - c.center[0]).hypot(g.park[1] - c.center[1]);
+        err(
+            MachineCode::KeepOut,
+            &["gantry", "park"],
+            format!(
+                "the park position ({}, {}) is {} mm from the rotor axis, inside the keep-out radius of {} mm",
+                g.park[0],
+                g.park[1],
+                round3(d),
+                round3(m.keep_out_radius())
+            ),
+            &format!(
+                "the gantry waits at park while the rotor spins, and no move may enter the keep-out then; put park at least {} mm from centrifuge.center ({}, {})",
+                round3(m.keep_out_radius()),
+                c.center[0],
+                c.center[1]
+            ),
+        );
     }
     if matches!(c.speed, Speed::VariableRpm { .. }) && m.ports.centrifuge_power.pwm_hz.is_none() {
         err(

@@ -11,6 +11,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::units::{Length, Rcf, Rpm, Volume};
 
+/// The default keep-out radius's margin beyond the outer edge of a swung-out tube's hole
+/// (`swing_radius + hole_radius`): room for the gripper's fingers and a tube held in them,
+/// and twice the clearance the simulated world asks of the arm.
+pub const KEEP_OUT_MARGIN_MM: f64 = 20.0;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Machine {
@@ -195,6 +200,11 @@ pub struct Centrifuge {
     pub spin_down_s: f64,
     /// Largest tolerated imbalance, as an equivalent mass at the swing radius.
     pub balance_tolerance_g: f64,
+    /// Radius of the keep-out cylinder over the rotor axis, from the deck to the top of
+    /// travel: no move may enter it while the rotor turns (see [`Machine::keep_out_radius`]).
+    /// Default: the swing radius plus the hole radius plus [`KEEP_OUT_MARGIN_MM`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keep_out_radius: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -328,6 +338,35 @@ impl Machine {
     pub fn opposite(&self, i: usize) -> Option<usize> {
         let n = self.centrifuge.buckets as usize;
         (n % 2 == 0 && n > 0).then(|| (i + n / 2) % n)
+    }
+
+    /// Radius of the keep-out cylinder over the rotor axis (mm): the machine file's
+    /// `centrifuge.keep_out_radius`, or by default `swing_radius + hole_radius +`
+    /// [`KEEP_OUT_MARGIN_MM`] (85.5 mm on `benchtop`). While the rotor turns, and until the
+    /// G-code has dwelt its `spin_down_s` after it is switched off, no move may enter it.
+    pub fn keep_out_radius(&self) -> f64 {
+        let c = &self.centrifuge;
+        c.keep_out_radius
+            .unwrap_or(c.swing_radius + c.hole_radius + KEEP_OUT_MARGIN_MM)
+    }
+
+    /// Whether the tool point at (x, y) is inside the keep-out cylinder (at any height).
+    pub fn in_keep_out(&self, x: f64, y: f64) -> bool {
+        let c = self.centrifuge.center;
+        (x - c[0]).hypot(y - c[1]) < self.keep_out_radius()
+    }
+
+    /// Where G28 leaves each axis (X, Y, Z, A), as the simulated firmware homes: X and Y at
+    /// their minimum, Z at its maximum (tool up, clear of everything), A at 0 or its nearest
+    /// limit.
+    pub fn home_position(&self) -> [f64; 4] {
+        let a = &self.gantry.axes;
+        let a0 = if a.a.min.is_nan() || a.a.max.is_nan() || a.a.min > a.a.max {
+            0.0
+        } else {
+            0f64.clamp(a.a.min, a.a.max)
+        };
+        [a.x.min, a.y.min, a.z.max, a0]
     }
 
     /// Where the tool point goes so that the camera looks straight down on the rotor axis.

@@ -114,8 +114,9 @@ pub struct Config {
     pub noise_sigma: [f64; 4],
     /// Moves the planner queue holds.
     pub queue_moves: usize,
-    /// Where G28 leaves each axis. Default: X and Y at their minimum, Z at its maximum (tool
-    /// up, clear of everything), A at 0 (or the nearest limit).
+    /// Where G28 leaves each axis. Default: [`Machine::home_position`] (X and Y at their
+    /// minimum, Z at its maximum: tool up, clear of everything; A at 0 or the nearest limit),
+    /// which the motion guard assumes too.
     pub home: Option<[f64; 4]>,
     /// Where the arm physically is at power-on. Default: at home, where it was parked.
     pub start: Option<[f64; 4]>,
@@ -536,12 +537,7 @@ impl Firmware {
         let limits = [g.axes.x, g.axes.y, g.axes.z, g.axes.a];
         let feed = [g.feed.xy, g.feed.xy, g.feed.z, g.feed.a].map(positive);
         let accel = [g.accel.xy, g.accel.xy, g.accel.z, g.accel.a].map(positive);
-        let home = cfg.home.unwrap_or([
-            limits[0].min,
-            limits[1].min,
-            limits[2].max,
-            clamp_to(&limits[3], 0.0),
-        ]);
+        let home = cfg.home.unwrap_or_else(|| machine.home_position());
         let start = cfg.start.unwrap_or(home);
         let mut fw = Firmware {
             rng: StdRng::seed_from_u64(cfg.seed),

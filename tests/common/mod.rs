@@ -71,3 +71,63 @@ pub fn interrupt(child: &std::process::Child) {
     )
     .expect("the child can be signalled");
 }
+
+/// A protocol's bench served on a pty at `link`, as `labrun sim serve` serves it
+/// (fast-forward, no link faults): the compiled protocol, the bench (to look at its world)
+/// and the server.
+pub fn serve_protocol(
+    protocol: &str,
+    link: PathBuf,
+    seed: u64,
+    faults: labrun::sim::link::LinkFaults,
+    marlin: bool,
+) -> (
+    labrun::driver::Compiled,
+    std::sync::Arc<std::sync::Mutex<labrun::backend::Bench>>,
+    labrun::server::pty::PtyServer,
+) {
+    let c = labrun::driver::compile_file(&root().join(protocol), None).expect("it compiles");
+    let bench = std::sync::Arc::new(std::sync::Mutex::new(labrun::backend::Bench::for_plan(
+        &c.machine,
+        &c.plan,
+        labrun::vision::render::Conditions::Hard,
+        seed,
+    )));
+    let server = labrun::server::pty::serve(
+        bench.clone(),
+        labrun::server::pty::PtyOptions {
+            link,
+            faults,
+            realtime: false,
+            seed: seed + 4,
+            plan: Some(c.plan.clone()),
+            marlin,
+        },
+    )
+    .expect("the pty server starts");
+    (c, bench, server)
+}
+
+/// Each tube and its place.
+pub type Places = Vec<(String, Option<labrun::plan::Place>)>;
+
+/// Where every tube is in the simulated world, and where the protocol says it ends, as
+/// `(tube, place)` lists to compare.
+pub fn world_and_protocol_ends(
+    c: &labrun::driver::Compiled,
+    bench: &labrun::backend::Bench,
+) -> (Places, Places) {
+    let world = bench
+        .world
+        .ledger()
+        .into_iter()
+        .map(|(n, l)| (n, l.to_place()))
+        .collect();
+    let want = c
+        .plan
+        .final_locations
+        .iter()
+        .map(|(n, p)| (n.clone(), Some(p.clone())))
+        .collect();
+    (world, want)
+}

@@ -1,0 +1,743 @@
+//! Resuming a run from its journal (`labrun resume RUNDIR`, `labrun status RUNDIR`).
+//!
+//! [`Replay`] reads the journal back against the plan and rebuilds what the executor knew
+//! when the run ended, however it ended (a crash, a power cut, a safe stop): the ledger line by
+//! line from the gripper's acknowledged lines, the step under way and how many of its lines
+//! the board acknowledged, the line that was in flight, whether the centrifuge may still be
+//! on, the rotor angle vision last read, and whether the tool is on.
+//!
+//! [`Resume::decide`] turns that into what a resumed run does before it carries on:
+//! - settle the line in flight by sending it again (every line is absolute), but only if the
+//!   board kept its state and nothing has moved the arm since; a gripper line in flight whose
+//!   outcome cannot be known stops the resume with the tube in doubt;
+//! - switch the centrifuge off and let it coast, if it may have been left on;
+//! - home again (with the header and the tool) if the board lost its position;
+//! - a fresh detect, which must agree with the ledger;
+//! - then carry on from the first unfinished step: a load or unload continues after its last
+//!   acknowledged gripper line, so a tube that was picked is never picked again and one that
+//!   was placed is never moved again; a spin that may have started runs again in full, from
+//!   the park before it, since its time cannot be known.
+
+use miette::Diagnostic;
+use serde::Serialize;
+use serde_json::Value;
+use thiserror::Error;
+
+use super::ledger::Transfer;
+use super::{Ledger, Where};
+use crate::codegen::{self, Options};
+use crate::machine::Machine;
+use crate::plan::{Plan, StepAction};
+
+/// Why a run cannot be resumed (or need not be).
+#[derive(Debug, Error, Diagnostic)]
+pub enum ResumeError {
+    #[error("the run journal cannot be read: {why}")]
+    #[diagnostic(
+        code(labrun::resume::journal),
+        help("give the run folder that `labrun` printed (it holds journal.jsonl and plan.json)")
+    )]
+    Journal { why: String },
+
+    #[error("the protocol or machine changed since the run started: {why}")]
+    #[diagnostic(
+        code(labrun::resume::plan_changed),
+        help("a run resumes only with the plan it started with; restore the protocol and machine files as they were")
+    )]
+    PlanChanged { why: String },
+
+    #[error("the run finished; there is nothing to resume")]
+    #[diagnostic(
+        code(labrun::resume::finished),
+        help("`labrun status RUNDIR` shows where every tube ended")
+    )]
+    Finished,
+
+    #[error("`{tube}` is in doubt: {why}")]
+    #[diagnostic(
+        code(labrun::resume::in_doubt),
+        help("look at the bench and put the tube where the journal says it should be, or finish the protocol by hand; labrun will not guess")
+    )]
+    InDoubt { tube: String, why: String },
+
+    #[error("this run used the in-process simulator, which ended with it")]
+    #[diagnostic(
+        code(labrun::resume::no_bench),
+        help("serve the simulated bench with `labrun sim serve PROTOCOL --link PATH` and run with `--port PATH`; a run on it can be resumed")
+    )]
+    NoBench,
+
+    #[error("the plan cannot be generated: {why}")]
+    #[diagnostic(
+        code(labrun::resume::codegen),
+        help("this is a bug in labrun; please report it")
+    )]
+    Codegen { why: String },
+}
+
+/// Whether the centrifuge may be turning.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Centrifuge {
+    Off,
+    /// Its power-on line went out and no power-off was acknowledged after it.
+    MaybeOn,
+    /// Switched off, and the rotor may not have coasted to a stop yet.
+    Coasting,
+}
+
+/// How a run's journal ends.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case", tag = "state")]
+pub enum Ending {
+    /// It has an `end` record.
+    Finished,
+    /// It stopped early and said why (a safe stop).
+    Stopped { code: Option<String>, error: String },
+    /// It just ends: the process was killed or the power went.
+    CutOff,
+}
+
+/// What the executor knew when the run ended, rebuilt from the journal.
+#[derive(Debug, Clone)]
+pub struct Replay {
+    pub ledger: Ledger,
+    /// The first step (0-based) that did not finish.
+    pub next: usize,
+    /// Whether step `next` started.
+    pub started: bool,
+    /// How many of step `next`'s lines the board acknowledged, in order.
+    pub acked: usize,
+    /// A line of step `next` that was sent and never acknowledged.
+    pub in_flight: Option<String>,
+    /// Something moved the arm after `in_flight` was sent (a safe stop, a resume).
+    pub disturbed: bool,
+    pub centrifuge: Centrifuge,
+    /// The rotor angle vision last read.
+    pub rotor_deg: Option<f64>,
+    /// The rotor angle before the last spin, if no detect has checked since that it turned.
+    pub spun_from: Option<f64>,
+    /// A detect after the last spin found that the rotor had not turned: that spin is redone.
+    pub respin: bool,
+    pub tool_attached: bool,
+    pub header_done: bool,
+    /// Step `next` is an operator step that the operator carried out.
+    pub operator_done: bool,
+    pub ending: Ending,
+    /// Tubes the camera put in doubt, as the last `stop` record says.
+    pub doubts: Vec<(String, String)>,
+    /// How many times the run was resumed before.
+    pub resumes: usize,
+    /// The journal's records.
+    pub records: usize,
+    /// The record of the run: what ran where.
+    pub run: Value,
+}
+
+/// Lines whose meaning the replay must recognise.
+struct Lines {
+    grip_open: String,
+    grip_close: String,
+    centrifuge_port: u32,
+    spin_down_s: f64,
+}
+
+impl Lines {
+    fn new(m: &Machine) -> Self {
+        Lines {
+            grip_open: codegen::gripper_command(m, true).unwrap_or_default(),
+            grip_close: codegen::gripper_command(m, false).unwrap_or_default(),
+            centrifuge_port: m.ports.centrifuge_power.port,
+            spin_down_s: m.centrifuge.spin_down_s,
+        }
+    }
+
+    /// `Some(true)` for a centrifuge power-on line, `Some(false)` for power-off.
+    fn centrifuge(&self, line: &str) -> Option<bool> {
+        let mut words = line.split_whitespace();
+        if words.next()? != "M42" || words.next()? != format!("P{}", self.centrifuge_port) {
+            return None;
+        }
+        let s: f64 = words.next()?.strip_prefix('S')?.parse().ok()?;
+        Some(s > 0.0)
+    }
+
+    /// A dwell of `G4 S<s>` long enough for the rotor to coast to a stop.
+    fn coasts(&self, line: &str) -> bool {
+        let mut words = line.split_whitespace();
+        words.next() == Some("G4")
+            && words
+                .next()
+                .and_then(|w| w.strip_prefix('S'))
+                .and_then(|s| s.parse::<f64>().ok())
+                .is_some_and(|s| s >= self.spin_down_s)
+    }
+}
+
+fn moves(line: &str) -> bool {
+    matches!(line.split_whitespace().next(), Some("G0" | "G1" | "G28"))
+}
+
+impl Replay {
+    /// Replays `records` (as `journal::read` gives them) against the plan they ran.
+    pub fn from_records(plan: &Plan, m: &Machine, records: &[Value]) -> Result<Self, ResumeError> {
+        let run = records
+            .first()
+            .filter(|r| r["ev"] == "run")
+            .cloned()
+            .ok_or_else(|| ResumeError::Journal {
+                why: "it does not start with a `run` record".into(),
+            })?;
+        if run["steps"].as_u64() != Some(plan.steps.len() as u64) {
+            return Err(ResumeError::PlanChanged {
+                why: format!(
+                    "the run had {} steps, the plan now has {}",
+                    run["steps"],
+                    plan.steps.len()
+                ),
+            });
+        }
+        let lines = Lines::new(m);
+        let mut r = Replay {
+            ledger: Ledger::new(plan),
+            next: 0,
+            started: false,
+            acked: 0,
+            in_flight: None,
+            disturbed: false,
+            centrifuge: Centrifuge::Off,
+            rotor_deg: None,
+            spun_from: None,
+            respin: false,
+            tool_attached: false,
+            header_done: false,
+            operator_done: false,
+            ending: Ending::CutOff,
+            doubts: Vec::new(),
+            resumes: 0,
+            records: records.len(),
+            run,
+        };
+        // The step under way (1-based), if one is.
+        let mut cur: Option<usize> = None;
+        let step_of = |v: &Value| v["step"].as_u64().map(|n| n as usize);
+        for (i, rec) in records.iter().enumerate().skip(1) {
+            let bad = |why: &str| ResumeError::Journal {
+                why: format!("record {}: {why}", i + 1),
+            };
+            let gcode = rec["gcode"].as_str().unwrap_or("");
+            match rec["ev"].as_str().unwrap_or("") {
+                "step" => {
+                    let n = step_of(rec)
+                        .filter(|n| (1..=plan.steps.len()).contains(n))
+                        .ok_or_else(|| bad("a step record without a step of the plan"))?;
+                    let from = rec["from"].as_u64().unwrap_or(0) as usize;
+                    if from == 0 {
+                        r.ledger.step_started(&plan.steps[n - 1].action);
+                    }
+                    cur = Some(n);
+                    r.next = n - 1;
+                    r.started = true;
+                    r.acked = from;
+                    r.in_flight = None;
+                    r.disturbed = false;
+                    r.operator_done = false;
+                    r.header_done = true;
+                    r.ending = Ending::CutOff;
+                }
+                "sent" => {
+                    if lines.centrifuge(gcode) == Some(true) {
+                        r.centrifuge = Centrifuge::MaybeOn;
+                        // A spin starts: the next detect checks that the rotor turned.
+                        r.spun_from = r.rotor_deg;
+                    }
+                    if cur.is_some() && step_of(rec) == cur {
+                        r.in_flight = Some(gcode.to_owned());
+                    } else if moves(gcode) {
+                        r.disturbed = true;
+                    }
+                }
+                "ack" => {
+                    match lines.centrifuge(gcode) {
+                        Some(false) if r.centrifuge == Centrifuge::MaybeOn => {
+                            r.centrifuge = Centrifuge::Coasting;
+                        }
+                        _ if r.centrifuge == Centrifuge::Coasting && lines.coasts(gcode) => {
+                            r.centrifuge = Centrifuge::Off;
+                        }
+                        _ => {}
+                    }
+                    if cur.is_some() && step_of(rec) == cur {
+                        if r.in_flight.as_deref() == Some(gcode) {
+                            r.acked += 1;
+                            r.in_flight = None;
+                        }
+                        if gcode == lines.grip_close {
+                            r.ledger.gripper(false);
+                        } else if gcode == lines.grip_open {
+                            r.ledger.gripper(true);
+                        }
+                    }
+                    if rec["step"] == "header" {
+                        r.header_done = true;
+                    }
+                }
+                "detect" => {
+                    if let Some(a) = rec["rotor_deg"].as_f64() {
+                        r.rotor_deg = Some(a);
+                        r.spun_from = None;
+                    }
+                }
+                "operator" if step_of(rec) == cur => r.operator_done = true,
+                "done" => {
+                    let n = step_of(rec)
+                        .filter(|n| Some(*n) == cur)
+                        .ok_or_else(|| bad("a `done` record for a step that had not started"))?;
+                    let action = &plan.steps[n - 1].action;
+                    r.ledger.step_finished(action);
+                    match action {
+                        StepAction::Spin { .. } => r.spun_from = r.rotor_deg,
+                        StepAction::AttachTool => r.tool_attached = true,
+                        _ => {}
+                    }
+                    if !matches!(action, StepAction::Detect { .. } | StepAction::Spin { .. }) {
+                        r.respin = false;
+                    }
+                    cur = None;
+                    r.next = n;
+                    r.started = false;
+                    r.acked = 0;
+                    r.in_flight = None;
+                    r.operator_done = false;
+                }
+                "stop" => {
+                    let code = rec["code"].as_str().map(str::to_owned);
+                    if code.as_deref() == Some("labrun::exec::rotor_still") {
+                        r.respin = true;
+                    }
+                    r.doubts = rec["ledger"]
+                        .as_array()
+                        .into_iter()
+                        .flatten()
+                        .filter_map(|e| {
+                            Some((
+                                e["tube"].as_str()?.to_owned(),
+                                e["doubt"].as_str()?.to_owned(),
+                            ))
+                        })
+                        .collect();
+                    r.ending = Ending::Stopped {
+                        code,
+                        error: rec["error"].as_str().unwrap_or("").to_owned(),
+                    };
+                    // The safe stop raised the arm.
+                    r.disturbed = true;
+                }
+                "resume" => {
+                    r.resumes += 1;
+                    r.ending = Ending::CutOff;
+                    r.doubts.clear();
+                }
+                "end" => r.ending = Ending::Finished,
+                _ => {}
+            }
+        }
+        Ok(r)
+    }
+}
+
+/// What a resumed run does, in order, before it carries on with the plan.
+#[derive(Debug, Clone, Serialize)]
+pub struct Resume {
+    /// The line in flight, sent again first (a line of step `resend_step`, 1-based).
+    pub resend: Option<String>,
+    #[serde(skip)]
+    pub resend_step: usize,
+    /// Centrifuge off and a wait for the rotor to coast to a stop.
+    pub spin_down: bool,
+    /// The header (units, absolute mode, ports) again.
+    pub header: bool,
+    /// Home again (the board lost its position), and put the tool back on if it was on.
+    pub home: bool,
+    pub attach_tool: bool,
+    /// A fresh detect before carrying on (not needed when the next step is a detect).
+    pub detect: bool,
+    /// Where the run carries on: this step (0-based) from this line.
+    pub step: usize,
+    pub line: usize,
+    /// Step `step` is complete but for its `done`: only the ledger and the journal move on.
+    pub complete: bool,
+    /// What a person should know about how the run resumes.
+    pub notes: Vec<String>,
+    #[serde(skip)]
+    pub ledger: Ledger,
+    pub rotor_deg: Option<f64>,
+    pub spun_from: Option<f64>,
+}
+
+impl Resume {
+    /// What to do, given the replay and whether the board is still homed (it kept its state:
+    /// the arm is where the acknowledged lines left it).
+    pub fn decide(r: &Replay, plan: &Plan, m: &Machine, homed: bool) -> Result<Self, ResumeError> {
+        if r.ending == Ending::Finished {
+            return Err(ResumeError::Finished);
+        }
+        let lines = Lines::new(m);
+        let mut ledger = r.ledger.clone();
+        let mut notes = Vec::new();
+        let mut out = Resume {
+            resend: None,
+            resend_step: r.next + 1,
+            spin_down: r.centrifuge != Centrifuge::Off,
+            header: !r.header_done || !homed,
+            home: !homed,
+            attach_tool: !homed && r.tool_attached,
+            detect: true,
+            step: r.next,
+            line: 0,
+            complete: false,
+            notes: Vec::new(),
+            ledger: r.ledger.clone(),
+            rotor_deg: r.rotor_deg,
+            spun_from: r.spun_from,
+        };
+        if out.spin_down {
+            notes.push(format!(
+                "the centrifuge may still be on: it is switched off, and the rotor gets {} s to coast to a stop",
+                m.centrifuge.spin_down_s
+            ));
+        }
+        if !homed {
+            notes
+                .push("the board is not homed (it was reset or lost power): it homes again".into());
+            if out.attach_tool {
+                notes.push(
+                    "the tool is attached again at its dock; if it fell off, put it back on the dock first"
+                        .into(),
+                );
+            }
+        }
+        let Some(step) = plan.steps.get(r.next) else {
+            // Every step finished; only the footer is left.
+            out.detect = false;
+            out.notes = notes;
+            return Ok(out);
+        };
+        let code = codegen::step_commands(
+            plan,
+            m,
+            Options {
+                rotor_deg: r.rotor_deg.unwrap_or(0.0),
+            },
+            r.next,
+        )
+        .map_err(|e| ResumeError::Codegen {
+            why: e.first().map_or_else(String::new, |e| e.message.clone()),
+        })?;
+        let mut acked = r.acked;
+        let is_spin = matches!(step.action, StepAction::Spin { .. });
+        // The line in flight: did it run?
+        if let Some(l) = r.in_flight.as_deref().filter(|_| r.started) {
+            let gripper = *l == lines.grip_close || *l == lines.grip_open;
+            if homed && !r.disturbed && !is_spin {
+                out.resend = Some(l.to_owned());
+                acked += 1;
+                if *l == lines.grip_close {
+                    ledger.gripper(false);
+                } else if *l == lines.grip_open {
+                    ledger.gripper(true);
+                }
+                notes.push(format!(
+                    "`{l}` was sent but never acknowledged: it is sent again (every line is absolute)"
+                ));
+            } else if gripper {
+                // The pre-pick opening of a load that has not gripped yet is harmless.
+                let harmless = *l == lines.grip_open
+                    && ledger
+                        .transfer()
+                        .is_none_or(|(_, t)| t == Transfer::Approaching);
+                if !harmless {
+                    let tube = ledger
+                        .transfer()
+                        .map_or_else(|| "a tube".to_owned(), |(t, _)| t.to_owned());
+                    return Err(ResumeError::InDoubt {
+                        tube,
+                        why: format!(
+                            "the gripper line `{l}` was sent but never acknowledged, and {}: the gripper may or may not hold it",
+                            if homed { "the arm has moved since" } else { "the board has restarted since" }
+                        ),
+                    });
+                }
+            }
+        }
+        if !homed {
+            if let Some(e) = ledger
+                .entries()
+                .iter()
+                .find(|e| matches!(e.at, Where::Gripper { .. }))
+            {
+                return Err(ResumeError::InDoubt {
+                    tube: e.tube.clone(),
+                    why: "the board restarted while the gripper held it (it is not homed): the gripper may have let go".into(),
+                });
+            }
+        }
+        // Where to carry on.
+        let done = code.len();
+        let park_before = |k: usize| {
+            if k > 0 && matches!(plan.steps[k - 1].action, StepAction::Park) {
+                k - 1
+            } else {
+                k
+            }
+        };
+        if r.respin {
+            // The rotor did not turn: the spin before this detect is redone.
+            if let Some(k) = plan.steps[..=r.next]
+                .iter()
+                .rposition(|s| matches!(s.action, StepAction::Spin { .. }))
+            {
+                out.step = park_before(k);
+                out.spun_from = None;
+                notes.push(format!(
+                    "the rotor did not turn in the spin at line {}: it runs again",
+                    plan.steps[k].line
+                ));
+            }
+        } else if !r.started {
+            if is_spin {
+                out.step = park_before(r.next);
+            }
+        } else {
+            match &step.action {
+                StepAction::Detect { .. } => out.detect = false,
+                StepAction::Spin { .. } => {
+                    let off = code
+                        .iter()
+                        .position(|l| lines.centrifuge(l) == Some(false))
+                        .unwrap_or(done);
+                    if acked > off {
+                        // It spun and was switched off; the coast is the spin-down above.
+                        out.line = done;
+                        out.complete = true;
+                        out.spin_down = true;
+                        notes.push(format!(
+                            "the spin at line {} had finished and was coasting to a stop",
+                            step.line
+                        ));
+                    } else {
+                        out.step = park_before(r.next);
+                        out.spun_from = None;
+                        let on = code
+                            .iter()
+                            .position(|l| lines.centrifuge(l) == Some(true))
+                            .unwrap_or(done);
+                        if acked > on || r.centrifuge != Centrifuge::Off {
+                            notes.push(format!(
+                                "the spin at line {} was cut short; it runs again in full, from the park before it",
+                                step.line
+                            ));
+                        }
+                    }
+                }
+                StepAction::Load { .. } | StepAction::Unload { .. } => {
+                    let close = code.iter().position(|l| *l == lines.grip_close);
+                    let release = close.and_then(|c| {
+                        code[c..]
+                            .iter()
+                            .position(|l| *l == lines.grip_open)
+                            .map(|o| c + o)
+                    });
+                    out.line = match ledger.transfer().map(|(_, t)| t) {
+                        Some(Transfer::Holding) => close.map_or(0, |c| c + 1),
+                        Some(Transfer::Released) => release.map_or(done, |o| o + 1),
+                        _ => 0,
+                    };
+                    if out.line > 0 {
+                        notes.push(format!(
+                            "the {} at line {} carries on after its last gripper line; it is not repeated",
+                            step.action.kind(),
+                            step.line
+                        ));
+                    }
+                }
+                StepAction::Pause { .. } | StepAction::Fill { .. } | StepAction::Place { .. }
+                    if r.operator_done =>
+                {
+                    out.line = done;
+                    out.complete = true;
+                }
+                _ => {}
+            }
+        }
+        out.ledger = ledger;
+        out.notes = notes;
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::driver::compile_bytes;
+    use serde_json::json;
+
+    fn minimal() -> crate::driver::Compiled {
+        let text = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/protocols/minimal.proto"
+        ))
+        .unwrap();
+        compile_bytes(
+            "minimal.proto",
+            &text,
+            crate::syntax::Format::Proto,
+            std::path::Path::new(""),
+            None,
+        )
+        .unwrap()
+    }
+
+    /// A journal of the header and steps `1..=upto` done, then step `upto+1` with its first
+    /// `acked` lines acknowledged and, if `in_flight`, the next one sent.
+    fn journal(
+        c: &crate::driver::Compiled,
+        upto: usize,
+        acked: usize,
+        in_flight: bool,
+    ) -> Vec<Value> {
+        let (plan, m) = (&c.plan, &c.machine);
+        let mut out = vec![json!({"ev": "run", "steps": plan.steps.len()})];
+        for l in codegen::header_commands(plan, m).unwrap() {
+            out.push(json!({"ev": "sent", "step": "header", "gcode": l}));
+            out.push(json!({"ev": "ack", "step": "header", "gcode": l}));
+        }
+        for i in 0..=upto.min(plan.steps.len() - 1) {
+            out.push(json!({"ev": "step", "step": i + 1}));
+            let code = codegen::step_commands(plan, m, Options::default(), i).unwrap();
+            let (n, fly) = if i < upto {
+                (code.len(), false)
+            } else {
+                (acked, in_flight)
+            };
+            for l in &code[..n] {
+                out.push(json!({"ev": "sent", "step": i + 1, "gcode": l}));
+                out.push(json!({"ev": "ack", "step": i + 1, "gcode": l}));
+            }
+            if fly {
+                out.push(json!({"ev": "sent", "step": i + 1, "gcode": code[n]}));
+            }
+            if matches!(plan.steps[i].action, StepAction::Detect { .. }) && i < upto {
+                out.push(json!({"ev": "detect", "step": i + 1, "rotor_deg": 30.0}));
+            }
+            if i < upto {
+                out.push(json!({"ev": "done", "step": i + 1}));
+            }
+        }
+        out
+    }
+
+    fn step_of(c: &crate::driver::Compiled, kind: &str, nth: usize) -> usize {
+        c.plan
+            .steps
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.action.kind() == kind)
+            .nth(nth)
+            .unwrap()
+            .0
+    }
+
+    #[test]
+    fn a_load_cut_off_while_holding_carries_on_after_the_grip() {
+        let c = minimal();
+        let k = step_of(&c, "load", 0);
+        // Lines: safe Z, over the slot, open, down, close, grip dwell, lift, …
+        let r = Replay::from_records(&c.plan, &c.machine, &journal(&c, k, 5, false)).unwrap();
+        assert_eq!((r.next, r.acked, r.in_flight.as_deref()), (k, 5, None));
+        assert!(matches!(
+            r.ledger.get("sample").unwrap().at,
+            Where::Gripper { .. }
+        ));
+        let d = Resume::decide(&r, &c.plan, &c.machine, true).unwrap();
+        assert_eq!((d.step, d.line, d.resend.as_deref()), (k, 5, None));
+        assert!(d.detect && !d.home && !d.spin_down);
+        // Not homed: the gripper may have let go.
+        assert!(matches!(
+            Resume::decide(&r, &c.plan, &c.machine, false),
+            Err(ResumeError::InDoubt { .. })
+        ));
+    }
+
+    #[test]
+    fn a_grip_in_flight_is_sent_again_only_if_nothing_moved() {
+        let c = minimal();
+        let k = step_of(&c, "load", 0);
+        let mut j = journal(&c, k, 4, true);
+        let r = Replay::from_records(&c.plan, &c.machine, &j).unwrap();
+        assert_eq!(r.in_flight.as_deref(), Some("M280 P0 S20"));
+        let d = Resume::decide(&r, &c.plan, &c.machine, true).unwrap();
+        assert_eq!(d.resend.as_deref(), Some("M280 P0 S20"));
+        assert_eq!(d.line, 5, "carries on after the grip");
+        // After a safe stop moved the arm, nobody knows whether it gripped.
+        j.push(json!({"ev": "sent", "step": "safe_stop", "gcode": "G1 Z160 F3000"}));
+        j.push(
+            json!({"ev": "stop", "code": "labrun::exec::interrupted", "error": "", "ledger": []}),
+        );
+        let r = Replay::from_records(&c.plan, &c.machine, &j).unwrap();
+        assert!(matches!(
+            Resume::decide(&r, &c.plan, &c.machine, true),
+            Err(ResumeError::InDoubt { .. })
+        ));
+    }
+
+    #[test]
+    fn a_released_tube_is_never_moved_again() {
+        let c = minimal();
+        let k = step_of(&c, "unload", 0);
+        // …, into the slot, open (index 9) acknowledged.
+        let r = Replay::from_records(&c.plan, &c.machine, &journal(&c, k, 10, false)).unwrap();
+        let d = Resume::decide(&r, &c.plan, &c.machine, true).unwrap();
+        assert_eq!((d.step, d.line), (k, 10));
+        assert_eq!(d.ledger.get("sample").unwrap().at.to_string(), "rack.A1");
+    }
+
+    #[test]
+    fn a_spin_cut_short_runs_again_from_its_park() {
+        let c = minimal();
+        let k = step_of(&c, "spin", 0);
+        // M400, on acknowledged, the spin's dwell in flight.
+        let r = Replay::from_records(&c.plan, &c.machine, &journal(&c, k, 2, true)).unwrap();
+        assert_eq!(r.centrifuge, Centrifuge::MaybeOn);
+        let d = Resume::decide(&r, &c.plan, &c.machine, true).unwrap();
+        assert!(d.spin_down && d.resend.is_none());
+        assert_eq!((d.step, d.line), (k - 1, 0));
+        assert_eq!(c.plan.steps[k - 1].action.kind(), "park");
+        // Switched off and coasting: the spin is done; the detect checks that it turned.
+        let r = Replay::from_records(&c.plan, &c.machine, &journal(&c, k, 4, true)).unwrap();
+        assert_eq!(r.centrifuge, Centrifuge::Coasting);
+        let d = Resume::decide(&r, &c.plan, &c.machine, true).unwrap();
+        assert!(d.spin_down && d.detect);
+        assert_eq!(d.step, k);
+        assert_eq!(d.spun_from, Some(30.0));
+    }
+
+    #[test]
+    fn a_finished_run_is_not_resumed_and_a_changed_plan_is_refused() {
+        let c = minimal();
+        let mut j = journal(&c, c.plan.steps.len(), 0, false);
+        let r = Replay::from_records(&c.plan, &c.machine, &j).unwrap();
+        assert_eq!(r.next, c.plan.steps.len());
+        j.push(json!({"ev": "end"}));
+        let r = Replay::from_records(&c.plan, &c.machine, &j).unwrap();
+        assert!(matches!(
+            Resume::decide(&r, &c.plan, &c.machine, true),
+            Err(ResumeError::Finished)
+        ));
+        j[0]["steps"] = 3.into();
+        assert!(matches!(
+            Replay::from_records(&c.plan, &c.machine, &j),
+            Err(ResumeError::PlanChanged { .. })
+        ));
+    }
+}

@@ -1,0 +1,196 @@
+//! The crash test: `labrun protocols/dna_extraction.proto --port LINK` is killed with SIGKILL
+//! at many points of its run on the pty simulator, then `labrun resume RUNDIR` carries it on.
+//! After every resume each tube must be where the protocol says it ends, in the simulated
+//! world itself, with no tube lost or duplicated and nothing the world counts as a fault (a
+//! grip that closes on nothing, a tube dropped, a spin with the arm over the rotor). The same
+//! simulated bench serves both processes, as a board would stay powered while its host dies.
+
+mod common;
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use labrun::codegen::{self, Options};
+use labrun::sim::link::LinkFaults;
+
+const PROTOCOL: &str = "protocols/dna_extraction.proto";
+
+/// How many points the run is killed at.
+const POINTS: usize = 52;
+
+fn sent_lines(journal: &Path) -> usize {
+    std::fs::read_to_string(journal)
+        .map(|t| t.matches("\"ev\":\"sent\"").count())
+        .unwrap_or(0)
+}
+
+fn run_dir(runs: &Path) -> Option<PathBuf> {
+    std::fs::read_dir(runs)
+        .ok()?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .find(|p| p.join("journal.jsonl").is_file())
+}
+
+/// Where a journal ends: the last step record's number and kind, and the last record.
+fn where_it_ended(journal: &Path) -> (u64, String, String) {
+    let records = labrun::exec::journal::read(journal).expect("the journal reads back");
+    let step =
+        records
+            .iter()
+            .rev()
+            .find(|r| r["ev"] == "step")
+            .map_or((0, "header".to_owned()), |r| {
+                let kind = r["action"].as_str().unwrap_or("").to_owned();
+                (r["step"].as_u64().unwrap_or(0), kind)
+            });
+    let last = records
+        .last()
+        .map(|r| format!("{} {}", r["ev"], r["gcode"]))
+        .unwrap_or_default();
+    (step.0, step.1, last)
+}
+
+/// Kills the run once its journal shows `at` lines sent, resumes it, and checks the world.
+/// Returns where the kill landed, or what went wrong.
+fn kill_and_resume(k: usize, at: usize) -> Result<(u64, String, String), String> {
+    let tmp = tempfile::tempdir().unwrap();
+    let link = std::env::temp_dir().join(format!("labrun-crash-{}-{k}", std::process::id()));
+    let (c, bench, server) = common::serve_protocol(
+        PROTOCOL,
+        link.clone(),
+        100 + k as u64,
+        LinkFaults::default(),
+        false,
+    );
+    let runs = tmp.path().join("runs");
+    let link_s = link.to_string_lossy().into_owned();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_labrun"))
+        .current_dir(common::root())
+        .args([PROTOCOL, "--port", &link_s, "--runs"])
+        .arg(&runs)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let dir = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return Err(format!(
+                "point {k}: the run ended ({status}) before {at} lines were sent"
+            ));
+        }
+        if let Some(d) = run_dir(&runs) {
+            if sent_lines(&d.join("journal.jsonl")) >= at {
+                child.kill().unwrap(); // SIGKILL
+                child.wait().unwrap();
+                break d;
+            }
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(600),
+            "point {k}: the run never reached {at} lines"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    let ended = where_it_ended(&dir.join("journal.jsonl"));
+    let out = Command::new(env!("CARGO_BIN_EXE_labrun"))
+        .current_dir(common::root())
+        .arg("resume")
+        .arg(&dir)
+        .env("NO_COLOR", "1")
+        .output()
+        .unwrap();
+    let said = format!(
+        "point {k} (killed at {at} lines sent, in step {} {}, after `{}`):\n{}\n{}",
+        ended.0,
+        ended.1,
+        ended.2,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    if !out.status.success() {
+        return Err(format!("the resume failed: {said}"));
+    }
+    let b = bench.lock().unwrap();
+    let (world, want) = common::world_and_protocol_ends(&c, &b);
+    if world != want {
+        return Err(format!(
+            "tubes not where the protocol says: {world:?}, not {want:?}: {said}"
+        ));
+    }
+    if !b.world.faults().is_empty() {
+        return Err(format!(
+            "the world saw faults: {:?}\n{said}",
+            b.world.faults()
+        ));
+    }
+    // None lost, none duplicated: every tube in one place, no two in the same.
+    let places: BTreeSet<String> = world.iter().map(|(_, p)| format!("{p:?}")).collect();
+    if places.len() != world.len() {
+        return Err(format!("two tubes in one place: {said}"));
+    }
+    // The journal ends with the run finished.
+    let records = labrun::exec::journal::read(&dir.join("journal.jsonl")).unwrap();
+    if records.last().map(|r| &r["ev"]) != Some(&"end".into()) {
+        return Err(format!("the journal does not end with `end`: {said}"));
+    }
+    drop(b);
+    drop(server);
+    Ok(ended)
+}
+
+#[test]
+fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says() {
+    let c = labrun::driver::compile_file(&common::root().join(PROTOCOL), None).unwrap();
+    // The lines a run sends at least (a detect that looks again sends more).
+    let program = codegen::generate(&c.plan, &c.machine, Options::default()).unwrap();
+    let total = program.commands().count();
+    let points: Vec<(usize, usize)> = (0..POINTS)
+        .map(|k| (k, 1 + k * (total - 2) / (POINTS - 1)))
+        .collect();
+    // Two at a time: each kill point has its own bench, link and run folder.
+    let results: Vec<Result<(u64, String, String), String>> = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..2)
+            .map(|w| {
+                let mine: Vec<_> = points.iter().copied().filter(|(k, _)| k % 2 == w).collect();
+                s.spawn(move || {
+                    mine.into_iter()
+                        .map(|(k, at)| kill_and_resume(k, at))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().expect("a kill point panicked"))
+            .collect()
+    });
+    let failed: Vec<&String> = results.iter().filter_map(|r| r.as_ref().err()).collect();
+    assert!(
+        failed.is_empty(),
+        "{} of {POINTS} kill points failed:\n\n{}",
+        failed.len(),
+        failed
+            .iter()
+            .map(|s| s.as_str())
+            .collect::<Vec<_>>()
+            .join("\n\n")
+    );
+    let ended: Vec<_> = results.into_iter().filter_map(Result::ok).collect();
+    let distinct: BTreeSet<_> = ended.iter().collect();
+    assert!(
+        distinct.len() >= 50,
+        "only {} distinct kill points: {ended:?}",
+        distinct.len()
+    );
+    let kinds: BTreeSet<&str> = ended.iter().map(|e| e.1.as_str()).collect();
+    for kind in ["load", "unload", "spin", "detect", "park", "pause"] {
+        assert!(
+            kinds.contains(kind),
+            "no kill landed in a {kind} step: {kinds:?}"
+        );
+    }
+}
