@@ -125,7 +125,8 @@ impl Source {
     }
 
     fn named(&self) -> NamedSource<Arc<str>> {
-        NamedSource::new(self.name.clone(), self.text.clone()).with_language("labrun")
+        NamedSource::new(shown(&self.name, MAX_SHOWN_TEXT), self.text.clone())
+            .with_language("labrun")
     }
 }
 
@@ -133,6 +134,21 @@ struct Entry {
     report: miette::Report,
     severity: Severity,
     order: (usize, usize),
+    code: &'static str,
+    /// The problem's spans in its source (the report may show them in a display copy).
+    spans: Vec<Span>,
+    source_len: usize,
+}
+
+/// One problem as a caller can inspect it: its code, whether it is an error, and the spans
+/// it labels in the source it came from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Problem {
+    pub code: &'static str,
+    pub is_error: bool,
+    pub spans: Vec<Span>,
+    /// The length of the source the spans point into.
+    pub source_len: usize,
 }
 
 /// Every problem found in one input, errors and warnings kept apart.
@@ -165,16 +181,63 @@ impl Diagnostics {
     ) {
         let source_no = self.sources;
         self.sources += 1;
-        for p in problems {
+        // A source with lines too long to show or characters that must not reach a
+        // terminal is shown through a display copy made for each problem.
+        let lines = display::needed(&source.text).then(|| display::line_starts(&source.text));
+        for mut p in problems {
             let severity = p.code.severity();
             let order = (source_no, p.span.start);
-            let report = miette::Report::new(p).with_source_code(source.named());
+            let spans: Vec<Span> = std::iter::once(p.span)
+                .chain(p.related.iter().map(|(s, _)| *s))
+                .collect();
+            p.message = shown(&p.message, MAX_SHOWN_TEXT);
+            p.label = shown(&p.label, MAX_SHOWN_TEXT);
+            p.help = p.help.map(|h| shown(&h, MAX_SHOWN_TEXT));
+            for (_, label) in &mut p.related {
+                *label = shown(label, MAX_SHOWN_TEXT);
+            }
+            let code = p.code.name();
+            let report = match &lines {
+                None => miette::Report::new(p).with_source_code(source.named()),
+                Some(lines) => {
+                    let (text, map) = display::copy(&source.text, lines, &spans);
+                    let column = p.span.start - lines[map.line(p.span.start)];
+                    p.span = map.span(p.span);
+                    for (span, _) in &mut p.related {
+                        *span = map.span(*span);
+                    }
+                    let copy = display::Copy {
+                        text,
+                        primary: p.span.start,
+                        column,
+                    };
+                    let named = NamedSource::new(shown(&source.name, MAX_SHOWN_TEXT), copy)
+                        .with_language("labrun");
+                    miette::Report::new(p).with_source_code(named)
+                }
+            };
             self.entries.push(Entry {
                 report,
                 severity,
                 order,
+                code,
+                spans,
+                source_len: source.text.len(),
             });
         }
+    }
+
+    /// Every problem, errors first, each group in source order (as [`Self::codes`]).
+    pub fn problems(&self) -> Vec<Problem> {
+        self.sorted()
+            .iter()
+            .map(|e| Problem {
+                code: e.code,
+                is_error: e.severity == Severity::Error,
+                spans: e.spans.clone(),
+                source_len: e.source_len,
+            })
+            .collect()
     }
 
     pub fn push<C: Code>(&mut self, source: &Source, problem: StageError<C>) {
@@ -272,6 +335,262 @@ impl Style {
     }
 }
 
+/// The longest message, label, help or file name shown; the rest is cut with `…`.
+const MAX_SHOWN_TEXT: usize = 400;
+
+/// Text as it may be shown on a terminal: a control character (other than a line break or
+/// tab) or an invisible one is written `<U+XXXX>`, and the text is cut at `max` characters.
+pub fn shown(text: &str, max: usize) -> String {
+    let mut out = String::with_capacity(text.len().min(max.saturating_add(8)));
+    let mut prev = None;
+    for (n, c) in text.chars().enumerate() {
+        if n == max {
+            out.push('…');
+            break;
+        }
+        if c != '\n' && (c == '\r' || display::escaped(c, prev)) {
+            out.push_str(&format!("<U+{:04X}>", c as u32));
+        } else {
+            out.push(c);
+        }
+        prev = Some(c);
+    }
+    out
+}
+
+/// The display copy of a source: what miette is given to draw a problem's lines, so that a
+/// line of a megabyte or a right-to-left override cannot reach the terminal as it is.
+mod display {
+    use miette::{MietteError, MietteSpanContents, SourceCode, SourceSpan, SpanContents};
+
+    use crate::span::Span;
+
+    /// Lines longer than this (in characters) are shown as a window around their label.
+    pub const MAX_LINE: usize = 160;
+    /// Lines shown above and below the labelled ones (miette shows one).
+    const CONTEXT: usize = 2;
+
+    /// Whether a character is shown as `<U+XXXX>`: a control character other than a tab or a
+    /// line end, or an invisible or direction-changing one.
+    pub fn escaped(c: char, prev: Option<char>) -> bool {
+        (c.is_control() && !matches!(c, '\t' | '\n' | '\r'))
+            || crate::syntax::invisible(c, prev).is_some()
+    }
+
+    /// Whether a text needs a display copy: a character to escape, a lone CR, or a long line.
+    pub fn needed(text: &str) -> bool {
+        let mut prev = None;
+        let mut line = 0usize;
+        let mut chars = text.chars().peekable();
+        while let Some(c) = chars.next() {
+            if escaped(c, prev) || (c == '\r' && chars.peek() != Some(&'\n')) {
+                return true;
+            }
+            line = if c == '\n' { 0 } else { line + 1 };
+            if line > MAX_LINE {
+                return true;
+            }
+            prev = Some(c);
+        }
+        false
+    }
+
+    /// The byte offset where each line starts.
+    pub fn line_starts(text: &str) -> Vec<usize> {
+        std::iter::once(0)
+            .chain(text.match_indices('\n').map(|(i, _)| i + 1))
+            .collect()
+    }
+
+    /// How one line of the source is shown.
+    #[derive(Clone, Copy, Default)]
+    struct Shown {
+        /// Where the line starts in the copy.
+        out: usize,
+        /// The part of the line shown, as byte offsets into the source.
+        from: usize,
+        to: usize,
+        /// Whether `…` stands before it.
+        cut: bool,
+    }
+
+    /// Maps offsets in the source to offsets in its display copy.
+    pub struct Map<'a> {
+        text: &'a str,
+        lines: &'a [usize],
+        shown: Vec<Option<Shown>>,
+        out_starts: Vec<usize>,
+    }
+
+    /// A display copy as miette reads it. The header's `line:column` is the one of the
+    /// problem in the source, not in the copy (where a long line starts later and escapes
+    /// are wider than what they stand for).
+    pub struct Copy {
+        pub text: String,
+        /// Where the problem's primary span starts in the copy.
+        pub primary: usize,
+        /// Its column in the source, in bytes from the start of its line, as miette counts.
+        pub column: usize,
+    }
+
+    impl SourceCode for Copy {
+        fn read_span<'a>(
+            &'a self,
+            span: &SourceSpan,
+            before: usize,
+            after: usize,
+        ) -> Result<Box<dyn SpanContents<'a> + 'a>, MietteError> {
+            let inner = self.text.read_span(span, before, after)?;
+            if before == 0 && after == 0 && span.offset() == self.primary {
+                return Ok(Box::new(MietteSpanContents::new(
+                    inner.data(),
+                    *inner.span(),
+                    inner.line(),
+                    self.column,
+                    inner.line_count(),
+                )));
+            }
+            Ok(inner)
+        }
+    }
+
+    impl Map<'_> {
+        /// The line `o` is on.
+        pub fn line(&self, o: usize) -> usize {
+            let o = o.min(self.text.len());
+            self.lines.partition_point(|&s| s <= o).saturating_sub(1)
+        }
+
+        pub fn offset(&self, o: usize) -> usize {
+            let o = floor_boundary(self.text, o);
+            let l = self.line(o);
+            let Some(sh) = self.shown.get(l).copied().flatten() else {
+                return self.out_starts.get(l).copied().unwrap_or(0);
+            };
+            if o < sh.from {
+                return sh.out;
+            }
+            let prefix = if sh.cut { '…'.len_utf8() } else { 0 };
+            let end = o.min(sh.to);
+            let mut prev = self.text[..sh.from].chars().next_back();
+            let mut n = sh.out + prefix;
+            for c in self.text[sh.from..end].chars() {
+                n += width(c, prev);
+                prev = Some(c);
+            }
+            n
+        }
+
+        pub fn span(&self, s: Span) -> Span {
+            let start = self.offset(s.start);
+            Span::new(start, self.offset(s.end).max(start))
+        }
+    }
+
+    /// `o`, clamped to the text and moved back to the start of the character it is in.
+    fn floor_boundary(text: &str, o: usize) -> usize {
+        let mut o = o.min(text.len());
+        while !text.is_char_boundary(o) {
+            o -= 1;
+        }
+        o
+    }
+
+    fn width(c: char, prev: Option<char>) -> usize {
+        if escaped(c, prev) || c == '\r' {
+            format!("<U+{:04X}>", c as u32).len()
+        } else {
+            c.len_utf8()
+        }
+    }
+
+    /// The display copy for a problem with these spans, and the map into it. Lines far from
+    /// every span are left empty (so that line numbers stay right), long lines are cut to a
+    /// window around the first span on them, and characters to escape are written out.
+    pub fn copy<'a>(text: &'a str, lines: &'a [usize], spans: &[Span]) -> (String, Map<'a>) {
+        let line_of = |o: usize| {
+            lines
+                .partition_point(|&s| s <= o.min(text.len()))
+                .saturating_sub(1)
+        };
+        let lo = spans.iter().map(|s| line_of(s.start)).min().unwrap_or(0);
+        let hi = spans.iter().map(|s| line_of(s.end)).max().unwrap_or(0);
+        let (lo, hi) = (lo.saturating_sub(CONTEXT), hi + CONTEXT);
+        let mut out = String::new();
+        let mut shown = vec![None; lines.len()];
+        let mut out_starts = Vec::with_capacity(lines.len());
+        for (l, &start) in lines.iter().enumerate() {
+            let end = lines.get(l + 1).map_or(text.len(), |&n| n - 1);
+            let line = text[start..end]
+                .strip_suffix('\r')
+                .unwrap_or(&text[start..end]);
+            out_starts.push(out.len());
+            if l >= lo && l <= hi {
+                let anchor = spans
+                    .iter()
+                    .map(|s| floor_boundary(text, s.start))
+                    .filter(|&o| o >= start && o <= end)
+                    .min()
+                    .unwrap_or(start);
+                let (from, to) = window(line, start, anchor);
+                let sh = Shown {
+                    out: out.len(),
+                    from,
+                    to,
+                    cut: from > start,
+                };
+                if sh.cut {
+                    out.push('…');
+                }
+                let mut prev = text[..from].chars().next_back();
+                for c in text[from..to].chars() {
+                    if escaped(c, prev) || c == '\r' {
+                        out.push_str(&format!("<U+{:04X}>", c as u32));
+                    } else {
+                        out.push(c);
+                    }
+                    prev = Some(c);
+                }
+                if to < start + line.len() {
+                    out.push('…');
+                }
+                shown[l] = Some(sh);
+            }
+            if l + 1 < lines.len() {
+                out.push('\n');
+            }
+        }
+        (
+            out,
+            Map {
+                text,
+                lines,
+                shown,
+                out_starts,
+            },
+        )
+    }
+
+    /// The byte range of `line` (which starts at `start` in the source) to show: all of it,
+    /// or [`MAX_LINE`] characters from a little before `anchor`.
+    fn window(line: &str, start: usize, anchor: usize) -> (usize, usize) {
+        if line.chars().count() <= MAX_LINE {
+            return (start, start + line.len());
+        }
+        let at = anchor.saturating_sub(start).min(line.len());
+        let before = line[..at].chars().count().saturating_sub(MAX_LINE / 4);
+        let from = line
+            .char_indices()
+            .nth(before)
+            .map_or(line.len(), |(i, _)| i);
+        let to = line[from..]
+            .char_indices()
+            .nth(MAX_LINE)
+            .map_or(line.len(), |(i, _)| from + i);
+        (start + from, start + to)
+    }
+}
+
 /// Edit distance, for "did you mean" help.
 pub fn levenshtein(a: &str, b: &str) -> usize {
     let b: Vec<char> = b.chars().collect();
@@ -289,9 +608,16 @@ pub fn levenshtein(a: &str, b: &str) -> usize {
 
 /// The closest of `candidates` to `word`, if it is close enough to be a likely typo.
 pub fn closest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
-    let limit = (word.chars().count() / 3).max(1);
+    /// Longer words are not typos of anything labrun knows (and the distance is quadratic).
+    const LONGEST: usize = 64;
+    let len = word.chars().count();
+    if len > LONGEST {
+        return None;
+    }
+    let limit = (len / 3).max(1);
     candidates
         .into_iter()
+        .filter(|c| c.chars().count().abs_diff(len) <= limit)
         .map(|c| (levenshtein(&word.to_lowercase(), &c.to_lowercase()), c))
         .filter(|(d, _)| *d <= limit)
         .min_by_key(|(d, _)| *d)

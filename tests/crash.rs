@@ -194,3 +194,94 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
         );
     }
 }
+
+/// Kills an in-process simulated run of `protocol` once its journal shows `at` lines sent.
+fn killed_sim_run(protocol: &str, runs: &Path, at: usize) -> PathBuf {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_labrun"))
+        .current_dir(common::root())
+        .args([protocol, "--runs"])
+        .arg(runs)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    loop {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended first");
+        if let Some(d) = run_dir(runs) {
+            if sent_lines(&d.join("journal.jsonl")) >= at {
+                child.kill().unwrap();
+                child.wait().unwrap();
+                return d;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+fn labrun_in(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_labrun"))
+        .current_dir(common::root())
+        .args(args)
+        .env("NO_COLOR", "1")
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    // A run on the in-process simulator, killed after the first load's grip.
+    let dir = killed_sim_run("protocols/minimal.proto", &runs, 24);
+    let (code, out, err) = labrun_in(&["status".as_ref(), dir.as_os_str()]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("state: cut off"), "{out}");
+    assert!(out.contains("sample") && out.contains("balance"), "{out}");
+    let (code, json, err) = labrun_in(&["status".as_ref(), dir.as_os_str(), "--json".as_ref()]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(v["ending"]["state"], "cut_off");
+    assert_eq!(v["tubes"].as_array().unwrap().len(), 2);
+    // Its bench ended with the process.
+    let (code, _, err) = labrun_in(&["resume".as_ref(), dir.as_os_str()]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("labrun::resume::no_bench"), "{err}");
+    // A protocol that changed since is refused.
+    let copy = tmp.path().join("minimal.proto");
+    let text = std::fs::read_to_string(common::root().join("protocols/minimal.proto")).unwrap();
+    std::fs::write(&copy, &text).unwrap();
+    let dir2 = killed_sim_run(copy.to_str().unwrap(), &tmp.path().join("runs2"), 24);
+    std::fs::write(&copy, text.replace("for 30 s", "for 40 s")).unwrap();
+    let (code, _, err) = labrun_in(&["status".as_ref(), dir2.as_os_str()]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("labrun::resume::plan_changed"), "{err}");
+    // A journal that is not one.
+    std::fs::write(dir2.join("journal.jsonl"), "not json\n{}\n").unwrap();
+    let (code, _, err) = labrun_in(&["resume".as_ref(), dir2.as_os_str()]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("labrun::resume::journal"), "{err}");
+}
+
+#[test]
+fn a_finished_run_has_nothing_to_resume() {
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    let (code, _, err) = labrun_in(&[
+        "protocols/minimal.proto".as_ref(),
+        "--runs".as_ref(),
+        runs.as_os_str(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let dir = run_dir(&runs).unwrap();
+    let (code, out, err) = labrun_in(&["resume".as_ref(), dir.as_os_str()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("nothing to resume"), "{err}");
+    assert!(out.contains("sample") && out.contains("rack.A1"), "{out}");
+    let (_, out, _) = labrun_in(&["status".as_ref(), dir.as_os_str()]);
+    assert!(out.contains("state: finished"), "{out}");
+}

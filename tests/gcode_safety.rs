@@ -119,37 +119,119 @@ fn every_protocol_is_safe_at_every_rotor_angle() {
     }
 }
 
+/// `text` inside double quotes: `"` and `\\` escaped, and every character that is not
+/// printable ASCII written with `code` (both the language and YAML read the result back
+/// as `text`).
+fn escaped(text: &str, code: impl Fn(char) -> String) -> String {
+    text.chars()
+        .map(|c| match c {
+            '"' | '\\' => format!("\\{c}"),
+            ' '..='~' => c.to_string(),
+            c => code(c),
+        })
+        .collect()
+}
+
+/// A protocol whose name, step name and pause message are all `text` (escaped as the
+/// language's strings are).
+fn with_strings(text: &str) -> Vec<u8> {
+    let esc = escaped(text, |c| format!("\\u{{{:x}}}", c as u32));
+    format!(
+        "protocol \"{esc}\" {{\n  tube s 1 mL at rack.A1\n  tube b 1 mL at rack.A2\n  step \"{esc}\" {{\n    pause \"{esc}\"\n    load s into bucket 1\n    load b into bucket 2\n    spin 10000 rpm for 10 s\n    unload s\n    unload b\n  }}\n}}\n"
+    )
+    .into_bytes()
+}
+
+/// The same in YAML, as double-quoted scalars.
+fn with_yaml_strings(text: &str) -> Vec<u8> {
+    let q = format!("\"{}\"", escaped(text, |c| format!("\\U{:08x}", c as u32)));
+    format!(
+        "protocol: {q}\ntubes:\n  - {{name: s, volume: 1 mL, at: rack.A1}}\n  - {{name: b, volume: 1 mL, at: rack.A2}}\nsteps:\n  - step: {q}\n    do:\n      - pause: {q}\n      - load: s\n        into: bucket 1\n      - load: b\n        into: bucket 2\n      - spin: 10000 rpm\n        for: 10 s\n      - unload: s\n      - unload: b\n"
+    )
+    .into_bytes()
+}
+
+fn compile_text(
+    name: &str,
+    bytes: &[u8],
+) -> Result<labrun::driver::Compiled, labrun::diag::Diagnostics> {
+    compile_bytes(
+        name,
+        bytes,
+        Format::from_path(name),
+        std::path::Path::new(""),
+        None,
+    )
+}
+
+/// Text that could mean something to RRF is made safe on its way into G-code: in a comment
+/// or an M291 string it cannot end the line, start a comment or a checksum, close the
+/// string, or open an expression.
 #[test]
 fn user_strings_cannot_inject_gcode() {
     let hostile = [
-        "done\"\nG91\nG1 Z-100",
         "ok ; M112",
         "a*57",
         "x\" R\"y\" S0 ; G91",
         "{global.x}\\",
-        "line\rG92 Z0",
-        "\u{2028}G91\u{2029}",
+        "M112",
+        "G91 G92 Z0 M83",
+        "\\nM112",
+        "{var.y} ; G1 Z-100 ; \"",
+        "'quoted' `ticked` [bracket]",
+        "end\tG91",
+        "\u{200B}zero width, escaped",
+        "\u{FEFF}no-break, escaped",
     ];
     for h in hostile {
-        let esc = h.escape_default().to_string();
-        let text = format!(
-            "protocol \"{esc}\" {{\n  tube s 1 mL at rack.A1\n  tube b 1 mL at rack.A2\n  step \"{esc}\" {{\n    pause \"{esc}\"\n    load s into bucket 1\n    load b into bucket 2\n    spin 10000 rpm for 10 s\n    unload s\n    unload b\n  }}\n}}\n"
-        );
-        let c = compile_bytes(
-            "hostile.proto",
-            text.as_bytes(),
-            Format::Proto,
-            std::path::Path::new(""),
-            None,
-        )
-        .unwrap_or_else(|d| panic!("{h:?}: {}", d.render(common::SNAPSHOT_STYLE)));
-        let program = gcode(&c, Options::default()).unwrap().render();
-        check_program(&program, &c.machine, &format!("hostile {h:?}"));
-        for line in program.lines() {
-            let (code, _) = split(line);
-            assert!(
-                !code.starts_with("G91") && !code.starts_with("G92") && !code.starts_with("M112"),
-                "{h:?} injected {line:?}"
+        for (name, bytes) in [
+            ("hostile.proto", with_strings(h)),
+            ("hostile.yaml", with_yaml_strings(h)),
+        ] {
+            let c = compile_text(name, &bytes)
+                .unwrap_or_else(|d| panic!("{name} {h:?}: {}", d.render(common::SNAPSHOT_STYLE)));
+            let program = gcode(&c, Options::default()).unwrap().render();
+            check_program(&program, &c.machine, &format!("{name} {h:?}"));
+            for line in program.lines() {
+                let (code, _) = split(line);
+                assert!(
+                    !code.starts_with("G91")
+                        && !code.starts_with("G92")
+                        && !code.starts_with("M83")
+                        && !code.starts_with("M112"),
+                    "{h:?} injected {line:?}"
+                );
+                assert!(!code.contains('{'), "{h:?}: an expression in {line:?}");
+            }
+        }
+    }
+}
+
+/// A line break, a control character or a direction-changing one in any string is refused
+/// outright, even written as an escape: it would end the G-code line, or act on the
+/// operator's terminal, wherever the text went.
+#[test]
+fn line_breaks_and_control_characters_in_strings_are_refused() {
+    let hostile = [
+        "done\"\nG91\nG1 Z-100",
+        "line\rG92 Z0",
+        "\u{2028}G91\u{2029}",
+        "ok\u{85}M112",
+        "ok\0M112",
+        "\u{1b}[2J\u{1b}]0;title\u{7}",
+        "\u{202E}reversed",
+    ];
+    for h in hostile {
+        for (name, bytes) in [
+            ("hostile.proto", with_strings(h)),
+            ("hostile.yaml", with_yaml_strings(h)),
+        ] {
+            let d = compile_text(name, &bytes).expect_err(h);
+            assert_eq!(
+                d.codes()[0],
+                "labrun::syntax::control",
+                "{name} {h:?}: {}",
+                d.render(common::SNAPSHOT_STYLE)
             );
         }
     }

@@ -4,15 +4,7 @@
 
 mod common;
 
-use common::{rel, root};
-use labrun::driver::compile_file;
-
-fn expected_code(text: &str) -> Option<String> {
-    text.lines()
-        .next()?
-        .strip_prefix("# expect:")
-        .map(|c| c.trim().to_owned())
-}
+use common::{expected_code, refused, rel, root};
 
 #[test]
 fn invalid_protocols() {
@@ -20,15 +12,7 @@ fn invalid_protocols() {
     insta::glob!("../protocols/invalid", "*.{proto,yaml}", |path| {
         let rel = rel(path);
         let bytes = std::fs::read(path).expect("fixture");
-        let d = match compile_file(&rel, None) {
-            Ok(c) => panic!(
-                "{} compiled ({} steps) but should not",
-                rel.display(),
-                c.plan.steps.len()
-            ),
-            Err(d) => d,
-        };
-        let rendered = d.render(common::SNAPSHOT_STYLE);
+        let (d, rendered) = refused(&rel);
         assert_eq!(
             d.error_count(),
             1,
@@ -36,8 +20,7 @@ fn invalid_protocols() {
             rel.display(),
             d.error_count()
         );
-        let text = String::from_utf8_lossy(&bytes);
-        match expected_code(&text) {
+        match expected_code(&bytes) {
             Some(code) => assert_eq!(d.codes()[0], code, "{}:\n{rendered}", rel.display()),
             None => assert!(
                 bytes.is_empty(),
@@ -45,16 +28,12 @@ fn invalid_protocols() {
                 rel.display()
             ),
         }
-        assert!(!rendered.contains('\u{1b}'), "snapshots carry no colour");
         insta::assert_snapshot!(rendered);
     });
 }
 
 #[test]
 fn there_are_at_least_25_invalid_protocols() {
-    let n = std::fs::read_dir(root().join("protocols/invalid"))
-        .expect("protocols/invalid")
-        .filter(|e| e.as_ref().is_ok_and(|e| e.path().is_file()))
-        .count();
+    let n = common::protocols_in("protocols/invalid").len();
     assert!(n >= 25, "only {n} invalid protocols");
 }

@@ -7,8 +7,15 @@ use labrun::syntax::Format;
 use proptest::prelude::*;
 
 fn run(bytes: &[u8], format: Format) {
-    if let Ok(c) = compile_bytes("prop", bytes, format, std::path::Path::new(""), None) {
-        gcode(&c, Options::default()).expect("a compiled plan always has G-code");
+    match compile_bytes("prop", bytes, format, std::path::Path::new(""), None) {
+        Ok(c) => {
+            gcode(&c, Options::default()).expect("a compiled plan always has G-code");
+        }
+        // Drawing the diagnostics must not panic either, whatever the text holds.
+        Err(d) => {
+            let shown = d.render(labrun::diag::Style::Plain { width: 80 });
+            assert!(!shown.contains('\u{1b}'));
+        }
     }
 }
 
@@ -118,6 +125,12 @@ proptest! {
 
     #[test]
     fn arbitrary_text_never_panics(text in "\\PC{0,300}") {
+        run(text.as_bytes(), Format::Proto);
+        run(text.as_bytes(), Format::Yaml);
+    }
+
+    #[test]
+    fn any_unicode_never_panics(text in any::<String>()) {
         run(text.as_bytes(), Format::Proto);
         run(text.as_bytes(), Format::Yaml);
     }

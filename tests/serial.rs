@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use labrun::backend::serial::{SerialGantry, SerialOptions, Timeouts};
+use labrun::backend::serial::{SerialGantry, SerialOptions};
 use labrun::backend::{side_door_operator, Bench, ErrorKind, Gantry, SideDoorCamera};
 use labrun::driver::compile_file;
 use labrun::exec::Executor;
@@ -23,15 +23,7 @@ fn link_path(name: &str) -> PathBuf {
 }
 
 fn fast() -> SerialOptions {
-    SerialOptions {
-        timeouts: Timeouts {
-            base: Duration::from_millis(150),
-            motion: Duration::from_millis(300),
-            wait: Duration::from_secs(2),
-        },
-        reconnect: Duration::from_millis(300),
-        ..SerialOptions::default()
-    }
+    common::fast_serial()
 }
 
 fn served(

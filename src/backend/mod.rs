@@ -235,9 +235,13 @@ impl<G: Gantry> Gantry for Paced<G> {
 /// (labrun sends only commands it means); anything else is the command's answer.
 pub(crate) fn interpret(text: &str, line: &str) -> Result<String, BackendError> {
     if let Some(e) = text.lines().find(|l| l.trim_start().starts_with("Error:")) {
+        let why = match e.trim() {
+            "Error:" => "(it gave no reason: `Error:` alone)".to_owned(),
+            e => crate::diag::shown(e, 400),
+        };
         return Err(BackendError::new(
             ErrorKind::Rejected,
-            format!("the board refused `{line}`: {}", e.trim()),
+            format!("the board refused `{line}`: {why}"),
         )
         .on_line(line));
     }
@@ -247,7 +251,10 @@ pub(crate) fn interpret(text: &str, line: &str) -> Result<String, BackendError> 
     {
         return Err(BackendError::new(
             ErrorKind::Rejected,
-            format!("the board ignored `{line}`: {}", w.trim()),
+            format!(
+                "the board ignored `{line}`: {}",
+                crate::diag::shown(w.trim(), 400)
+            ),
         )
         .on_line(line));
     }

@@ -18,6 +18,18 @@
 //! re-opened for up to [`SerialOptions::reconnect`], and the line in flight is then settled
 //! as for a lost `ok`.
 //!
+//! **What the board says is not trusted.** Reply lines are split in bounded memory: a line
+//! longer than [`MAX_LINE`] is a fault (no Duet sends one) and the rest of it is dropped as
+//! it comes. A line that is not text (invalid UTF-8, NULs, control bytes) is dropped and
+//! counted, and a timeout says that garbage came. An answer's text is bounded, but a flood
+//! of messages cannot push an `Error:` out of it. In RRF mode a `Resend:` is a fault (RRF
+//! never sends one), and an M115 answer that names no firmware fails the handshake. An RRF
+//! `ok` names no line, so an `ok` that comes for no command (or a second one for a command)
+//! is told apart by time only: before each line goes out, whatever has already come is read
+//! and dropped (an `Error:` among it, the board reporting by itself, is a fault). An extra
+//! `ok` still on the wire when a line goes out would be taken for that line's; a board that
+//! sends one is broken in a way no host can see.
+//!
 //! **M112 over USB.** RRF reads USB one line at a time and runs each command to its end, so an
 //! M112 sent while a G4 or M400 is running waits behind it; moves already queued are not
 //! waited for (M112 stops them where they are). [`SerialGantry::emergency_stop`] sends M112
@@ -110,6 +122,81 @@ pub struct LinkCounters {
     /// Lost `ok`s settled by asking the board, without a resend.
     pub settled_by_query: u64,
     pub reconnects: u64,
+    /// Lines that came when no line was waiting for them (an `ok` with no command, a late
+    /// answer), read and dropped before the next line went out.
+    pub stale: u64,
+    /// Reply lines that were not text (invalid UTF-8, control bytes), dropped.
+    pub garbage_lines: u64,
+}
+
+/// The longest reply line accepted. RRF's longest (an M409 of the whole object model over
+/// USB) is a few kilobytes; a longer one is not a Duet talking, and is not buffered.
+pub const MAX_LINE: usize = 64 * 1024;
+
+/// The bytes from the board, split into lines as they come, in bounded memory: a line that
+/// grows past [`MAX_LINE`] is reported once and dropped up to its end. A line ends at LF or
+/// CR (RRF ends its lines with LF; CR LF gives an empty line, which is ignored).
+#[derive(Debug, Default)]
+struct LineBuffer {
+    /// Bytes not yet split into lines: at most [`MAX_LINE`] and one read.
+    buf: Vec<u8>,
+    /// The line under way is too long and is being dropped up to its end.
+    skipping: bool,
+}
+
+impl LineBuffer {
+    fn push(&mut self, bytes: &[u8]) {
+        self.buf.extend_from_slice(bytes);
+    }
+
+    /// The next line, or word that one was too long; `None` until a whole line is there.
+    fn next(&mut self) -> Option<Piece> {
+        loop {
+            let Some(i) = self.buf.iter().position(|&b| matches!(b, b'\n' | b'\r')) else {
+                if self.skipping {
+                    self.buf.clear();
+                } else if self.buf.len() > MAX_LINE {
+                    self.buf.clear();
+                    self.skipping = true;
+                    return Some(Piece::Overlong);
+                }
+                return None;
+            };
+            let mut raw: Vec<u8> = self.buf.drain(..=i).collect();
+            raw.pop();
+            if std::mem::take(&mut self.skipping) {
+                continue;
+            }
+            return Some(Piece::Line(raw));
+        }
+    }
+
+    /// Drops what is buffered: a partial line belongs to nothing once the board is asked
+    /// again. A line being dropped for its length stays dropped up to its end.
+    fn clear(&mut self) {
+        self.buf.clear();
+    }
+
+    /// Whether a line has begun and not ended.
+    fn partial(&self) -> bool {
+        !self.buf.is_empty() || self.skipping
+    }
+}
+
+/// What the byte stream from the board holds next.
+#[derive(Debug, PartialEq, Eq)]
+enum Piece {
+    /// A line, without its line end.
+    Line(Vec<u8>),
+    /// A line grew past [`MAX_LINE`]; the rest of it is dropped as it comes.
+    Overlong,
+}
+
+/// A reply line as text, or `None` if it is not text: invalid UTF-8, or a control byte
+/// other than a tab (a NUL-filled line, line noise, a wrong baud rate).
+fn text_line(raw: &[u8]) -> Option<&str> {
+    let line = std::str::from_utf8(raw).ok()?;
+    (!line.chars().any(|c| c.is_control() && c != '\t')).then_some(line)
 }
 
 /// How one attempt at a line ended.
@@ -135,7 +222,9 @@ pub struct SerialGantry {
     opts: SerialOptions,
     dialect: Dialect,
     next_n: u64,
-    rx: Vec<u8>,
+    rx: LineBuffer,
+    /// Bytes of garbage (lines that are not text) since the current line was sent.
+    garbage: usize,
     opened: Instant,
     /// The last commanded position the board confirmed (X, Y, Z, A), where known.
     position: [Option<f64>; 4],
@@ -164,7 +253,8 @@ impl SerialGantry {
             opts,
             dialect: Dialect::RepRapFirmware,
             next_n: 1,
-            rx: Vec::new(),
+            rx: LineBuffer::default(),
+            garbage: 0,
             opened: Instant::now(),
             position: [None; 4],
             counters: LinkCounters::default(),
@@ -173,8 +263,18 @@ impl SerialGantry {
         let hello = g.send("M115")?;
         g.dialect = if hello.contains("RepRapFirmware") {
             Dialect::RepRapFirmware
-        } else {
+        } else if hello.contains("FIRMWARE_NAME") || hello.contains("Marlin") {
             Dialect::Marlin
+        } else {
+            // An answer that names no firmware: a stale `ok`, or not a printer board at all.
+            return Err(BackendError::new(
+                ErrorKind::Fault,
+                format!(
+                    "serial port {path}: the answer to M115 names no firmware labrun knows ({:?})",
+                    crate::diag::shown(&hello, 80)
+                ),
+            )
+            .on_line("M115"));
         };
         if g.dialect == Dialect::RepRapFirmware {
             // From here on the board drops any line without a line number and checksum,
@@ -228,7 +328,10 @@ impl SerialGantry {
         while Instant::now() < end {
             match self.port.read(&mut buf) {
                 Ok(0) => break,
-                Ok(_) => {}
+                Ok(n) => {
+                    self.rx.push(&buf[..n]);
+                    while self.rx.next().is_some() {}
+                }
                 Err(e) if e.kind() == io::ErrorKind::TimedOut => {}
                 Err(_) => break,
             }
@@ -236,18 +339,80 @@ impl SerialGantry {
         self.rx.clear();
     }
 
-    /// Reads lines until `ok` (or a resend request) or the timeout. A reply line longer
-    /// than 64 KiB is cut: a board never sends one, so it is garbage.
+    /// Before a line goes out: reads what has already come and no line is waiting for, and
+    /// drops it, so that an `ok` the board sent for no command (or twice for one) is not
+    /// taken for the next line's. An `Error:` among it is the board reporting a fault by
+    /// itself, which stops the run. What is still on the wire when the line goes out cannot
+    /// be told from its answer (an RRF `ok` names no line): the board must not send it.
+    fn discard_stale(&mut self) -> Result<(), BackendError> {
+        let mut buf = [0u8; 4096];
+        // Bounded: a board that floods the link forever is caught by the line's own timeout.
+        for _ in 0..64 {
+            while let Some(piece) = self.rx.next() {
+                let Piece::Line(raw) = piece else { continue };
+                let Some(line) = text_line(&raw).map(str::trim) else {
+                    continue;
+                };
+                if line.is_empty() {
+                    continue;
+                }
+                self.counters.stale += 1;
+                if line.starts_with("Error:") && self.dialect == Dialect::RepRapFirmware {
+                    return Err(BackendError::new(
+                        ErrorKind::Fault,
+                        format!(
+                            "serial port {}: the board reported, unasked: {}",
+                            self.path,
+                            crate::diag::shown(line, 200)
+                        ),
+                    ));
+                }
+            }
+            if !matches!(self.port.bytes_to_read(), Ok(n) if n > 0) {
+                break;
+            }
+            match self.port.read(&mut buf) {
+                Ok(n) if n > 0 => self.rx.push(&buf[..n]),
+                _ => break,
+            }
+        }
+        // A partial line left over belongs to nothing either.
+        self.rx.clear();
+        self.garbage = 0;
+        Ok(())
+    }
+
+    /// Reads lines until `ok` (or a resend request) or the timeout. The answer's text is
+    /// bounded ([`MAX_LINE`]; past that, only a few `Error:` lines and warnings that a
+    /// command is not supported are kept, so a flood of messages cannot hide a refusal); a
+    /// line longer than [`MAX_LINE`] is a fault, and lines that are not text are dropped and
+    /// counted.
     fn read_answer(&mut self, timeout: Duration) -> Result<Answer, BackendError> {
-        const MAX_REPLY: usize = 1 << 16;
         let end = Instant::now() + timeout;
         let mut text = String::new();
-        let mut buf = [0u8; 1024];
+        let mut kept_past = 0;
+        let mut buf = [0u8; 4096];
         loop {
-            while let Some(i) = self.rx.iter().position(|&b| b == b'\n') {
-                let raw: Vec<u8> = self.rx.drain(..=i).collect();
-                let line = String::from_utf8_lossy(&raw);
-                let line = line.trim_end_matches(['\r', '\n']).trim_start();
+            while let Some(piece) = self.rx.next() {
+                let raw = match piece {
+                    Piece::Line(raw) => raw,
+                    Piece::Overlong => {
+                        return Err(BackendError::new(
+                            ErrorKind::Fault,
+                            format!(
+                                "serial port {}: the board sent a line longer than {} KiB; a Duet never does (is this the right port?)",
+                                self.path,
+                                MAX_LINE / 1024
+                            ),
+                        ))
+                    }
+                };
+                let Some(line) = text_line(&raw) else {
+                    self.garbage += raw.len();
+                    self.counters.garbage_lines += 1;
+                    continue;
+                };
+                let line = line.trim();
                 if line == "ok" || line.starts_with("ok ") {
                     return Ok(Answer::Ok(text));
                 }
@@ -261,31 +426,50 @@ impl SerialGantry {
                         let _ = self.read_ok_after_resend(end);
                         return Ok(Answer::Resend(n));
                     }
+                    return Err(BackendError::new(
+                        ErrorKind::Fault,
+                        format!(
+                            "serial port {}: the board asked for line {n} again (`{}`), but RepRapFirmware never asks for resends: is it another firmware?",
+                            self.path,
+                            crate::diag::shown(line, 80)
+                        ),
+                    ));
                 }
-                if !line.is_empty() && text.len() < MAX_REPLY {
+                // Past the bound, only what makes the answer a refusal is kept, and only so
+                // much of it.
+                let refusal = line.starts_with("Error:")
+                    || (line.starts_with("Warning:") && line.contains("not supported"));
+                let keep = text.len() + line.len() < MAX_LINE || (refusal && kept_past < 16);
+                if !line.is_empty() && keep {
+                    if text.len() + line.len() >= MAX_LINE {
+                        kept_past += 1;
+                    }
                     if !text.is_empty() {
                         text.push('\n');
                     }
                     text.push_str(line);
                 }
             }
-            if self.rx.len() > MAX_REPLY {
-                self.rx.clear();
-            }
             let now = Instant::now();
             if now >= end {
+                let mut why = format!("no `ok` within {:.1} s", timeout.as_secs_f64());
+                if self.garbage > 0 {
+                    why.push_str(&format!(
+                        "; {} bytes came that are not text (a wrong baud rate, or a noisy cable?)",
+                        self.garbage
+                    ));
+                }
+                if self.rx.partial() {
+                    why.push_str("; a line the board began never ended");
+                }
                 return Err(BackendError::new(
                     ErrorKind::Timeout,
-                    format!(
-                        "serial port {}: no `ok` within {:.1} s",
-                        self.path,
-                        timeout.as_secs_f64()
-                    ),
+                    format!("serial port {}: {why}", self.path),
                 ));
             }
             match self.port.read(&mut buf) {
                 Ok(0) => return Err(self.lost("the port closed")),
-                Ok(n) => self.rx.extend_from_slice(&buf[..n]),
+                Ok(n) => self.rx.push(&buf[..n]),
                 Err(e) if e.kind() == io::ErrorKind::TimedOut => {}
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
                 Err(e) => return Err(self.lost(e)),
@@ -342,7 +526,7 @@ impl SerialGantry {
             match open_port(&self.path, self.opts.baud) {
                 Ok(p) => {
                     self.port = p;
-                    self.rx.clear();
+                    self.rx = LineBuffer::default();
                     self.counters.reconnects += 1;
                     if self.dialect == Dialect::RepRapFirmware {
                         // A board that reset has forgotten that checksums are required.
@@ -362,6 +546,7 @@ impl SerialGantry {
 
     /// One query, sent as carefully as any line, its answer's text.
     fn query(&mut self, cmd: &str) -> Option<String> {
+        self.discard_stale().ok()?;
         for _ in 0..3 {
             let n = self.next_n;
             self.next_n += 1;
@@ -487,16 +672,18 @@ fn parse_model_number(text: &str) -> Option<f64> {
 impl Gantry for SerialGantry {
     fn send(&mut self, line: &str) -> Result<String, BackendError> {
         let timeout = self.opts.timeouts.for_command(line);
+        self.discard_stale().map_err(|e| e.on_line(line))?;
         let mut n = self.next_n;
         self.next_n += 1;
         let mut attempts = 0;
+        let mut last = String::new();
         loop {
             attempts += 1;
             if attempts > self.opts.max_attempts {
                 return Err(BackendError::new(
                     ErrorKind::Timeout,
                     format!(
-                        "serial port {}: `{line}` was not acknowledged after {} attempts",
+                        "serial port {}: `{line}` was not acknowledged after {} attempts ({last})",
                         self.path, self.opts.max_attempts
                     ),
                 )
@@ -536,6 +723,7 @@ impl Gantry for SerialGantry {
                     // Marlin checks line numbers, so the same line again settles it: run if
                     // it never arrived, `Resend:` the next if it did.
                     self.counters.timeouts += 1;
+                    last = e.message;
                     self.drain(Duration::from_millis(20));
                 }
                 Err(e) if e.kind == ErrorKind::Disconnected => {
@@ -548,6 +736,7 @@ impl Gantry for SerialGantry {
                 }
                 Err(e) if e.kind == ErrorKind::Timeout => {
                     self.counters.timeouts += 1;
+                    last = e.message;
                     // A late `ok` must not be taken for the query's.
                     self.drain(Duration::from_millis(20));
                     match self.effect(line) {
@@ -592,6 +781,38 @@ mod tests {
         assert_eq!(t.for_command("G4 P250"), Duration::from_millis(60_250));
         assert_eq!(t.for_command("G4 S-5"), Duration::from_secs(60));
         assert_eq!(t.for_command("G4 Snan"), Duration::from_secs(60));
+    }
+
+    #[test]
+    fn reply_lines_are_bounded() {
+        let mut b = LineBuffer::default();
+        b.push(b"ok\r\nX:1\n\xff\n");
+        assert_eq!(b.next(), Some(Piece::Line(b"ok".to_vec())));
+        assert_eq!(b.next(), Some(Piece::Line(Vec::new())));
+        assert_eq!(b.next(), Some(Piece::Line(b"X:1".to_vec())));
+        assert_eq!(b.next(), Some(Piece::Line(vec![0xff])));
+        assert_eq!(b.next(), None);
+        // A megabyte without a line end, a kilobyte at a time: reported once, never held.
+        let chunk = [b'x'; 1024];
+        let mut overlong = 0;
+        for _ in 0..1024 {
+            b.push(&chunk);
+            while let Some(p) = b.next() {
+                assert_eq!(p, Piece::Overlong);
+                overlong += 1;
+            }
+            assert!(b.buf.len() <= MAX_LINE + chunk.len());
+        }
+        assert_eq!(overlong, 1);
+        assert!(b.partial());
+        // Its end, and the next line, which is not glued to it.
+        b.push(b"xxxx\nok\n");
+        assert_eq!(b.next(), Some(Piece::Line(b"ok".to_vec())));
+        assert!(!b.partial());
+        assert_eq!(text_line(b"ok"), Some("ok"));
+        assert_eq!(text_line(b"\0\0ok"), None);
+        assert_eq!(text_line(b"\xffok"), None);
+        assert_eq!(text_line(b"echo:\tbusy"), Some("echo:\tbusy"));
     }
 
     #[test]

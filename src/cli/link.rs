@@ -316,11 +316,11 @@ fn run_with_person<G: Gantry, C: Camera>(
 ) -> u8 {
     let operator = |a: &StepAction| -> Result<(), String> {
         if let StepAction::Pause { message } = a {
-            eprintln!("operator: {message}");
+            super::say!("operator: {message}");
             if !std::io::stdin().is_terminal() {
                 return Err("no one at the terminal to answer the pause".into());
             }
-            eprintln!("operator: press Enter when done");
+            super::say!("operator: press Enter when done");
             let mut line = String::new();
             std::io::stdin()
                 .read_line(&mut line)

@@ -8,6 +8,16 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 
+/// Writes a line to stderr and ignores a closed stream: a run must not stop half way
+/// because the terminal or the pipe it wrote to went away (`eprintln!` would panic).
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+pub(crate) use say;
+
 mod link;
 mod resume;
 mod simulate;
@@ -196,6 +206,25 @@ pub fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> u8 {
+    let drives_a_machine = match &cli.command {
+        None => !cli.run.dry_run,
+        Some(c) => matches!(
+            c,
+            Command::Resume(_) | Command::Send(_) | Command::Sim { .. }
+        ),
+    };
+    if !drives_a_machine {
+        // Commands that only print die quietly when their pipe closes (`labrun check F |
+        // head`), as Unix tools do. Those that drive a machine keep SIGPIPE ignored, so a
+        // closed pipe never kills a run before its safe stop.
+        // SAFETY: setting a signal's disposition to its default, before any thread starts.
+        let _ = unsafe {
+            nix::sys::signal::signal(
+                nix::sys::signal::Signal::SIGPIPE,
+                nix::sys::signal::SigHandler::SigDfl,
+            )
+        };
+    }
     match cli.command {
         Some(Command::Check { files, machine }) => check(&files, machine.machine.as_deref()),
         Some(Command::Plan {

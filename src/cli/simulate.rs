@@ -59,7 +59,7 @@ pub(crate) fn run(file: &Path, o: &SimOptions<'_>) -> u8 {
     for f in o.faults {
         bench.inject(f);
     }
-    let operator = bench.operator(|message| eprintln!("operator: {message}"));
+    let operator = bench.operator(|message| super::say!("operator: {message}"));
     eprintln!(
         "labrun: running {} on the simulated bench `{}` (seed {}{})",
         file.display(),
@@ -278,13 +278,13 @@ impl Observer for Progress {
     fn resumed(&mut self, how: &crate::exec::Resume, _t: f64) -> io::Result<()> {
         self.steps.set_position(how.step as u64);
         self.steps.suspend(|| {
-            eprintln!(
+            super::say!(
                 "labrun: resuming at step {} from its line {}",
                 how.step + 1,
                 how.line + 1
             );
             for n in &how.notes {
-                eprintln!("  - {n}");
+                super::say!("  - {n}");
             }
         });
         Ok(())

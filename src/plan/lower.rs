@@ -20,6 +20,8 @@ pub const MAX_PLAN_STEPS: usize = 200_000;
 const MAX_SPIN_S: f64 = 24.0 * 3600.0;
 /// The longest wait accepted.
 const MAX_WAIT_S: f64 = 7.0 * 24.0 * 3600.0;
+/// The shortest spin or wait accepted: the firmware's dwells count milliseconds.
+const MIN_DURATION_S: f64 = 0.001;
 /// Relative speed error accepted on a fixed-speed centrifuge (rounding in written RCFs).
 const FIXED_SPEED_TOLERANCE: f64 = 0.01;
 
@@ -55,6 +57,12 @@ struct TubeState {
     span: Span,
     declared: Volume,
     volume: Volume,
+    /// False once a volume given for it was refused: its mass is unknown, so no balance
+    /// check is made with it (that would only repeat the volume's error).
+    volume_known: bool,
+    /// A load of it was refused, so where the protocol meant it to be is unknown: no balance
+    /// check or unload error is made on its account (that would only repeat the load's).
+    doubt: bool,
     color: Option<String>,
     start: Option<SlotRef>,
     place: Place,
@@ -88,6 +96,8 @@ struct Lowerer<'a> {
     block: Option<usize>,
     steps: Vec<PlanStep>,
     overflow: bool,
+    /// How many enclosing repeats run their body once because their count is too large.
+    cut_short: usize,
 }
 
 impl<'a> Lowerer<'a> {
@@ -113,6 +123,7 @@ impl<'a> Lowerer<'a> {
             block: None,
             steps: Vec::new(),
             overflow: false,
+            cut_short: 0,
         }
     }
 
@@ -200,7 +211,9 @@ impl<'a> Lowerer<'a> {
         if let Some(first) = self.name_taken(&t.name.name) {
             return self.duplicate(&t.name.name, t.name.span, first);
         }
-        let volume = self.volume(&t.volume).unwrap_or_default();
+        let volume = self.volume(&t.volume);
+        let volume_known = volume.is_some();
+        let volume = volume.unwrap_or_default();
         let color = t.color.as_ref().and_then(|c| {
             let name = c.name.to_ascii_lowercase();
             if COLORS.contains(&name.as_str()) {
@@ -246,6 +259,8 @@ impl<'a> Lowerer<'a> {
             span: t.name.span,
             declared: volume,
             volume,
+            volume_known,
+            doubt: false,
             color,
             home: start.clone(),
             start,
@@ -321,8 +336,17 @@ impl<'a> Lowerer<'a> {
             def.used = true;
             return Some((def.value.clone(), def.span));
         }
+        let nonfinite = matches!(
+            name.name.to_ascii_lowercase().as_str(),
+            "nan" | "inf" | "infinity"
+        );
         let help = if self.by_name.contains_key(&name.name) {
             format!("`{}` is a tube; {want} is needed here", name.name)
+        } else if nonfinite {
+            format!(
+                "`{}` is read as the name of a constant: labrun has no infinite or not-a-number values; write a finite quantity",
+                name.name
+            )
         } else {
             let names: Vec<&str> = self.lets.keys().map(String::as_str).collect();
             did_you_mean(&name.name, names)
@@ -345,7 +369,7 @@ impl<'a> Lowerer<'a> {
             self.err(
                 PlanCode::Volume,
                 arg.span(),
-                format!("a negative volume ({})", Volume(ul)),
+                format!("a negative volume ({})", show_q(ul, "µL")),
                 "negative",
                 "volumes are zero (an empty tube) or more",
             );
@@ -357,7 +381,7 @@ impl<'a> Lowerer<'a> {
                 arg.span(),
                 format!(
                     "{} does not fit: the buckets hold tubes of at most {cap}",
-                    Volume(ul)
+                    show_q(ul, "µL")
                 ),
                 "too much",
                 format!("the {} holds {cap} tubes", self.m.centrifuge.model),
@@ -369,12 +393,8 @@ impl<'a> Lowerer<'a> {
 
     fn duration(&mut self, arg: &Arg, max_s: f64, what: &str) -> Option<Duration> {
         let (s, unit) = self.quantity(arg, Dimension::Duration)?;
+        let written = show_q(s / unit.to_base(), unit.symbol());
         if s <= 0.0 {
-            let written = format!(
-                "{} {}",
-                crate::units::trim(s / unit.to_base()),
-                unit.symbol()
-            );
             self.err(
                 PlanCode::Duration,
                 arg.span(),
@@ -384,14 +404,24 @@ impl<'a> Lowerer<'a> {
             );
             return None;
         }
+        if s < MIN_DURATION_S {
+            self.err(
+                PlanCode::Duration,
+                arg.span(),
+                format!("a {what} of {written} is shorter than 1 ms"),
+                "too short",
+                "the firmware times dwells in whole milliseconds; check the unit",
+            );
+            return None;
+        }
         if s > max_s {
             self.err(
                 PlanCode::Duration,
                 arg.span(),
                 format!(
                     "a {what} of {} is longer than labrun allows ({})",
-                    Duration(s).human(),
-                    Duration(max_s).human()
+                    human(s),
+                    human(max_s)
                 ),
                 "too long",
                 "check the unit: `min` and `h` are easy to mix up",
@@ -419,17 +449,42 @@ impl<'a> Lowerer<'a> {
                     {
                         Some(n.value as u64)
                     }
+                    Literal::Number(ref n) if n.value.fract() == 0.0 && n.value > 0.0 => {
+                        if !quiet {
+                            self.report(
+                                PlanError::new(
+                                    PlanCode::TooLarge,
+                                    name.span,
+                                    format!(
+                                        "`{}` is {}, more times than any plan can repeat",
+                                        name.name,
+                                        show(n.value)
+                                    ),
+                                )
+                                .label("too many")
+                                .related(def_span, "defined here")
+                                .help(format!("a plan has at most {MAX_PLAN_STEPS} steps")),
+                            );
+                        }
+                        None
+                    }
                     _ => {
                         if !quiet {
+                            let is = match &value {
+                                Literal::Number(n) => format!("{}, not", show(n.value)),
+                                Literal::Quantity(_) => "a quantity, not".to_owned(),
+                            };
                             self.report(
                                 PlanError::new(
                                     PlanCode::UnitKind,
                                     name.span,
-                                    format!("`{}` is not a whole number of times", name.name),
+                                    format!("`{}` is {is} a whole number of times", name.name),
                                 )
                                 .label("not a count")
                                 .related(def_span, "defined here")
-                                .help("a repeat count is a whole number without a unit"),
+                                .help(
+                                    "a repeat count is a whole number of 0 or more, without a unit",
+                                ),
                             );
                         }
                         None
@@ -618,25 +673,35 @@ impl<'a> Lowerer<'a> {
                 Item::Step(step) => self.step(step),
                 Item::Repeat(r) => {
                     let size = self.size_items(&r.body);
-                    if let Some(n) = self.repeat_count(&r.count, size) {
-                        for _ in 0..n {
-                            if self.overflow {
-                                break;
-                            }
-                            self.items(&r.body);
-                        }
-                    }
+                    self.repeat(&r.count, size, |l| l.items(&r.body));
                 }
                 Item::Machine(_) | Item::Let(_) | Item::Tube(_) => {}
             }
         }
     }
 
-    /// How many times to run a repeat's body: its count, or once (to check it) when the
+    /// Runs a repeat's body as many times as its count says, or once (to check it) when the
     /// count is unusable or would make the plan too large.
-    fn repeat_count(&mut self, count: &Count, body_size: u64) -> Option<u64> {
+    fn repeat(&mut self, count: &Count, body_size: u64, mut body: impl FnMut(&mut Self)) {
+        let Some((n, cut)) = self.repeat_count(count, body_size) else {
+            return;
+        };
+        self.cut_short += usize::from(cut);
+        for _ in 0..n {
+            if self.overflow {
+                break;
+            }
+            body(self);
+        }
+        self.cut_short -= usize::from(cut);
+    }
+
+    /// How many times to run a repeat's body, and whether that is once in place of a count
+    /// that would make the plan too large. Inside a body run once for that reason, a repeat
+    /// that is too large is not reported again: the outer one's total counts it.
+    fn repeat_count(&mut self, count: &Count, body_size: u64) -> Option<(u64, bool)> {
         let Some(n) = self.count(count, false) else {
-            return Some(1);
+            return Some((1, false));
         };
         if n == 0 {
             self.err(
@@ -652,29 +717,29 @@ impl<'a> Lowerer<'a> {
             .saturating_mul(body_size.max(1))
             .saturating_add(self.steps.len() as u64);
         if total > MAX_PLAN_STEPS as u64 {
-            self.err(
-                PlanCode::TooLarge,
-                count.span(),
-                format!("`repeat {n}` would make the plan about {} steps long; the limit is {MAX_PLAN_STEPS}", fmt_big(total)),
-                "too many",
-                "use fewer repeats, or split the protocol into runs",
-            );
-            return Some(1);
+            if self.cut_short == 0 {
+                self.err(
+                    PlanCode::TooLarge,
+                    count.span(),
+                    format!("`repeat {n}` would make the plan about {} steps long; the limit is {MAX_PLAN_STEPS}", fmt_big(total)),
+                    "too many",
+                    "use fewer repeats, or split the protocol into runs",
+                );
+            }
+            return Some((1, true));
         }
-        Some(n)
+        Some((n, false))
     }
 
+    /// How much work a body is to lay out: at least one unit for every step, action and
+    /// pass of a repeat, whether or not it adds a plan step, so that nested repeats of
+    /// nothing (`repeat 100000 { repeat 100000 { } }`) are bounded like any other.
     fn size_items(&mut self, items: &[Item]) -> u64 {
         items
             .iter()
             .map(|i| match i {
-                Item::Step(s) => self.size_actions(&s.actions),
-                Item::Repeat(r) => {
-                    let inner = self.size_items(&r.body);
-                    self.count(&r.count, true)
-                        .unwrap_or(1)
-                        .saturating_mul(inner)
-                }
+                Item::Step(s) => self.size_actions(&s.actions).max(1),
+                Item::Repeat(r) => self.size_repeat(&r.count, |l| l.size_items(&r.body)),
                 _ => 0,
             })
             .fold(0u64, u64::saturating_add)
@@ -684,15 +749,18 @@ impl<'a> Lowerer<'a> {
         actions
             .iter()
             .map(|a| match &a.kind {
-                ActionKind::Repeat(r) => {
-                    let inner = self.size_actions(&r.body);
-                    self.count(&r.count, true)
-                        .unwrap_or(1)
-                        .saturating_mul(inner)
-                }
+                ActionKind::Repeat(r) => self.size_repeat(&r.count, |l| l.size_actions(&r.body)),
                 _ => 1,
             })
             .fold(0u64, u64::saturating_add)
+    }
+
+    /// A repeat's work: its passes times its body's (a body that is never run costs one).
+    fn size_repeat(&mut self, count: &Count, body: impl FnOnce(&mut Self) -> u64) -> u64 {
+        match self.count(count, true).unwrap_or(1) {
+            0 => 1,
+            n => n.saturating_mul(body(self).max(1)),
+        }
     }
 
     fn step(&mut self, step: &ast::Step) {
@@ -795,10 +863,16 @@ impl<'a> Lowerer<'a> {
             ActionKind::Fill { tube, volume } => {
                 self.after_pause = follows_pause;
                 self.needs_pause(follows_pause, "fill", span);
-                let (Some(t), Some(v)) = (self.tube(tube), self.volume(volume)) else {
+                let t = self.tube(tube);
+                let v = self.volume(volume);
+                let (Some(t), Some(v)) = (t, v) else {
+                    if let Some(t) = t {
+                        self.tubes[t].volume_known = false;
+                    }
                     return;
                 };
                 self.tubes[t].volume = v;
+                self.tubes[t].volume_known = true;
                 let name = self.tubes[t].name.clone();
                 self.push(
                     StepAction::Fill {
@@ -845,14 +919,7 @@ impl<'a> Lowerer<'a> {
             }
             ActionKind::Repeat(r) => {
                 let size = self.size_actions(&r.body);
-                if let Some(n) = self.repeat_count(&r.count, size) {
-                    for _ in 0..n {
-                        if self.overflow {
-                            break;
-                        }
-                        self.actions(&r.body);
-                    }
-                }
+                self.repeat(&r.count, size, |l| l.actions(&r.body));
             }
         }
     }
@@ -946,8 +1013,10 @@ impl<'a> Lowerer<'a> {
             }
         };
         let Some(bucket) = self.pick_bucket(t, spec) else {
+            self.tubes[t].doubt = true;
             return;
         };
+        self.tubes[t].doubt = false;
         self.ensure_ready_for_rotor(span);
         self.slots.remove(&from);
         self.buckets[bucket] = Some(t);
@@ -1062,6 +1131,11 @@ impl<'a> Lowerer<'a> {
         let Some(t) = self.tube(tube) else { return };
         let name = self.tubes[t].name.clone();
         let Place::Bucket(bucket) = self.tubes[t].place else {
+            if self.tubes[t].doubt {
+                // Its load was refused; from here it is where the protocol means it to be.
+                self.tubes[t].doubt = false;
+                return;
+            }
             let where_ = self.tubes[t].place.clone();
             self.err(
                 PlanCode::NotInCentrifuge,
@@ -1113,7 +1187,9 @@ impl<'a> Lowerer<'a> {
             .and_then(|(v, unit)| self.speed(v, unit, speed.span(), r));
         let duration = self.duration(duration, MAX_SPIN_S, "spin");
         let loads = self.loads();
-        if loads.is_empty() {
+        if self.tubes.iter().any(|t| t.doubt) {
+            // A refused load leaves the rotor's contents unknown.
+        } else if loads.is_empty() {
             self.err(
                 PlanCode::EmptySpin,
                 span,
@@ -1121,7 +1197,12 @@ impl<'a> Lowerer<'a> {
                 "nothing loaded",
                 "load the tubes to spin first, or remove the spin",
             );
-        } else {
+        } else if self
+            .buckets
+            .iter()
+            .flatten()
+            .all(|&t| self.tubes[t].volume_known)
+        {
             self.check_balance(&loads, span);
         }
         let (Some((rpm, rcf)), Some(duration)) = (speed, duration) else {
@@ -1174,8 +1255,12 @@ impl<'a> Lowerer<'a> {
         };
         if !ok {
             let asked = match unit {
-                Unit::Rpm => format!("{}", Rpm(value)),
-                _ => format!("{} (it would need {})", Rcf(value), Rpm(rpm.0.round())),
+                Unit::Rpm => show_q(value, "rpm"),
+                _ => format!(
+                    "{} (it would need {})",
+                    show_q(value, "×g"),
+                    show_q(rpm.0.round(), "rpm")
+                ),
             };
             self.err(
                 PlanCode::Speed,
@@ -1346,6 +1431,34 @@ fn example_unit(d: Dimension) -> &'static str {
         Dimension::Speed => "xg",
         Dimension::Length => "mm",
     }
+}
+
+/// A number for a message: as written for everyday sizes, in scientific notation for the
+/// absurd ones (`1e308`, not 309 digits).
+fn show(v: f64) -> String {
+    if v != 0.0 && (v.abs() >= 1e9 || v.abs() < 1e-3) {
+        // Four significant digits: `1.221e152`, `1e308`.
+        let s = format!("{v:.3e}");
+        let (mantissa, exp) = s.split_once('e').unwrap_or((&s, "0"));
+        let mantissa = mantissa.trim_end_matches('0').trim_end_matches('.');
+        format!("{mantissa}e{exp}")
+    } else {
+        crate::units::trim(v)
+    }
+}
+
+/// A duration as a person reads it ("90 s", "2 min", "30 h"), with [`show`]'s number.
+fn human(s: f64) -> String {
+    match s {
+        s if s < 120.0 => show_q(s, "s"),
+        s if s < 7200.0 => show_q(s / 60.0, "min"),
+        s => show_q(s / 3600.0, "h"),
+    }
+}
+
+/// A quantity for a message, with [`show`]'s number.
+fn show_q(v: f64, symbol: &str) -> String {
+    format!("{} {symbol}", show(v))
 }
 
 fn collapse_ws(s: &str) -> String {

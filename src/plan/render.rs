@@ -17,7 +17,8 @@ impl Plan {
             out,
             "protocol \"{}\" on {} ({} buckets, {speed})",
             self.protocol.escape_debug(),
-            self.machine,
+            // The machine file's own name, which no protocol check has seen.
+            self.machine.escape_debug(),
             m.centrifuge.buckets
         );
         let _ = writeln!(out, "tubes:");

@@ -6,7 +6,7 @@ use pest::Parser;
 use pest_derive::Parser;
 
 use super::ast::*;
-use super::{check_depth, SyntaxCode, SyntaxError};
+use super::{chars, check_depth, SyntaxCode, SyntaxError, MAX_STRING};
 use crate::span::{Span, Spanned};
 use crate::units::Unit;
 
@@ -19,6 +19,7 @@ type Result<T> = std::result::Result<T, SyntaxError>;
 /// Parses a whole `.proto` file.
 pub fn parse_proto(text: &str) -> std::result::Result<Protocol, Vec<SyntaxError>> {
     check_depth(text).map_err(|e| vec![e])?;
+    chars::check_proto(text).map_err(|e| vec![e])?;
     guard_call_limit(text.len());
     let mut pairs = ProtoParser::parse(Rule::file, text)
         .map_err(|e| vec![from_pest(e, text, 0, "the end of the file")])?;
@@ -341,11 +342,31 @@ pub(super) fn literal(pair: Pair<'_, Rule>) -> Result<Literal> {
 
 pub(super) fn quantity(pair: Pair<'_, Rule>) -> Result<Quantity> {
     let span: Span = pair.as_span().into();
+    let written = pair.as_str();
     let mut k = Kids::of(pair);
     let value = number(k.next()?)?;
     let unit_pair = k.next()?;
     let unit =
         Unit::parse(unit_pair.as_str()).ok_or_else(|| internal(unit_pair.as_span().into()))?;
+    if !(value * unit.to_base()).is_finite() {
+        let base = Unit::parse(match unit.dimension() {
+            crate::units::Dimension::Volume => "uL",
+            crate::units::Dimension::Duration => "s",
+            _ => unit.symbol(),
+        })
+        .unwrap_or(unit);
+        return Err(SyntaxError::new(
+            SyntaxCode::Number,
+            span,
+            format!(
+                "`{}` is too large to count in {}",
+                shorten(written),
+                base.symbol()
+            ),
+        )
+        .label("out of range")
+        .help("numbers must be finite; check the value and its unit"));
+    }
     Ok(Quantity { value, unit, span })
 }
 
@@ -379,7 +400,7 @@ fn integer(pair: Pair<'_, Rule>) -> Result<Spanned<u64>> {
         })
 }
 
-fn shorten(text: &str) -> String {
+pub(super) fn shorten(text: &str) -> String {
     if text.chars().count() > 24 {
         format!("{}…", text.chars().take(24).collect::<String>())
     } else {
@@ -411,7 +432,9 @@ pub(super) fn bucket_spec(pair: Pair<'_, Rule>) -> Result<BucketSpec> {
     Ok(BucketSpec { kind, span })
 }
 
-/// A string literal, unescaped.
+/// A string literal, unescaped. It may hold no control character but a tab (every string
+/// ends up on one line of G-code, or in front of the operator), and at most [`MAX_STRING`]
+/// characters.
 fn string(pair: Pair<'_, Rule>) -> Result<Spanned<String>> {
     let span: Span = pair.as_span().into();
     let inner = first(pair.into_inner(), span)?;
@@ -419,18 +442,18 @@ fn string(pair: Pair<'_, Rule>) -> Result<Spanned<String>> {
     let base = inner.as_span().start();
     let mut out = String::with_capacity(raw.len());
     let mut chars = raw.char_indices();
-    while let Some((_, c)) = chars.next() {
+    while let Some((start, c)) = chars.next() {
         if c != '\\' {
             out.push(c);
             continue;
         }
-        match chars.next() {
-            Some((_, 'n')) => out.push('\n'),
-            Some((_, 't')) => out.push('\t'),
-            Some((_, 'r')) => out.push('\r'),
-            Some((_, '0')) => out.push('\0'),
-            Some((_, '"')) => out.push('"'),
-            Some((_, '\\')) => out.push('\\'),
+        let ch = match chars.next() {
+            Some((_, 'n')) => '\n',
+            Some((_, 't')) => '\t',
+            Some((_, 'r')) => '\r',
+            Some((_, '0')) => '\0',
+            Some((_, '"')) => '"',
+            Some((_, '\\')) => '\\',
             Some((i, 'u')) => {
                 // The grammar guarantees `u{HEX}`.
                 let rest = &raw[i + 1..];
@@ -449,15 +472,70 @@ fn string(pair: Pair<'_, Rule>) -> Result<Spanned<String>> {
                         .label("bad escape")
                         .help("use a code point from 0 to 10FFFF that is not a surrogate")
                     })?;
-                out.push(ch);
                 for _ in 0..=close {
                     chars.next();
                 }
+                ch
             }
             _ => return Err(internal(span)),
+        };
+        if is_control(ch) {
+            let end = chars.clone().next().map_or(raw.len(), |(j, _)| j);
+            let escape = Span::new(base + start, base + end);
+            return Err(control_error(ch, escape, &raw[start..end]));
         }
+        out.push(ch);
+    }
+    if out.chars().count() > MAX_STRING {
+        return Err(string_too_long(span, out.chars().count()));
     }
     Ok(Spanned::new(out, span))
+}
+
+/// A character no string may hold, even written as an escape: a control character other
+/// than tab, a line or paragraph separator, or one that changes the direction of text (the
+/// string reaches the operator's terminal as it is).
+pub(super) fn is_control(c: char) -> bool {
+    (c.is_control() && c != '\t') || matches!(c, '\u{2028}' | '\u{2029}') || chars::is_bidi(c)
+}
+
+/// A string holds `c` (written as `written` at `span`).
+pub(super) fn control_error(c: char, span: Span, written: &str) -> SyntaxError {
+    let what = match c {
+        '\n' => "a line break (LF)".to_owned(),
+        '\r' => "a carriage return (CR)".to_owned(),
+        '\u{85}' => "a line break (NEXT LINE, U+0085)".to_owned(),
+        '\u{2028}' => "a line break (LINE SEPARATOR, U+2028)".to_owned(),
+        '\u{2029}' => "a line break (PARAGRAPH SEPARATOR, U+2029)".to_owned(),
+        '\0' => "a NUL character".to_owned(),
+        '\u{1b}' => "an escape character (ESC, U+001B)".to_owned(),
+        c if chars::is_bidi(c) => format!(
+            "a direction-changing character ({}, U+{:04X})",
+            chars::invisible(c, None).unwrap_or("BIDI CONTROL"),
+            c as u32
+        ),
+        c => format!("the control character U+{:04X}", c as u32),
+    };
+    SyntaxError::new(
+        SyntaxCode::Control,
+        span,
+        format!("`{}` puts {what} in a string", shorten(written)),
+    )
+    .label("control character")
+    .help(
+        "strings go onto one line of G-code and onto the operator's terminal, so they may not \
+         hold line breaks or control characters; write the text on one line",
+    )
+}
+
+pub(super) fn string_too_long(span: Span, len: usize) -> SyntaxError {
+    SyntaxError::new(
+        SyntaxCode::TooLong,
+        span,
+        format!("a string of {len} characters; strings are at most {MAX_STRING}"),
+    )
+    .label("too long")
+    .help("the firmware shows 160 characters of a message; shorten it")
 }
 
 /// Turns a pest error into a diagnostic that names what was expected in words.
@@ -482,7 +560,10 @@ pub(super) fn from_pest(
     .shifted(offset);
     let span = Span::new(span.start, span.end.min(offset + text.len()));
     let (expected, help) = match &err.variant {
-        ErrorVariant::ParsingError { positives, .. } => describe(positives),
+        ErrorVariant::ParsingError { positives, .. } => {
+            let (words, help) = describe(positives);
+            (words.replace("the end of the file", end), help)
+        }
         ErrorVariant::CustomError { message } => (message.clone(), None),
     };
     if let Some(e) = refine(text, pos, &err.variant) {
@@ -536,6 +617,9 @@ fn refine(
     variant: &pest::error::ErrorVariant<Rule>,
 ) -> Option<SyntaxError> {
     let rest = text.get(pos..)?;
+    if let Some(e) = not_a_number(text, pos) {
+        return Some(e);
+    }
     if rest.starts_with('"') {
         let mut chars = rest.char_indices().skip(1);
         while let Some((i, c)) = chars.next() {
@@ -597,6 +681,140 @@ fn refine(
                 .help(help),
             );
         }
+    }
+    None
+}
+
+/// A number written in a way labrun does not read, at or just before `pos`: `NaN`, `inf`,
+/// `Infinity` (also YAML's `.nan` and `-.inf`), hexadecimal, binary and octal (`0x10`), and
+/// digits grouped with `_` or `,` (`1_000`).
+fn not_a_number(text: &str, pos: usize) -> Option<SyntaxError> {
+    let bytes = text.as_bytes();
+    let is_word = |b: u8| b.is_ascii_alphanumeric() || b == b'_';
+    let word_end = |from: usize| {
+        (from..bytes.len())
+            .find(|&i| !is_word(bytes[i]))
+            .unwrap_or(bytes.len())
+    };
+    // A non-finite word at `from`: an optional sign and `.`, then nan, inf or infinity.
+    let nonfinite = |from: usize| -> Option<Span> {
+        let mut i = from;
+        if matches!(bytes.get(i), Some(b'+' | b'-')) {
+            i += 1;
+        }
+        if bytes.get(i) == Some(&b'.') {
+            i += 1;
+        }
+        let end = word_end(i);
+        let word = text.get(i..end)?.to_ascii_lowercase();
+        matches!(word.as_str(), "nan" | "inf" | "infinity").then(|| Span::new(from, end))
+    };
+    let start_of_word_before = |at: usize| -> Option<usize> {
+        let mut i = at;
+        while i > 0 && matches!(bytes[i - 1], b' ' | b'\t') {
+            i -= 1;
+        }
+        let end = i;
+        while i > 0 && is_word(bytes[i - 1]) {
+            i -= 1;
+        }
+        if i == end {
+            return None;
+        }
+        if i > 0 && bytes[i - 1] == b'.' {
+            i -= 1;
+        }
+        if i > 0 && matches!(bytes[i - 1], b'+' | b'-') {
+            i -= 1;
+        }
+        Some(i)
+    };
+    let found_unit = Unit::parse(&text[pos..word_end(pos)]).is_some();
+    let bad = nonfinite(pos).or_else(|| {
+        start_of_word_before(pos)
+            .filter(|_| found_unit)
+            .and_then(nonfinite)
+    });
+    if let Some(span) = bad {
+        let word = &text[span.start..span.end];
+        return Some(
+            SyntaxError::new(
+                SyntaxCode::Number,
+                span,
+                format!("`{}` is not a number labrun can use", shorten(word)),
+            )
+            .label("not a finite number")
+            .help("quantities are finite numbers with a unit, such as `30 s` or `600 uL`"),
+        );
+    }
+    // `0x10`: the error is at the `x`, after a lone `0`.
+    let radix = match bytes.get(pos) {
+        Some(b'x' | b'X') => Some((16, "hexadecimal")),
+        Some(b'b' | b'B') => Some((2, "binary")),
+        Some(b'o' | b'O') => Some((8, "octal")),
+        _ => None,
+    };
+    if let Some((radix, name)) = radix {
+        let zero = pos.checked_sub(1).filter(|&z| bytes[z] == b'0')?;
+        if zero == 0 || !is_word(bytes[zero - 1]) {
+            let end = word_end(pos + 1);
+            let start = if zero > 0 && matches!(bytes[zero - 1], b'+' | b'-') {
+                zero - 1
+            } else {
+                zero
+            };
+            let digits = &text[pos + 1..end];
+            let help = match u64::from_str_radix(digits, radix) {
+                Ok(v) => format!("labrun reads decimal numbers only: write `{v}`"),
+                Err(_) => "labrun reads decimal numbers only".to_owned(),
+            };
+            return Some(
+                SyntaxError::new(
+                    SyntaxCode::Number,
+                    Span::new(start, end),
+                    format!("`{}` is a {name} number", shorten(&text[start..end])),
+                )
+                .label("not decimal")
+                .help(help),
+            );
+        }
+    }
+    // `1_000` and `1,000`: a separator right after a digit.
+    let sep = *bytes.get(pos)?;
+    let grouped = match sep {
+        b'_' => true,
+        b',' => bytes
+            .get(pos + 1..pos + 4)
+            .is_some_and(|d| d.iter().all(u8::is_ascii_digit)),
+        _ => false,
+    };
+    if grouped && pos > 0 && bytes[pos - 1].is_ascii_digit() {
+        let mut start = pos;
+        while start > 0 && bytes[start - 1].is_ascii_digit() {
+            start -= 1;
+        }
+        let mut end = pos;
+        while end < bytes.len() && (bytes[end].is_ascii_digit() || bytes[end] == sep) {
+            end += 1;
+        }
+        let written = &text[start..end];
+        let plain: String = written.chars().filter(char::is_ascii_digit).collect();
+        return Some(
+            SyntaxError::new(
+                SyntaxCode::Number,
+                Span::new(start, end),
+                format!(
+                    "`{}` groups its digits with `{}`",
+                    shorten(written),
+                    sep as char
+                ),
+            )
+            .label("digit separator")
+            .help(format!(
+                "numbers have no digit separators: write `{}`",
+                shorten(&plain)
+            )),
+        );
     }
     None
 }

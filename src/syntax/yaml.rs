@@ -7,7 +7,7 @@ use serde_yaml::{Mapping, Value};
 
 use super::ast::*;
 use super::proto::{self, parse_fragment};
-use super::{Rule, SyntaxCode, SyntaxError, MAX_DEPTH};
+use super::{chars, Rule, SyntaxCode, SyntaxError, MAX_DEPTH, MAX_STRING};
 use crate::diag::did_you_mean;
 use crate::span::{Span, Spanned};
 use crate::yamlspan::{Seg, YamlIndex};
@@ -159,6 +159,32 @@ impl<'t> Walker<'t> {
         );
     }
 
+    /// A YAML number that is not finite (`.nan`, `.inf`, or too large for a float).
+    fn not_finite(&mut self, n: &serde_yaml::Number) {
+        let span = self.value_here();
+        self.error(
+            SyntaxCode::Number,
+            span,
+            format!("`{n}` is not a number labrun can use"),
+            "not a finite number",
+            Some("quantities are finite numbers with a unit, such as `30 s` or `600 uL`".into()),
+        );
+    }
+
+    /// Refuses a key that only looks like a name (`vоlume`, with a Cyrillic `о`) or is not
+    /// ASCII, pointing into the key where it is found from `span` on.
+    fn key_chars(&mut self, name: &str, span: Span) -> bool {
+        let Err(e) = chars::check_fragment(name, 0) else {
+            return true;
+        };
+        let e = match self.text.get(span.start..).and_then(|t| t.find(name)) {
+            Some(at) => e.shifted(span.start + at),
+            None => SyntaxError { span, ..e },
+        };
+        self.errors.push(e);
+        false
+    }
+
     fn check_keys(&mut self, map: &Mapping, allowed: &[&str], context: &str) {
         for k in map.keys() {
             match k.as_str() {
@@ -166,6 +192,9 @@ impl<'t> Walker<'t> {
                 Some(name) => {
                     let name = name.to_owned();
                     let span = self.key(&name, |w| w.here());
+                    if !self.key_chars(&name, span) {
+                        continue;
+                    }
                     let help = did_you_mean(&name, allowed.iter().copied())
                         .unwrap_or_else(|| format!("{context} takes {}", allowed.join(", ")));
                     self.error(
@@ -229,10 +258,26 @@ impl<'t> Walker<'t> {
         Some(Protocol { name, items, span })
     }
 
+    /// A string value. A block scalar's final line break is dropped; any other line break
+    /// or control character is refused, as in the language's strings.
     fn string(&mut self, v: &Value) -> Option<Spanned<String>> {
         let span = self.value_here();
         match v {
-            Value::String(s) => Some(Spanned::new(s.clone(), span)),
+            Value::String(s) => {
+                let s = s.trim_end_matches('\n');
+                if let Some(c) = s.chars().find(|&c| proto::is_control(c)) {
+                    let written = format!("{:?}", c);
+                    self.errors
+                        .push(proto::control_error(c, span, written.trim_matches('\'')));
+                    return None;
+                }
+                let len = s.chars().count();
+                if len > MAX_STRING {
+                    self.errors.push(proto::string_too_long(span, len));
+                    return None;
+                }
+                Some(Spanned::new(s.to_owned(), span))
+            }
             Value::Number(n) => Some(Spanned::new(n.to_string(), span)),
             Value::Bool(b) => Some(Spanned::new(b.to_string(), span)),
             _ => {
@@ -243,15 +288,23 @@ impl<'t> Walker<'t> {
     }
 
     /// A scalar parsed with one of the grammar's fragment rules. Spans point into the file
-    /// when the scalar is found there as written, and at its line otherwise.
+    /// when the scalar is found there as written, and at its line otherwise. `respan`
+    /// applies a map to every span of a node (the parser's spans count from the scalar's
+    /// first character).
     fn fragment<T>(
         &mut self,
         v: &Value,
         rule: Rule,
         what: &str,
         build: impl Fn(pest::iterators::Pair<'_, Rule>) -> Result<T, SyntaxError>,
-        respan: impl Fn(&mut T, Span),
+        respan: impl Fn(&mut T, &dyn Fn(Span) -> Span),
     ) -> Option<T> {
+        if let Value::Number(n) = v {
+            if n.as_f64().is_some_and(|f| !f.is_finite()) {
+                self.not_finite(n);
+                return None;
+            }
+        }
         let text = self.string(v)?;
         let raw = self.value_here();
         let raw_text = self.text.get(raw.start..raw.end).unwrap_or("");
@@ -262,18 +315,35 @@ impl<'t> Walker<'t> {
         } else {
             None
         };
-        let result = parse_fragment(rule, &text.value, offset.unwrap_or(0)).and_then(build);
+        // Spans count from the scalar's first character until they are placed below.
+        let result = chars::check_fragment(&text.value, 0)
+            .and_then(|()| parse_fragment(rule, &text.value, 0))
+            .and_then(build);
         match (result, offset) {
-            (Ok(node), Some(_)) => Some(node),
+            (Ok(mut node), Some(off)) => {
+                respan(&mut node, &|s| s.shifted(off));
+                Some(node)
+            }
             (Ok(mut node), None) => {
-                respan(&mut node, raw);
+                respan(&mut node, &|_| raw);
                 Some(node)
             }
             (Err(mut e), off) => {
-                if off.is_none() {
-                    e.span = raw;
+                if let Some(off) = off {
+                    e = e.shifted(off);
+                } else {
+                    // In flow style the value's own place is not known; if it is written
+                    // once in the region, point there.
+                    let found = raw_text.match_indices(text.value.as_str()).map(|(i, _)| i);
+                    let mut found = found.take(2);
+                    e = match (found.next(), found.next()) {
+                        (Some(i), None) if !text.value.is_empty() => e.shifted(raw.start + i),
+                        _ => SyntaxError { span: raw, ..e },
+                    };
                 }
-                e.message = format!("in `{}`: {}", text.value, e.message);
+                if !e.message.starts_with(&format!("`{}`", text.value)) {
+                    e.message = format!("in `{}`: {}", text.value, e.message);
+                }
                 if e.help.is_none() {
                     e.help = Some(format!("write {what}"));
                 }
@@ -289,9 +359,9 @@ impl<'t> Walker<'t> {
             Rule::yaml_arg,
             "a quantity with its unit, such as `600 uL` or `1 min`",
             proto::arg,
-            |a, s| match a {
-                Arg::Quantity(q) => q.span = s,
-                Arg::Ref(i) => i.span = s,
+            |a, f| match a {
+                Arg::Quantity(q) => q.span = f(q.span),
+                Arg::Ref(i) => i.span = f(i.span),
             },
         )
     }
@@ -302,7 +372,7 @@ impl<'t> Walker<'t> {
             Rule::yaml_ident,
             "a name made of letters, digits and `_`",
             |p| Ok(proto::ident(p)),
-            |i, s| i.span = s,
+            |i, f| i.span = f(i.span),
         )
     }
 
@@ -312,7 +382,7 @@ impl<'t> Walker<'t> {
             Rule::yaml_ident,
             "a name made of letters, digits and `_`",
             proto::new_name,
-            |i, s| i.span = s,
+            |i, f| i.span = f(i.span),
         )
     }
 
@@ -322,10 +392,10 @@ impl<'t> Walker<'t> {
             Rule::yaml_location,
             "a location such as `rack.A1`",
             proto::location,
-            |l, s| {
-                l.span = s;
-                l.rack.span = s;
-                l.slot.span = s;
+            |l, f| {
+                l.span = f(l.span);
+                l.rack.span = f(l.rack.span);
+                l.slot.span = f(l.slot.span);
             },
         )
     }
@@ -334,8 +404,28 @@ impl<'t> Walker<'t> {
         if let Some(n) = v.as_u64() {
             return Some(Count::Literal(Spanned::new(n, self.value_here())));
         }
-        if v.is_number() {
-            self.wrong_type("a whole number of times", v);
+        if let Value::Number(n) = v {
+            let span = self.value_here();
+            match n.as_f64() {
+                Some(f) if !f.is_finite() => self.not_finite(n),
+                Some(f) if f >= 0.0 && f.fract() == 0.0 && f < 1e20 => self.error(
+                    SyntaxCode::YamlValue,
+                    span,
+                    format!(
+                        "YAML reads `{}` as a floating-point number, not a whole number",
+                        self.text.get(span.start..span.end).unwrap_or("")
+                    ),
+                    "not a whole number",
+                    Some(format!("write the count in digits only: `{f:.0}`")),
+                ),
+                _ => self.error(
+                    SyntaxCode::YamlValue,
+                    span,
+                    format!("`{n}` is not a whole number of times"),
+                    "not a count",
+                    Some("a count is a whole number of 0 or more, such as `3`".into()),
+                ),
+            }
             return None;
         }
         self.fragment(
@@ -343,9 +433,9 @@ impl<'t> Walker<'t> {
             Rule::yaml_count,
             "a whole number or the name of a `let`",
             proto::count,
-            |c, s| match c {
-                Count::Literal(n) => n.span = s,
-                Count::Ref(i) => i.span = s,
+            |c, f| match c {
+                Count::Literal(n) => n.span = f(n.span),
+                Count::Ref(i) => i.span = f(i.span),
             },
         )
     }
@@ -356,12 +446,12 @@ impl<'t> Walker<'t> {
             Rule::yaml_bucket,
             "`bucket any`, `bucket 2` or `bucket opposite TUBE`",
             proto::bucket_spec,
-            |b, s| {
-                b.span = s;
+            |b, f| {
+                b.span = f(b.span);
                 match &mut b.kind {
                     BucketKind::Any => {}
-                    BucketKind::Opposite(i) => i.span = s,
-                    BucketKind::Number(n) => n.span = s,
+                    BucketKind::Opposite(i) => i.span = f(i.span),
+                    BucketKind::Number(n) => n.span = f(n.span),
                 }
             },
         )
@@ -386,6 +476,9 @@ impl<'t> Walker<'t> {
             let name = name.to_owned();
             self.key(&name, |w| {
                 let span = w.here();
+                if !w.key_chars(&name, span) {
+                    return;
+                }
                 let Some(ident) = w.ident(&Value::String(name.clone())) else {
                     return;
                 };
@@ -400,13 +493,7 @@ impl<'t> Walker<'t> {
                             Some(Literal::Number(Spanned::new(f, value_span)))
                         }
                         _ => {
-                            w.error(
-                                SyntaxCode::Number,
-                                value_span,
-                                "this number is out of range",
-                                "here",
-                                None,
-                            );
+                            w.not_finite(n);
                             None
                         }
                     },
@@ -496,6 +583,14 @@ impl<'t> Walker<'t> {
     ) -> Option<T> {
         match map.get(key) {
             Some(v) => self.key(key, |w| f(w, v)),
+            // A key that only looks like this one has been reported already.
+            None if map
+                .keys()
+                .filter_map(Value::as_str)
+                .any(|k| chars::ascii_skeleton(k).as_deref() == Some(key)) =>
+            {
+                None
+            }
             None => {
                 let span = self.here();
                 self.error(

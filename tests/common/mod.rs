@@ -4,7 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use labrun::diag::Style;
+use labrun::diag::{Diagnostics, Style};
+use labrun::driver::compile_file;
 use labrun::plan::Plan;
 
 /// Snapshots render diagnostics without colour, at a fixed width.
@@ -21,8 +22,13 @@ pub fn rel(path: &Path) -> PathBuf {
 
 /// The protocols every stage is snapshot-tested on: `protocols/*.proto` and `*.yaml`.
 pub fn protocols() -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(root().join("protocols"))
-        .expect("protocols/ exists")
+    protocols_in("protocols")
+}
+
+/// The `.proto`, `.yaml` and `.yml` files in a folder of the crate, sorted.
+pub fn protocols_in(dir: &str) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(root().join(dir))
+        .unwrap_or_else(|e| panic!("{dir}/: {e}"))
         .map(|e| e.expect("readable entry").path())
         .filter(|p| {
             p.is_file()
@@ -34,6 +40,43 @@ pub fn protocols() -> Vec<PathBuf> {
         .collect();
     v.sort();
     v
+}
+
+/// The code a fixture expects, from its first line `# expect: labrun::…`. The line may
+/// follow a byte-order mark, end in CR alone, or be UTF-16 (a fixture saved so on purpose).
+pub fn expected_code(bytes: &[u8]) -> Option<String> {
+    let text = if bytes.starts_with(&[0xFF, 0xFE]) {
+        let units = bytes
+            .chunks_exact(2)
+            .map(|p| u16::from_le_bytes([p[0], p[1]]));
+        char::decode_utf16(units)
+            .map(|c| c.unwrap_or(char::REPLACEMENT_CHARACTER))
+            .collect()
+    } else {
+        String::from_utf8_lossy(bytes).into_owned()
+    };
+    text.trim_start_matches('\u{FEFF}')
+        .split(['\n', '\r'])
+        .next()?
+        .strip_prefix("# expect:")
+        .map(|c| c.trim().to_owned())
+}
+
+/// Compiles a fixture (a path relative to the crate root, which must be the current
+/// directory) that must be refused; its diagnostics, and them rendered as snapshots are.
+pub fn refused(rel: &Path) -> (Diagnostics, String) {
+    match compile_file(rel, None) {
+        Ok(c) => panic!(
+            "{} compiled ({} steps) but should not",
+            rel.display(),
+            c.plan.steps.len()
+        ),
+        Err(d) => {
+            let rendered = d.render(SNAPSHOT_STYLE);
+            assert!(!rendered.contains('\u{1b}'), "snapshots carry no colour");
+            (d, rendered)
+        }
+    }
 }
 
 /// A plan with everything that depends on where the text stood removed, so that the two
@@ -130,4 +173,18 @@ pub fn world_and_protocol_ends(
         .map(|(n, p)| (n.clone(), Some(p.clone())))
         .collect();
     (world, want)
+}
+
+/// Serial timeouts short enough for tests of a board that never answers.
+pub fn fast_serial() -> labrun::backend::serial::SerialOptions {
+    use std::time::Duration;
+    labrun::backend::serial::SerialOptions {
+        timeouts: labrun::backend::serial::Timeouts {
+            base: Duration::from_millis(150),
+            motion: Duration::from_millis(300),
+            wait: Duration::from_secs(2),
+        },
+        reconnect: Duration::from_millis(300),
+        ..labrun::backend::serial::SerialOptions::default()
+    }
 }

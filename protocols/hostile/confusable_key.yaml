@@ -1,0 +1,23 @@
+# expect: labrun::syntax::confusable
+# The key `vоlume` with a Cyrillic о (U+043E).
+protocol: minimal spin
+tubes:
+  - name: sample
+    volume: 1 mL
+    at: rack.A1
+    color: red
+  - name: balance
+    vоlume: 1 mL
+    at: rack.A2
+    color: clear
+steps:
+  - step: spin
+    do:
+      - load: sample
+        into: bucket 1
+      - load: balance
+        into: bucket 2
+      - spin: 10000 rpm
+        for: 30 s
+      - unload: sample
+      - unload: balance

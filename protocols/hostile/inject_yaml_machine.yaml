@@ -1,0 +1,24 @@
+# expect: labrun::syntax::control
+# A machine name with a line break and M112.
+protocol: minimal spin
+machine: "benchtop\nM112"
+tubes:
+  - name: sample
+    volume: 1 mL
+    at: rack.A1
+    color: red
+  - name: balance
+    volume: 1 mL
+    at: rack.A2
+    color: clear
+steps:
+  - step: spin
+    do:
+      - load: sample
+        into: bucket 1
+      - load: balance
+        into: bucket 2
+      - spin: 10000 rpm
+        for: 30 s
+      - unload: sample
+      - unload: balance

@@ -1,0 +1,23 @@
+# expect: labrun::syntax::number
+# A quantity string whose number is .NaN.
+protocol: minimal spin
+tubes:
+  - name: sample
+    volume: 1 mL
+    at: rack.A1
+    color: red
+  - name: balance
+    volume: 1 mL
+    at: rack.A2
+    color: clear
+steps:
+  - step: spin
+    do:
+      - load: sample
+        into: bucket 1
+      - load: balance
+        into: bucket 2
+      - spin: 10000 rpm
+        for: ".NaN s"
+      - unload: sample
+      - unload: balance

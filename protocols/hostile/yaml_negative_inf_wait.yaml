@@ -1,0 +1,7 @@
+# expect: labrun::syntax::number
+# YAML's -.inf as a wait.
+protocol: settle
+steps:
+  - step: settle
+    do:
+      - wait: -.inf
