@@ -149,8 +149,9 @@ impl Gantry for SimGantry {
     }
 }
 
-/// What an RRF reply means for the executor.
-pub(crate) fn classify(reply: &Reply, line: &str) -> Result<String, BackendError> {
+/// What an RRF reply means for the executor. Public for the `reply` fuzz target.
+#[doc(hidden)]
+pub fn classify(reply: &Reply, line: &str) -> Result<String, BackendError> {
     let text = reply.message().to_owned();
     match reply.kind {
         ReplyKind::Ok => Ok(text),
@@ -232,8 +233,10 @@ impl<G: Gantry> Gantry for Paced<G> {
 
 /// What a board's reply text (everything before its `ok`) means, for a transport that sees
 /// only text: `Error:` is a refusal; a warning that a command is not supported is one too
-/// (labrun sends only commands it means); anything else is the command's answer.
-pub(crate) fn interpret(text: &str, line: &str) -> Result<String, BackendError> {
+/// (labrun sends only commands it means); anything else is the command's answer. Public for
+/// the `reply` fuzz target.
+#[doc(hidden)]
+pub fn interpret(text: &str, line: &str) -> Result<String, BackendError> {
     if let Some(e) = text.lines().find(|l| l.trim_start().starts_with("Error:")) {
         let why = match e.trim() {
             "Error:" => "(it gave no reason: `Error:` alone)".to_owned(),

@@ -642,7 +642,8 @@ fn word_value(words: &[&str], letter: char) -> Option<f64> {
 }
 
 /// The user position from an M114 reply: `X:1.000 Y:2.000 Z:3.000 A:0.000 E:0.000 Count …`.
-pub(crate) fn parse_m114(text: &str) -> Option<[f64; 4]> {
+#[doc(hidden)]
+pub fn parse_m114(text: &str) -> Option<[f64; 4]> {
     let mut at = [None; 4];
     for w in text.split_ascii_whitespace() {
         if w.starts_with("Count") {
@@ -664,7 +665,8 @@ pub(crate) fn parse_m114(text: &str) -> Option<[f64; 4]> {
 }
 
 /// The number in an M409 reply's `result`.
-fn parse_model_number(text: &str) -> Option<f64> {
+#[doc(hidden)]
+pub fn parse_model_number(text: &str) -> Option<f64> {
     let v: serde_json::Value = serde_json::from_str(text.trim()).ok()?;
     v.get("result")?.as_f64()
 }

@@ -415,7 +415,8 @@ impl Rack {
         }
         let row = row as u32 - 'A' as u32;
         let col: u32 = chars.as_str().parse().ok()?;
-        (row < self.rows && col >= 1 && col <= self.columns).then_some((row, col - 1))
+        // `then`, not `then_some`: `col - 1` must not be worked out for column 0.
+        (row < self.rows && col >= 1 && col <= self.columns).then(|| (row, col - 1))
     }
 
     pub fn slot_xy(&self, row: u32, col: u32) -> Point2<f64> {

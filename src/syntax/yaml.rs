@@ -310,7 +310,9 @@ impl<'t> Walker<'t> {
         let raw_text = self.text.get(raw.start..raw.end).unwrap_or("");
         let offset = if raw_text == text.value {
             Some(raw.start)
-        } else if raw_text.len() >= 2 && raw_text[1..raw_text.len() - 1] == text.value {
+        } else if raw_text.len() >= 2
+            && raw_text.get(1..raw_text.len() - 1) == Some(text.value.as_str())
+        {
             Some(raw.start + 1)
         } else {
             None
