@@ -195,8 +195,9 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
     }
 }
 
-/// Kills an in-process simulated run of `protocol` once its journal shows `at` lines sent.
-fn killed_sim_run(protocol: &str, runs: &Path, at: usize) -> PathBuf {
+/// Kills an in-process simulated run of `protocol` once its journal shows `at` lines sent
+/// and contains `marker`.
+fn killed_sim_run(protocol: &str, runs: &Path, at: usize, marker: &str) -> PathBuf {
     let mut child = Command::new(env!("CARGO_BIN_EXE_labrun"))
         .current_dir(common::root())
         .args([protocol, "--runs"])
@@ -208,7 +209,9 @@ fn killed_sim_run(protocol: &str, runs: &Path, at: usize) -> PathBuf {
     loop {
         assert!(child.try_wait().unwrap().is_none(), "the run ended first");
         if let Some(d) = run_dir(runs) {
-            if sent_lines(&d.join("journal.jsonl")) >= at {
+            let j = d.join("journal.jsonl");
+            if sent_lines(&j) >= at && std::fs::read_to_string(&j).is_ok_and(|t| t.contains(marker))
+            {
                 child.kill().unwrap();
                 child.wait().unwrap();
                 return d;
@@ -236,8 +239,8 @@ fn labrun_in(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
 fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
     let tmp = tempfile::tempdir().unwrap();
     let runs = tmp.path().join("runs");
-    // A run on the in-process simulator, killed after the first load's grip.
-    let dir = killed_sim_run("protocols/minimal.proto", &runs, 24);
+    // A run on the in-process simulator, killed while the tool is being attached.
+    let dir = killed_sim_run("protocols/minimal.proto", &runs, 12, "");
     let (code, out, err) = labrun_in(&["status".as_ref(), dir.as_os_str()]);
     assert_eq!(code, 0, "{out}{err}");
     assert!(out.contains("state: cut off"), "{out}");
@@ -247,15 +250,32 @@ fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(v["ending"]["state"], "cut_off");
     assert_eq!(v["tubes"].as_array().unwrap().len(), 2);
-    // Its bench ended with the process.
-    let (code, _, err) = labrun_in(&["resume".as_ref(), dir.as_os_str()]);
+    // Its bench ended with the process: a new one is built as the journal left it, and the
+    // run carries on there, homing first.
+    let (code, out, err) = labrun_in(&["resume".as_ref(), dir.as_os_str()]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(err.contains("it homes again"), "{err}");
+    let records = labrun::exec::journal::read(&dir.join("journal.jsonl")).unwrap();
+    let end = records.last().unwrap();
+    assert_eq!(end["ev"], "end");
+    assert_eq!(end["ledger"][0]["at"], "rack.A1");
+    assert_eq!(end["ledger"][1]["at"], "rack.A2");
+    // Killed while the gripper held a tube: a rebuilt bench (a board just switched on)
+    // cannot know whether the gripper still holds it, so the resume refuses.
+    let held = killed_sim_run(
+        "protocols/minimal.proto",
+        &tmp.path().join("runs-held"),
+        0,
+        r#""ev":"ack","gcode":"M280 P0 S20""#,
+    );
+    let (code, _, err) = labrun_in(&["resume".as_ref(), held.as_os_str()]);
     assert_eq!(code, 1, "{err}");
-    assert!(err.contains("labrun::resume::no_bench"), "{err}");
+    assert!(err.contains("labrun::resume::in_doubt"), "{err}");
     // A protocol that changed since is refused.
     let copy = tmp.path().join("minimal.proto");
     let text = std::fs::read_to_string(common::root().join("protocols/minimal.proto")).unwrap();
     std::fs::write(&copy, &text).unwrap();
-    let dir2 = killed_sim_run(copy.to_str().unwrap(), &tmp.path().join("runs2"), 24);
+    let dir2 = killed_sim_run(copy.to_str().unwrap(), &tmp.path().join("runs2"), 12, "");
     std::fs::write(&copy, text.replace("for 30 s", "for 40 s")).unwrap();
     let (code, _, err) = labrun_in(&["status".as_ref(), dir2.as_os_str()]);
     assert_eq!(code, 1, "{err}");

@@ -52,6 +52,43 @@ impl SimBench {
         }
     }
 
+    /// A bench rebuilt as a run's journal left it, for resuming a run whose in-process
+    /// simulator ended with it: every tube where `tubes` puts it (a place and a volume, µL),
+    /// the tool on its dock, the rotor at rest at a new angle, and a board just switched on
+    /// (nothing homed), all seeded from `seed`.
+    pub fn rebuilt(
+        machine: &Machine,
+        plan: &Plan,
+        tubes: &[(String, crate::plan::Place, f64)],
+        conditions: Conditions,
+        seed: u64,
+    ) -> Result<Self, crate::sim::WorldError> {
+        use crate::plan::Place;
+        use crate::sim::Location;
+        let mut world = World::new(machine, WorldConfig::new(seed));
+        for (name, at, volume_ul) in tubes {
+            let color = plan
+                .tubes
+                .iter()
+                .find(|t| t.name == *name)
+                .and_then(|t| t.color.clone());
+            let at = match at {
+                Place::OffBench => Location::OffBench,
+                Place::Slot(s) => Location::Slot(s.clone()),
+                Place::Bucket(b) => Location::Bucket(*b),
+            };
+            world.add_tube(name, *volume_ul, color, at)?;
+        }
+        let firmware = Firmware::with_config(machine, Config::new(seed));
+        Ok(SimBench::new(
+            machine.clone(),
+            firmware,
+            world,
+            conditions,
+            seed,
+        ))
+    }
+
     pub fn new(
         machine: Machine,
         firmware: Firmware,

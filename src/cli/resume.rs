@@ -96,6 +96,7 @@ pub(crate) fn resume(a: ResumeArgs) -> u8 {
         (None, None) => match run["backend"].as_str() {
             Some("serial") => (recorded("port"), None),
             Some("http") => (None, recorded("duet")),
+            Some("sim") => return super::simulate::resume_here(&c, &replay, &a.dir),
             _ => return refuse(ResumeError::NoBench),
         },
         _ => (a.board.port.clone(), a.board.duet.clone()),

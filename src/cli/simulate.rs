@@ -94,6 +94,92 @@ pub(crate) fn run(file: &Path, o: &SimOptions<'_>) -> u8 {
     code
 }
 
+/// `labrun resume` of a run on the in-process simulator. Its bench ended with its process, so
+/// a new one is built as the journal left it: every tube where the ledger has it, with the
+/// volume the operator last set, the tool on its dock, the rotor at rest at a new angle, and
+/// a board just switched on. The run resumes on it as on a bench whose board lost power: it
+/// homes, attaches the tool again, detects, and carries on.
+pub(crate) fn resume_here(
+    c: &crate::driver::Compiled,
+    replay: &crate::exec::Replay,
+    dir: &Path,
+) -> u8 {
+    use crate::exec::{ResumeError, Where};
+    use crate::plan::StepAction;
+    // Fills the operator made before the journal ends.
+    let done = replay.next + usize::from(replay.operator_done);
+    let mut volume: BTreeMap<&str, f64> = c
+        .plan
+        .tubes
+        .iter()
+        .map(|t| (t.name.as_str(), t.volume_ul.ul()))
+        .collect();
+    for s in c.plan.steps.iter().take(done) {
+        if let StepAction::Fill { tube, volume_ul } = &s.action {
+            volume.insert(tube.as_str(), volume_ul.ul());
+        }
+    }
+    let mut tubes = Vec::new();
+    for e in replay.ledger.entries() {
+        match &e.at {
+            Where::Place(p) => tubes.push((
+                e.tube.clone(),
+                p.clone(),
+                volume.get(e.tube.as_str()).copied().unwrap_or(0.0),
+            )),
+            Where::Gripper { .. } => {
+                eprintln!(
+                    "{:?}",
+                    miette::Report::new(ResumeError::InDoubt {
+                        tube: e.tube.clone(),
+                        why: "the simulated bench ended while the gripper held it".into(),
+                    })
+                );
+                return EXIT_INPUT;
+            }
+        }
+    }
+    let seed = replay.run["seed"].as_u64().unwrap_or(1) + 1 + replay.resumes as u64;
+    let bench = match SimBench::rebuilt(&c.machine, &c.plan, &tubes, Conditions::Hard, seed) {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("labrun: the simulated bench cannot be rebuilt from the journal: {e}");
+            return EXIT_INPUT;
+        }
+    };
+    let journal = match Journal::open(dir) {
+        Ok(j) => j.sync_on(sync_lines(&c.machine)),
+        Err(e) => {
+            eprintln!(
+                "labrun: cannot append to the journal in {}: {e}",
+                dir.display()
+            );
+            return EXIT_ABORTED;
+        }
+    };
+    eprintln!(
+        "labrun: the in-process simulator ended with the run; resuming on a simulated bench rebuilt as the journal left it (seed {seed})"
+    );
+    let operator = bench.operator(|message| super::say!("operator: {message}"));
+    let progress = Progress::new(c.plan.steps.len());
+    let stop = super::stop_flag();
+    let outcome = execute(
+        c,
+        bench.clone(),
+        bench.clone(),
+        operator,
+        journal,
+        progress,
+        stop,
+        Start::Resume(replay),
+    );
+    let code = finish(c, outcome);
+    for f in bench.0.borrow().world.faults() {
+        eprintln!("simulated fault at {:.1} s: {}", f.at, f.message);
+    }
+    code
+}
+
 /// Prints how a run ended and where every tube is; the exit code.
 pub(crate) fn finish(c: &crate::driver::Compiled, outcome: Outcome) -> u8 {
     let Outcome { result, ledger } = outcome;
