@@ -113,7 +113,7 @@ pub(crate) fn resume(a: ResumeArgs) -> u8 {
         .or_else(|| recorded("camera"))
         .unwrap_or_else(|| "sim".into());
     let journal = match Journal::open(&a.dir) {
-        Ok(j) => j.sync_on(super::simulate::sync_lines(&c.machine)),
+        Ok(j) => j,
         Err(e) => {
             eprintln!(
                 "labrun: cannot append to the journal in {}: {e}",

@@ -148,7 +148,7 @@ pub(crate) fn resume_here(
         }
     };
     let journal = match Journal::open(dir) {
-        Ok(j) => j.sync_on(sync_lines(&c.machine)),
+        Ok(j) => j,
         Err(e) => {
             eprintln!(
                 "labrun: cannot append to the journal in {}: {e}",
@@ -230,7 +230,6 @@ pub(crate) fn run_folder(
         o.extend(extra);
     }
     Journal::create(runs, &file.to_string_lossy(), record)
-        .map(|j| j.sync_on(sync_lines(&c.machine)))
         .and_then(|j| {
             let plan = serde_json::to_vec_pretty(&c.plan).map_err(io::Error::other)?;
             std::fs::write(j.dir().join("plan.json"), plan)?;
@@ -243,16 +242,6 @@ pub(crate) fn run_folder(
             );
             EXIT_INPUT
         })
-}
-
-/// The lines around which a journal is synced to disk: the gripper's and the centrifuge's,
-/// the lines that change where a tube is or whether the rotor turns.
-pub(crate) fn sync_lines(m: &crate::machine::Machine) -> Vec<String> {
-    let open = crate::codegen::gripper_command(m, true).unwrap_or_default();
-    let close = crate::codegen::gripper_command(m, false).unwrap_or_default();
-    let mut out = vec![format!("M42 P{} ", m.ports.centrifuge_power.port)];
-    out.extend([open, close].into_iter().filter(|l| !l.is_empty()));
-    out
 }
 
 /// How a run ended, and where the executor believes every tube is.

@@ -1,7 +1,6 @@
 //! The run folder and its journal: `runs/<time>-<protocol>/journal.jsonl`, one JSON object a
-//! line, written and flushed as the run goes, and synced to disk at the start and end of every
-//! step, so that a crash loses at most the step under way (and the journal says which one it
-//! was). The folder also holds every frame vision read, annotated, under `frames/`.
+//! line, each synced to disk as it is written (see below). The folder also holds every frame
+//! vision read, annotated, under `frames/`.
 //!
 //! Records (`ev`): `run` (what runs where), `step` (a step starts), `sent` and `ack` (every
 //! G-code line, before it goes and once it is acknowledged), `nak` (a line that failed),
@@ -12,9 +11,9 @@
 //! carries on from its middle has a `step` record with `from`, the first line it sends.
 //! Every record has `t`, seconds of machine time.
 //!
-//! Besides at every step's start and end, the file is synced before and after every line
-//! named by [`Journal::sync_on`] (the gripper's and the centrifuge's), so that even a power
-//! cut leaves the journal knowing whether a tube was gripped or released.
+//! Every record is synced to disk (`fdatasync`) as it is written, before the line it
+//! announces goes out: a crash or a power cut loses nothing the journal was told. That costs
+//! about 0.1–1 ms a record, some 1,200 records in a 20-minute DNA extraction.
 
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Write};
@@ -35,7 +34,6 @@ use crate::vision::Detection;
 pub struct Journal {
     dir: PathBuf,
     file: File,
-    sync_on: Vec<String>,
 }
 
 impl Journal {
@@ -62,11 +60,7 @@ impl Journal {
             .create_new(true)
             .append(true)
             .open(dir.join("journal.jsonl"))?;
-        let mut j = Journal {
-            dir,
-            file,
-            sync_on: Vec::new(),
-        };
+        let mut j = Journal { dir, file };
         let mut run = run;
         if let Value::Object(o) = &mut run {
             o.insert("ev".into(), "run".into());
@@ -74,7 +68,6 @@ impl Journal {
             o.insert("labrun".into(), env!("CARGO_PKG_VERSION").into());
         }
         j.write(&run)?;
-        j.file.sync_data()?;
         Ok(j)
     }
 
@@ -86,22 +79,7 @@ impl Journal {
         Ok(Journal {
             dir: dir.to_path_buf(),
             file,
-            sync_on: Vec::new(),
         })
-    }
-
-    /// Lines around which the journal is synced to disk (before sending, once acknowledged):
-    /// those that start with one of `prefixes`.
-    pub fn sync_on(mut self, prefixes: Vec<String>) -> Self {
-        self.sync_on = prefixes;
-        self
-    }
-
-    fn sync_if(&mut self, line: &str) -> io::Result<()> {
-        if self.sync_on.iter().any(|p| line.starts_with(p.as_str())) {
-            self.file.sync_data()?;
-        }
-        Ok(())
     }
 
     /// The run folder.
@@ -113,8 +91,10 @@ impl Journal {
         let mut line = serde_json::to_vec(v).map_err(io::Error::other)?;
         line.push(b'\n');
         // One write per record: a crash leaves whole lines, or a last partial line that a
-        // reader can tell apart because it does not parse.
-        self.file.write_all(&line)
+        // reader can tell apart because it does not parse. On disk before anything else
+        // happens.
+        self.file.write_all(&line)?;
+        self.file.sync_data()
     }
 
     /// A `step` record (with `from` when a resume carries the step on from its middle), on
@@ -139,8 +119,7 @@ impl Journal {
             o.insert("lines".into(), lines.into());
             o.insert("t".into(), t.into());
         }
-        self.write(&v)?;
-        self.file.sync_data()
+        self.write(&v)
     }
 
     fn frame_path(&self, part: Part, capture: usize) -> PathBuf {
@@ -177,18 +156,15 @@ impl Observer for Journal {
             // 1-based, as every other record counts steps.
             o.insert("step".into(), (how.step + 1).into());
         }
-        self.write(&v)?;
-        self.file.sync_data()
+        self.write(&v)
     }
 
     fn operator_done(&mut self, n: usize, t: f64) -> io::Result<()> {
-        self.write(&json!({"ev": "operator", "step": n, "t": t}))?;
-        self.file.sync_data()
+        self.write(&json!({"ev": "operator", "step": n, "t": t}))
     }
 
     fn sent(&mut self, part: Part, line: &str, t: f64) -> io::Result<()> {
-        self.write(&json!({"ev": "sent", "step": part, "gcode": line, "t": t}))?;
-        self.sync_if(line)
+        self.write(&json!({"ev": "sent", "step": part, "gcode": line, "t": t}))
     }
 
     fn acked(&mut self, part: Part, line: &str, reply: &str, t: f64) -> io::Result<()> {
@@ -196,8 +172,7 @@ impl Observer for Journal {
         if !reply.is_empty() {
             v["reply"] = reply.into();
         }
-        self.write(&v)?;
-        self.sync_if(line)
+        self.write(&v)
     }
 
     fn failed(&mut self, part: Part, line: &str, e: &BackendError, t: f64) -> io::Result<()> {
@@ -245,8 +220,7 @@ impl Observer for Journal {
     }
 
     fn step_finished(&mut self, n: usize, t: f64, ledger: &Ledger) -> io::Result<()> {
-        self.write(&json!({"ev": "done", "step": n, "t": t, "ledger": ledger.entries()}))?;
-        self.file.sync_data()
+        self.write(&json!({"ev": "done", "step": n, "t": t, "ledger": ledger.entries()}))
     }
 
     fn stopped(&mut self, e: &ExecError, t: f64, ledger: &Ledger) -> io::Result<()> {
