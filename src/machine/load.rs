@@ -29,6 +29,9 @@ pub enum MachineCode {
     Port,
     /// The park position inside the keep-out volume over the rotor.
     KeepOut,
+    /// Text (a name, a description) with control, invisible or direction-changing
+    /// characters, or too long to show.
+    Text,
 }
 
 impl Code for MachineCode {
@@ -39,6 +42,7 @@ impl Code for MachineCode {
             MachineCode::UnknownField => "labrun::machine::unknown_field",
             MachineCode::MissingField => "labrun::machine::missing_field",
             MachineCode::FieldType => "labrun::machine::field_type",
+            MachineCode::Text => "labrun::machine::text",
             MachineCode::Limits => "labrun::machine::limits",
             MachineCode::Reach => "labrun::machine::reach",
             MachineCode::Value => "labrun::machine::value",
@@ -117,6 +121,9 @@ fn serde_error(e: &serde_yaml::Error, text: &str) -> MachineError {
 }
 
 /// A length as a message shows it: at most 3 decimals.
+/// The longest name or description a machine file may hold, in characters.
+const MAX_TEXT: usize = 200;
+
 fn round3(v: f64) -> f64 {
     (v * 1000.0).round() / 1000.0
 }
@@ -152,6 +159,56 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
         );
     };
     let finite = |v: f64| v.is_finite();
+
+    // Names and descriptions reach the terminal, the plan and G-code comments.
+    let mut texts = vec![
+        (vec!["name".to_owned()], m.name.as_str()),
+        (vec!["description".to_owned()], m.description.as_str()),
+        (
+            vec!["centrifuge".to_owned(), "model".to_owned()],
+            m.centrifuge.model.as_str(),
+        ),
+    ];
+    for (i, r) in m.racks.iter().enumerate() {
+        texts.push((
+            vec!["racks".to_owned(), i.to_string(), "name".to_owned()],
+            r.name.as_str(),
+        ));
+    }
+    for (path, text) in texts {
+        let mut prev = None;
+        let bad = text.chars().find(|&c| {
+            let hidden = c.is_control()
+                || crate::syntax::chars::is_bidi(c)
+                || crate::syntax::chars::invisible(c, prev).is_some();
+            prev = Some(c);
+            hidden
+        });
+        let path: Vec<&str> = path.iter().map(String::as_str).collect();
+        if let Some(c) = bad {
+            err(
+                MachineCode::Text,
+                &path,
+                format!(
+                    "{} holds the character U+{:04X}, which cannot be shown safely",
+                    path.join("."),
+                    c as u32
+                ),
+                "write it with visible characters only: no control, invisible or direction-changing characters",
+            );
+        } else if text.chars().count() > MAX_TEXT {
+            err(
+                MachineCode::Text,
+                &path,
+                format!(
+                    "{} is {} characters long; at most {MAX_TEXT}",
+                    path.join("."),
+                    text.chars().count()
+                ),
+                "shorten it",
+            );
+        }
+    }
 
     let axes = &m.gantry.axes;
     for (name, r) in [("x", axes.x), ("y", axes.y), ("z", axes.z), ("a", axes.a)] {

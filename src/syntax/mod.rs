@@ -2,7 +2,7 @@
 //! a pest grammar) and the same protocol written as YAML. No I/O; never panics.
 
 pub mod ast;
-mod chars;
+pub(crate) mod chars;
 mod proto;
 mod yaml;
 
