@@ -25,6 +25,7 @@ use thiserror::Error;
 
 use super::ledger::Transfer;
 use super::{Ledger, Where};
+use crate::backend::gcode;
 use crate::codegen::{self, Options};
 use crate::machine::Machine;
 use crate::plan::{Plan, StepAction};
@@ -155,27 +156,28 @@ impl Lines {
     /// `Some(true)` for a centrifuge power-on line, `Some(false)` for power-off.
     fn centrifuge(&self, line: &str) -> Option<bool> {
         let mut words = line.split_whitespace();
-        if words.next()? != "M42" || words.next()? != format!("P{}", self.centrifuge_port) {
+        if gcode::command(words.next()?) != Some(('M', 42))
+            || words.next()? != format!("P{}", self.centrifuge_port)
+        {
             return None;
         }
         let s: f64 = words.next()?.strip_prefix('S')?.parse().ok()?;
         Some(s > 0.0)
     }
 
-    /// A dwell of `G4 S<s>` long enough for the rotor to coast to a stop.
+    /// A dwell long enough for the rotor to coast to a stop.
     fn coasts(&self, line: &str) -> bool {
         let mut words = line.split_whitespace();
-        words.next() == Some("G4")
-            && words
-                .next()
-                .and_then(|w| w.strip_prefix('S'))
-                .and_then(|s| s.parse::<f64>().ok())
-                .is_some_and(|s| s >= self.spin_down_s)
+        words.next().and_then(gcode::command) == Some(('G', 4))
+            && gcode::dwell(words).as_secs_f64() >= self.spin_down_s
     }
 }
 
 fn moves(line: &str) -> bool {
-    matches!(line.split_whitespace().next(), Some("G0" | "G1" | "G28"))
+    matches!(
+        line.split_whitespace().next().and_then(gcode::command),
+        Some(('G', 0 | 1 | 28))
+    )
 }
 
 impl Replay {
