@@ -18,7 +18,7 @@ use labrun::backend::{
 };
 use labrun::driver::{compile_file, Compiled};
 use labrun::exec::{ExecError, Executor, Ledger, Observer, Part, RunReport};
-use labrun::plan::{Place, StepAction};
+use labrun::plan::StepAction;
 use labrun::server::http::{serve, HttpOptions, HttpServer};
 use labrun::vision::render::Conditions;
 
@@ -38,23 +38,6 @@ fn start(bench: &Arc<Mutex<Bench>>, opts: HttpOptions) -> HttpServer {
 }
 
 /// Where the simulated world has every tube, as plan places.
-fn world_ledger(bench: &Arc<Mutex<Bench>>) -> Vec<(String, Option<Place>)> {
-    let b = bench.lock().unwrap();
-    b.world
-        .ledger()
-        .into_iter()
-        .map(|(n, l)| (n, l.to_place()))
-        .collect()
-}
-
-fn final_locations(c: &Compiled) -> Vec<(String, Option<Place>)> {
-    c.plan
-        .final_locations
-        .iter()
-        .map(|(n, p)| (n.clone(), Some(p.clone())))
-        .collect()
-}
-
 fn detects(c: &Compiled) -> usize {
     c.plan
         .steps
@@ -93,7 +76,10 @@ fn the_minimal_protocol_runs_over_http() {
         },
     );
     let report = run_over_http(&c, &server).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(world_ledger(&bench), final_locations(&c));
+    assert_eq!(
+        common::world_places(&bench.lock().unwrap().world),
+        common::protocol_ends(&c)
+    );
     let b = bench.lock().unwrap();
     assert!(b.world.faults().is_empty(), "{:?}", b.world.faults());
     assert_eq!(report.rotor_angles_deg.len(), detects(&c));
@@ -121,7 +107,10 @@ fn operator_steps_go_to_the_server() {
         },
     );
     run_over_http(&c, &server).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(world_ledger(&bench), final_locations(&c));
+    assert_eq!(
+        common::world_places(&bench.lock().unwrap().world),
+        common::protocol_ends(&c)
+    );
     let b = bench.lock().unwrap();
     assert!(b.world.faults().is_empty(), "{:?}", b.world.faults());
     // The pause's message box was opened over HTTP and closed by the operator.

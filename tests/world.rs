@@ -65,21 +65,6 @@ fn exact_run(c: &Compiled, seed: u64) -> World {
     w
 }
 
-fn places(w: &World) -> Vec<(String, Option<labrun::plan::Place>)> {
-    w.ledger()
-        .into_iter()
-        .map(|(n, l)| (n, l.to_place()))
-        .collect()
-}
-
-fn expected(c: &Compiled) -> Vec<(String, Option<labrun::plan::Place>)> {
-    c.plan
-        .final_locations
-        .iter()
-        .map(|(n, p)| (n.clone(), Some(p.clone())))
-        .collect()
-}
-
 fn kinds(w: &World) -> Vec<FaultKind> {
     w.faults().iter().map(|f| f.kind).collect()
 }
@@ -89,7 +74,7 @@ fn the_minimal_dry_run_ends_with_the_plans_final_locations() {
     let c = compile("minimal.proto");
     let w = exact_run(&c, 3);
     assert!(w.faults().is_empty(), "{:#?}", w.faults());
-    assert_eq!(places(&w), expected(&c));
+    assert_eq!(common::world_places(&w), common::protocol_ends(&c));
     assert_eq!(w.spins().len(), 1);
     let s = w.spins()[0];
     assert!((s.powered_s(0.0) - 34.0).abs() < 1e-6, "{s:?}");
@@ -114,7 +99,12 @@ fn every_protocol_runs_clean_with_the_true_rotor_angle() {
             name.display(),
             w.faults()
         );
-        assert_eq!(places(&w), expected(&c), "{}", name.display());
+        assert_eq!(
+            common::world_places(&w),
+            common::protocol_ends(&c),
+            "{}",
+            name.display()
+        );
         assert!(!w.spins().is_empty(), "{}", name.display());
         ran += 1;
     }
@@ -163,7 +153,7 @@ fn a_rotor_angle_off_by_two_degrees_inserts_but_cannot_remove() {
     let mut w = World::from_plan(&c.machine, &c.plan, WorldConfig::new(2));
     run(&c, &mut fw, &mut w, |w| w.true_rotor_deg() + 1.0, |_, _| {});
     assert!(w.faults().is_empty(), "{:#?}", w.faults());
-    assert_eq!(places(&w), expected(&c));
+    assert_eq!(common::world_places(&w), common::protocol_ends(&c));
 }
 
 #[test]
@@ -216,7 +206,7 @@ fn an_unbalanced_load_then_power_on_is_a_fault() {
         w.faults()[0].message
     );
     // The world still knows where everything is.
-    assert_eq!(places(&w), expected(&c));
+    assert_eq!(common::world_places(&w), common::protocol_ends(&c));
 }
 
 #[test]
@@ -268,7 +258,11 @@ fn the_firmwares_noise_within_tolerance_still_succeeds() {
         let mut w = World::from_plan(&c.machine, &c.plan, WorldConfig::new(seed));
         run(&c, &mut fw, &mut w, World::true_rotor_deg, |_, _| {});
         assert!(w.faults().is_empty(), "seed {seed}: {:#?}", w.faults());
-        assert_eq!(places(&w), expected(&c), "seed {seed}");
+        assert_eq!(
+            common::world_places(&w),
+            common::protocol_ends(&c),
+            "seed {seed}"
+        );
     }
 }
 

@@ -154,25 +154,31 @@ pub fn serve_protocol(
 /// Each tube and its place.
 pub type Places = Vec<(String, Option<labrun::plan::Place>)>;
 
+/// Where every tube is in a simulated world, as `(tube, place)`.
+pub fn world_places(world: &labrun::sim::World) -> Places {
+    world
+        .ledger()
+        .into_iter()
+        .map(|(n, l)| (n, l.to_place()))
+        .collect()
+}
+
+/// Where the protocol says every tube ends, as `(tube, place)`.
+pub fn protocol_ends(c: &labrun::driver::Compiled) -> Places {
+    c.plan
+        .final_locations
+        .iter()
+        .map(|(n, p)| (n.clone(), Some(p.clone())))
+        .collect()
+}
+
 /// Where every tube is in the simulated world, and where the protocol says it ends, as
 /// `(tube, place)` lists to compare.
 pub fn world_and_protocol_ends(
     c: &labrun::driver::Compiled,
     bench: &labrun::backend::Bench,
 ) -> (Places, Places) {
-    let world = bench
-        .world
-        .ledger()
-        .into_iter()
-        .map(|(n, l)| (n, l.to_place()))
-        .collect();
-    let want = c
-        .plan
-        .final_locations
-        .iter()
-        .map(|(n, p)| (n.clone(), Some(p.clone())))
-        .collect();
-    (world, want)
+    (world_places(&bench.world), protocol_ends(c))
 }
 
 /// Serial timeouts short enough for tests of a board that never answers.
