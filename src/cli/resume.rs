@@ -90,13 +90,23 @@ pub(crate) fn resume(a: ResumeArgs) -> u8 {
         print_tubes(&replay);
         return EXIT_OK;
     }
+    let journal = match Journal::open(&a.dir) {
+        Ok(j) => j,
+        Err(e) => {
+            eprintln!(
+                "labrun: cannot append to the journal in {}: {e}",
+                a.dir.display()
+            );
+            return EXIT_ABORTED;
+        }
+    };
     let run = &replay.run;
     let recorded = |k: &str| run[k].as_str().map(str::to_owned);
     let (port, duet) = match (&a.board.port, &a.board.duet) {
         (None, None) => match run["backend"].as_str() {
             Some("serial") => (recorded("port"), None),
             Some("http") => (None, recorded("duet")),
-            Some("sim") => return super::simulate::resume_here(&c, &replay, &a.dir),
+            Some("sim") => return super::simulate::resume_here(&c, &replay, journal),
             _ => return refuse(ResumeError::NoBench),
         },
         _ => (a.board.port.clone(), a.board.duet.clone()),
@@ -112,16 +122,6 @@ pub(crate) fn resume(a: ResumeArgs) -> u8 {
         .clone()
         .or_else(|| recorded("camera"))
         .unwrap_or_else(|| "sim".into());
-    let journal = match Journal::open(&a.dir) {
-        Ok(j) => j,
-        Err(e) => {
-            eprintln!(
-                "labrun: cannot append to the journal in {}: {e}",
-                a.dir.display()
-            );
-            return EXIT_ABORTED;
-        }
-    };
     eprintln!("labrun: resuming {}", a.dir.display());
     on_board(&c, board, &camera, journal, Start::Resume(&replay))
 }

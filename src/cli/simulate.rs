@@ -59,7 +59,6 @@ pub(crate) fn run(file: &Path, o: &SimOptions<'_>) -> u8 {
     for f in o.faults {
         bench.inject(f);
     }
-    let operator = bench.operator(|message| super::say!("operator: {message}"));
     eprintln!(
         "labrun: running {} on the simulated bench `{}` (seed {}{})",
         file.display(),
@@ -68,29 +67,42 @@ pub(crate) fn run(file: &Path, o: &SimOptions<'_>) -> u8 {
         if o.realtime { ", real time" } else { "" }
     );
     eprintln!("labrun: run folder {}", dir.display());
+    let code = on_bench(&c, &bench, journal, o.realtime, Start::Fresh);
+    println!("run folder: {}", dir.display());
+    code
+}
+
+/// Runs (or resumes) the plan on a simulated bench, with its simulated operator, fast-forward
+/// or on the wall clock; prints how it ended and the faults the world saw; the exit code.
+fn on_bench(
+    c: &crate::driver::Compiled,
+    bench: &SimBench,
+    journal: Journal,
+    realtime: bool,
+    start: Start<'_>,
+) -> u8 {
+    let operator = bench.operator(|message| super::say!("operator: {message}"));
     let progress = Progress::new(c.plan.steps.len());
     let stop = super::stop_flag();
-    let gantry: Box<dyn Gantry> = if o.realtime {
+    let gantry: Box<dyn Gantry> = if realtime {
         Box::new(Paced::new(bench.clone()).until(stop.clone()))
     } else {
         Box::new(bench.clone())
     };
-    let camera = bench.clone();
-    let result = execute(
-        &c,
+    let outcome = execute(
+        c,
         gantry,
-        camera,
+        bench.clone(),
         operator,
         journal,
         progress,
         stop,
-        Start::Fresh,
+        start,
     );
-    let code = finish(&c, result);
+    let code = finish(c, outcome);
     for f in bench.0.borrow().world.faults() {
         eprintln!("simulated fault at {:.1} s: {}", f.at, f.message);
     }
-    println!("run folder: {}", dir.display());
     code
 }
 
@@ -102,7 +114,7 @@ pub(crate) fn run(file: &Path, o: &SimOptions<'_>) -> u8 {
 pub(crate) fn resume_here(
     c: &crate::driver::Compiled,
     replay: &crate::exec::Replay,
-    dir: &Path,
+    journal: Journal,
 ) -> u8 {
     use crate::exec::{ResumeError, Where};
     use crate::plan::StepAction;
@@ -147,37 +159,10 @@ pub(crate) fn resume_here(
             return EXIT_INPUT;
         }
     };
-    let journal = match Journal::open(dir) {
-        Ok(j) => j,
-        Err(e) => {
-            eprintln!(
-                "labrun: cannot append to the journal in {}: {e}",
-                dir.display()
-            );
-            return EXIT_ABORTED;
-        }
-    };
     eprintln!(
         "labrun: the in-process simulator ended with the run; resuming on a simulated bench rebuilt as the journal left it (seed {seed})"
     );
-    let operator = bench.operator(|message| super::say!("operator: {message}"));
-    let progress = Progress::new(c.plan.steps.len());
-    let stop = super::stop_flag();
-    let outcome = execute(
-        c,
-        bench.clone(),
-        bench.clone(),
-        operator,
-        journal,
-        progress,
-        stop,
-        Start::Resume(replay),
-    );
-    let code = finish(c, outcome);
-    for f in bench.0.borrow().world.faults() {
-        eprintln!("simulated fault at {:.1} s: {}", f.at, f.message);
-    }
-    code
+    on_bench(c, &bench, journal, false, Start::Resume(replay))
 }
 
 /// Prints how a run ended and where every tube is; the exit code.
