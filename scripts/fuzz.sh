@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Runs the cargo-fuzz targets one after another, each for SECONDS (default 600), from its
-# seeds in fuzz/seeds/<target>/ (what it finds goes to fuzz/corpus/<target>/, crashes to
+# seeds (the project's own protocols and machine files for the compile and machine targets,
+# fuzz/seeds/<target>/ for the others; what it finds goes to fuzz/corpus/<target>/, crashes to
 # fuzz/artifacts/<target>/), logging to fuzz/logs/<target>.log, and prints one summary
 # line per target. Exits 1 if any target crashed, hung or ran out of memory.
 #
@@ -58,14 +59,25 @@ summary() {
     grep -o -E '(^==[0-9]+== ?ERROR: .*|Test unit written to .*|^SUMMARY: .*)' "$log" | sed 's/^/         /' || true
 }
 
+# Seed directories, read but never written: the project's fixtures where they fit, so the
+# seeds are the files the tests use, not copies of them.
+seeds_of() {
+    case $1 in
+        proto | yaml) echo ../protocols ../protocols/invalid ../protocols/hostile ;;
+        machine) echo ../examples/machines ../protocols/invalid/machines ;;
+        reply | gcode) echo "seeds/$1" ;;
+        *) return 1 ;;
+    esac
+}
+
 failed=0
 for t in "${targets[@]}"; do
-    [ -d "seeds/$t" ] || { echo "no fuzz target $t" >&2; exit 2; }
+    seeds=$(seeds_of "$t") || { echo "no fuzz target $t" >&2; exit 2; }
     mkdir -p "corpus/$t" "artifacts/$t"
     log="logs/$t.log"
     start=$SECONDS
-    # shellcheck disable=SC2086
-    if ! nice -n "$nice_level" cargo $toolchain fuzz run "$t" "corpus/$t" "seeds/$t" -- \
+    # shellcheck disable=SC2086 # the toolchain and the seed directories split on spaces
+    if ! nice -n "$nice_level" cargo $toolchain fuzz run "$t" "corpus/$t" $seeds -- \
         -max_total_time="$secs" -rss_limit_mb=2048 -timeout=10 -max_len=65536 \
         -print_final_stats=1 </dev/null >"$log" 2>&1; then
         failed=1
