@@ -262,6 +262,15 @@ enum Fail {
     Other(BackendError),
 }
 
+/// The board is out of buffers: wait a poll interval and try again, until `deadline`.
+fn wait_while_busy(deadline: Instant, what: &str) -> Result<(), BackendError> {
+    if Instant::now() >= deadline {
+        return Err(Fail::Busy.into_error(what));
+    }
+    std::thread::sleep(MAX_POLL_INTERVAL);
+    Ok(())
+}
+
 impl Fail {
     fn into_error(self, what: &str) -> BackendError {
         match self {
@@ -480,10 +489,7 @@ impl HttpGantry {
                 Ok(s) => s,
                 Err(Fail::Unauthorized) => return Err(self.lost_session(&what)),
                 Err(Fail::Busy) => {
-                    if Instant::now() >= deadline {
-                        return Err(Fail::Busy.into_error(&what));
-                    }
-                    std::thread::sleep(MAX_POLL_INTERVAL);
+                    wait_while_busy(deadline, &what)?;
                     continue;
                 }
                 Err(Fail::Other(e)) => return Err(e),
@@ -506,10 +512,7 @@ impl HttpGantry {
                     Err(Fail::Unauthorized) => return Err(self.lost_session(&what)),
                     // Out of buffers: the reply stays on the board for the next poll.
                     Err(Fail::Busy) => {
-                        if Instant::now() >= deadline {
-                            return Err(Fail::Busy.into_error(&what));
-                        }
-                        std::thread::sleep(MAX_POLL_INTERVAL);
+                        wait_while_busy(deadline, &what)?;
                         continue;
                     }
                     Err(Fail::Other(e)) => return Err(e),
@@ -720,12 +723,7 @@ impl HttpGantry {
                         format!("{what}: the board refused a session it had just opened (401)"),
                     ))
                 }
-                Err(Fail::Busy) => {
-                    if Instant::now() >= deadline {
-                        return Err(Fail::Busy.into_error(&what));
-                    }
-                    std::thread::sleep(MAX_POLL_INTERVAL);
-                }
+                Err(Fail::Busy) => wait_while_busy(deadline, &what)?,
                 Err(Fail::Other(e)) => return Err(e),
             }
         }
