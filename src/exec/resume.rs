@@ -129,8 +129,6 @@ pub struct Replay {
     pub doubts: Vec<(String, String)>,
     /// How many times the run was resumed before.
     pub resumes: usize,
-    /// The journal's records.
-    pub records: usize,
     /// The record of the run: what ran where.
     pub run: Value,
 }
@@ -217,7 +215,6 @@ impl Replay {
             ending: Ending::CutOff,
             doubts: Vec::new(),
             resumes: 0,
-            records: records.len(),
             run,
         };
         // The step under way (1-based), if one is.
