@@ -34,9 +34,20 @@ fn run_dir(runs: &Path) -> Option<PathBuf> {
         .find(|p| p.join("journal.jsonl").is_file())
 }
 
-/// Runs `labrun ARGS --runs RUNS` and kills it with SIGKILL once its journal shows `at` lines
-/// sent and contains `marker`; the run folder.
-fn kill_when(args: &[&str], runs: &Path, at: usize, marker: &str) -> Result<PathBuf, String> {
+/// Whether the run has reached the point to kill it at, given its journal.
+fn reached(journal: &Path, at: usize, marker: &str) -> bool {
+    sent_lines(journal) >= at
+        && (marker.is_empty() || std::fs::read_to_string(journal).is_ok_and(|t| t.contains(marker)))
+}
+
+/// Runs `labrun ARGS --runs RUNS` and kills it with SIGKILL as soon as `ready` says so of
+/// its journal; the run folder.
+fn kill_when(
+    args: &[&str],
+    runs: &Path,
+    what: &str,
+    mut ready: impl FnMut(&Path) -> bool,
+) -> Result<PathBuf, String> {
     let mut child = Command::new(env!("CARGO_BIN_EXE_labrun"))
         .current_dir(common::root())
         .args(args)
@@ -49,16 +60,10 @@ fn kill_when(args: &[&str], runs: &Path, at: usize, marker: &str) -> Result<Path
     let start = Instant::now();
     loop {
         if let Some(status) = child.try_wait().unwrap() {
-            return Err(format!(
-                "the run ended ({status}) before {at} lines were sent and `{marker}` was written"
-            ));
+            return Err(format!("the run ended ({status}) before {what}"));
         }
         if let Some(d) = run_dir(runs) {
-            let j = d.join("journal.jsonl");
-            if sent_lines(&j) >= at
-                && (marker.is_empty()
-                    || std::fs::read_to_string(&j).is_ok_and(|t| t.contains(marker)))
-            {
+            if ready(&d.join("journal.jsonl")) {
                 child.kill().unwrap(); // SIGKILL
                 child.wait().unwrap();
                 return Ok(d);
@@ -66,14 +71,30 @@ fn kill_when(args: &[&str], runs: &Path, at: usize, marker: &str) -> Result<Path
         }
         if start.elapsed() > Duration::from_secs(600) {
             let _ = child.kill();
-            return Err(format!("the run never reached {at} lines"));
+            return Err(format!("the run never reached {what}"));
         }
         std::thread::sleep(Duration::from_millis(1));
     }
 }
 
-/// Where a journal ends: the last step record's number and kind, and the last record.
-fn where_it_ended(journal: &Path) -> (u64, String, String) {
+/// Where a run is killed.
+#[derive(Debug, Clone)]
+enum Point {
+    /// Once its journal shows this many lines sent: where exactly depends on timing, so
+    /// these also land between a line's reply and its journal record.
+    Lines(usize),
+    /// As a step of this kind starts (timing again).
+    Starting(&'static str),
+    /// With the board stopped just after running the `nth` line whose command is this:
+    /// the line is in flight, its reply not yet read. Exact.
+    Break(String, usize),
+}
+
+/// Where a killed run ended: the last step record's number and kind, and the last record.
+type Ended = (u64, String, String);
+
+/// Where a journal ends.
+fn where_it_ended(journal: &Path) -> Ended {
     let records = labrun::exec::journal::read(journal).expect("the journal reads back");
     let step =
         records
@@ -91,9 +112,9 @@ fn where_it_ended(journal: &Path) -> (u64, String, String) {
     (step.0, step.1, last)
 }
 
-/// Kills the run once its journal shows `at` lines sent, resumes it, and checks the world.
-/// Returns where the kill landed, or what went wrong.
-fn kill_and_resume(k: usize, at: usize, marker: &str) -> Result<(u64, String, String), String> {
+/// Kills the run at `point`, resumes it, and checks the world. Returns where the kill
+/// landed, or what went wrong.
+fn kill_and_resume(k: usize, point: &Point) -> Result<Ended, String> {
     let tmp = tempfile::tempdir().unwrap();
     let link = std::env::temp_dir().join(format!("labrun-crash-{}-{k}", std::process::id()));
     let (c, bench, server) = common::serve_protocol(
@@ -106,7 +127,29 @@ fn kill_and_resume(k: usize, at: usize, marker: &str) -> Result<(u64, String, St
     let runs = tmp.path().join("runs");
     let link_s = link.to_string_lossy().into_owned();
     let args = [PROTOCOL, "--port", &link_s];
-    let dir = kill_when(&args, &runs, at, marker).map_err(|e| format!("point {k}: {e}"))?;
+    let killed = match point {
+        Point::Lines(at) => kill_when(&args, &runs, &format!("{at} lines were sent"), |j| {
+            reached(j, *at, "")
+        }),
+        Point::Starting(kind) => {
+            let marker = format!(r#""action":"{kind}""#);
+            kill_when(&args, &runs, &format!("a {kind} step"), |j| {
+                reached(j, 0, &marker)
+            })
+        }
+        Point::Break(command, nth) => {
+            server.break_at(command, *nth);
+            let killed = kill_when(
+                &args,
+                &runs,
+                &format!("the board ran `{command}` {nth} times"),
+                |_| server.at_break(),
+            );
+            server.release();
+            killed
+        }
+    };
+    let dir = killed.map_err(|e| format!("point {k} ({point:?}): {e}"))?;
     let ended = where_it_ended(&dir.join("journal.jsonl"));
     let out = Command::new(env!("CARGO_BIN_EXE_labrun"))
         .current_dir(common::root())
@@ -116,7 +159,7 @@ fn kill_and_resume(k: usize, at: usize, marker: &str) -> Result<(u64, String, St
         .output()
         .unwrap();
     let said = format!(
-        "point {k} (killed at {at} lines sent, in step {} {}, after `{}`):\n{}\n{}",
+        "point {k} (killed at {point:?}, in step {} {}, after `{}`):\n{}\n{}",
         ended.0,
         ended.1,
         ended.2,
@@ -160,26 +203,25 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
     // The lines a run sends at least (a detect that looks again sends more).
     let program = codegen::generate(&c.plan, &c.machine, Options::default()).unwrap();
     let total = program.commands().count();
-    let mut points: Vec<(usize, usize, String)> = (0..POINTS)
-        .map(|k| (k, 1 + k * (total - 2) / (POINTS - 1), String::new()))
+    let mut points: Vec<Point> = (0..POINTS)
+        .map(|k| Point::Lines(1 + k * (total - 2) / (POINTS - 1)))
         .collect();
     // Operator steps send few lines, so evenly spread points rarely land in one: these
     // kill the run as one starts (where exactly depends on timing).
-    for (i, kind) in ["pause", "fill", "place"].into_iter().enumerate() {
-        points.push((POINTS + i, 0, format!(r#""action":"{kind}""#)));
-    }
+    points.extend(["pause", "fill", "place"].map(Point::Starting));
+    points.extend(spin_breaks(&c.plan, &program));
     // Two at a time: each kill point has its own bench, link and run folder.
-    let results: Vec<Result<(u64, String, String), String>> = std::thread::scope(|s| {
+    let mut results: Vec<(usize, Result<Ended, String>)> = std::thread::scope(|s| {
         let workers: Vec<_> = (0..2)
             .map(|w| {
                 let mine: Vec<_> = points
                     .iter()
-                    .filter(|(k, _, _)| k % 2 == w)
-                    .cloned()
+                    .enumerate()
+                    .filter(|(k, _)| k % 2 == w)
                     .collect();
                 s.spawn(move || {
                     mine.into_iter()
-                        .map(|(k, at, marker)| kill_and_resume(k, at, &marker))
+                        .map(|(k, point)| (k, kill_and_resume(k, point)))
                         .collect::<Vec<_>>()
                 })
             })
@@ -189,7 +231,11 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
             .flat_map(|w| w.join().expect("a kill point panicked"))
             .collect()
     });
-    let failed: Vec<&String> = results.iter().filter_map(|r| r.as_ref().err()).collect();
+    results.sort_by_key(|(k, _)| *k);
+    let failed: Vec<&String> = results
+        .iter()
+        .filter_map(|(_, r)| r.as_ref().err())
+        .collect();
     assert!(
         failed.is_empty(),
         "{} of {} kill points failed:\n\n{}",
@@ -201,7 +247,24 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
             .collect::<Vec<_>>()
             .join("\n\n")
     );
-    let ended: Vec<_> = results.into_iter().filter_map(Result::ok).collect();
+    let ended: Vec<Ended> = results.into_iter().filter_map(|(_, r)| r.ok()).collect();
+    let mut by_kind: std::collections::BTreeMap<&str, usize> = Default::default();
+    for e in &ended {
+        *by_kind.entry(e.1.as_str()).or_default() += 1;
+    }
+    eprintln!("kills by the kind of step they landed in: {by_kind:?}");
+    // Every breakpoint stopped the run in a spin, with its line the last thing journaled.
+    for (point, e) in points.iter().zip(&ended) {
+        if let Point::Break(command, _) = point {
+            assert!(
+                e.1 == "spin" && e.2 == format!("\"sent\" \"{command}\""),
+                "{point:?} landed in step {} {}, after {}",
+                e.0,
+                e.1,
+                e.2
+            );
+        }
+    }
     let distinct: BTreeSet<_> = ended.iter().collect();
     assert!(
         distinct.len() >= 50,
@@ -209,7 +272,8 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
         distinct.len()
     );
     let kinds: BTreeSet<&str> = ended.iter().map(|e| e.1.as_str()).collect();
-    // The kinds of step with many lines, which evenly spread points always reach.
+    // The kinds of step with many lines, which evenly spread points always reach, and the
+    // spin, which the breakpoints reach.
     for kind in ["load", "unload", "spin", "detect"] {
         assert!(
             kinds.contains(kind),
@@ -218,10 +282,50 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
     }
 }
 
+/// Breakpoints in the spins: each spin of the protocol is stopped at one of its lines in
+/// turn (the centrifuge switched on, the spin's dwell, switched off, the coast), so that a
+/// kill lands with the rotor about to spin, spinning, and coasting. The spin's lines do not
+/// depend on what the camera sees, and no line of a detect is one of them, so the count of a
+/// line before it in the program is its count in the run.
+fn spin_breaks(plan: &labrun::plan::Plan, program: &codegen::Program) -> Vec<Point> {
+    let mut seen: std::collections::HashMap<&str, usize> = Default::default();
+    for line in program.header() {
+        *seen.entry(line.code).or_default() += 1;
+    }
+    let mut points = Vec::new();
+    for step in program.steps() {
+        let spin = matches!(
+            plan.steps[step.step].action,
+            labrun::plan::StepAction::Spin { .. }
+        );
+        let lines: Vec<&str> = program
+            .step_lines(step)
+            .map(|l| l.code)
+            .filter(|c| !c.is_empty())
+            .collect();
+        let aimed = spin.then(|| {
+            let targets: Vec<&str> = lines.iter().copied().filter(|c| *c != "M400").collect();
+            targets[points.len() % targets.len()]
+        });
+        for code in lines {
+            let n = seen.entry(code).or_default();
+            *n += 1;
+            if aimed == Some(code) {
+                points.push(Point::Break(code.to_owned(), *n));
+            }
+        }
+    }
+    assert!(points.len() >= 4, "too few spins to aim at: {points:?}");
+    points
+}
+
 /// Kills an in-process simulated run of `protocol` once its journal shows `at` lines sent
 /// and contains `marker`.
 fn killed_sim_run(protocol: &str, runs: &Path, at: usize, marker: &str) -> PathBuf {
-    kill_when(&[protocol], runs, at, marker).expect("the run is killed")
+    kill_when(&[protocol], runs, "it was killed", |j| {
+        reached(j, at, marker)
+    })
+    .expect("the run is killed")
 }
 
 fn labrun_in(args: &[&std::ffi::OsStr]) -> (i32, String, String) {

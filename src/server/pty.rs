@@ -12,6 +12,11 @@
 //! {json}` carries out the operator step of the server's plan that reads the same (a pause's
 //! OK, a fill, a place), so that a run over the pty keeps the simulated world in step with
 //! what the operator does.
+//!
+//! A [`PtyServer::break_at`] breakpoint stops the board at an exact line: it runs the line,
+//! then holds its reply and reads nothing more until released, like a board whose host went
+//! quiet. The crash test kills a host there, so that where the kill lands does not depend
+//! on timing.
 
 use std::collections::VecDeque;
 use std::fs;
@@ -57,7 +62,42 @@ pub struct PtyServer {
     link: PathBuf,
     device: PathBuf,
     stop: Arc<AtomicBool>,
+    brk: Arc<Mutex<Breakpoint>>,
     thread: Option<JoinHandle<io::Result<LinkStats>>>,
+}
+
+/// Where the board stops: after the `nth` line whose command is `command`.
+#[derive(Debug, Default)]
+struct Breakpoint {
+    command: Option<String>,
+    /// Matching lines still to come before the board stops.
+    left: usize,
+    /// The board has stopped there.
+    hit: bool,
+}
+
+impl Breakpoint {
+    /// The board has run `line` (as framed on the link); whether it stops now.
+    fn after(&mut self, line: &str) -> bool {
+        if !self.hit && self.command.as_deref() == Some(framed_command(line)) {
+            self.left = self.left.saturating_sub(1);
+            self.hit = self.left == 0;
+        }
+        self.hit
+    }
+}
+
+/// The command of a line as a host frames it (`N<n> <command>*<checksum>`), or the line.
+fn framed_command(line: &str) -> &str {
+    let line = line.trim();
+    let line = match line.split_once('*') {
+        Some((body, cs)) if cs.bytes().all(|b| b.is_ascii_digit()) => body,
+        _ => line,
+    };
+    match line.strip_prefix('N').and_then(|r| r.split_once(' ')) {
+        Some((n, rest)) if n.bytes().all(|b| b.is_ascii_digit()) => rest.trim(),
+        _ => line.trim(),
+    }
 }
 
 impl PtyServer {
@@ -92,6 +132,27 @@ impl PtyServer {
         let _ = fs::remove_file(&self.link);
         let _ = fs::remove_file(side_door(&self.link));
         r
+    }
+
+    /// Stops the board after it has run the `nth` (from 1) line whose command is `command`:
+    /// its reply is held, and nothing more is read, until [`PtyServer::release`]. Replaces
+    /// any breakpoint set before.
+    pub fn break_at(&self, command: &str, nth: usize) {
+        *lock(&self.brk) = Breakpoint {
+            command: Some(command.to_owned()),
+            left: nth.max(1),
+            hit: false,
+        };
+    }
+
+    /// Whether the board has stopped at its breakpoint.
+    pub fn at_break(&self) -> bool {
+        lock(&self.brk).hit
+    }
+
+    /// Clears the breakpoint: the held reply goes out, and the board reads on.
+    pub fn release(&self) {
+        *lock(&self.brk) = Breakpoint::default();
     }
 
     /// Whether the server is still running (it stops by itself only on an I/O error).
@@ -135,6 +196,8 @@ pub fn serve(bench: Arc<Mutex<Bench>>, opts: PtyOptions) -> io::Result<PtyServer
     door.set_nonblocking(true)?;
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
+    let brk = Arc::new(Mutex::new(Breakpoint::default()));
+    let held = brk.clone();
     let link = opts.link.clone();
     let thread = std::thread::Builder::new()
         .name("labrun-pty".into())
@@ -142,12 +205,13 @@ pub fn serve(bench: Arc<Mutex<Bench>>, opts: PtyOptions) -> io::Result<PtyServer
             // The slave stays open here so that the master never sees a hang-up between
             // hosts.
             let _slave = pty.slave;
-            run(&pty.master, &door, &bench, &opts, &flag)
+            run(&pty.master, &door, &bench, &opts, &flag, &held)
         })?;
     Ok(PtyServer {
         link,
         device,
         stop,
+        brk,
         thread: Some(thread),
     })
 }
@@ -175,15 +239,19 @@ fn run(
     bench: &Mutex<Bench>,
     opts: &PtyOptions,
     stop: &AtomicBool,
+    brk: &Mutex<Breakpoint>,
 ) -> io::Result<LinkStats> {
     let mut link = Link::new(opts.faults, opts.seed);
     let delay = Duration::from_secs_f64(opts.faults.delay_ms / 1000.0);
     let start = Instant::now();
     let t0 = lock(bench).firmware.clock();
     let mut outgoing: VecDeque<(Instant, Vec<u8>)> = VecDeque::new();
+    // Whole lines read but not yet run (a host that does not wait for `ok` sends several).
+    let mut incoming: VecDeque<Vec<u8>> = VecDeque::new();
     let mut buf = vec![0u8; 4096];
     let mut marlin = Marlin::default();
     while !stop.load(Ordering::SeqCst) {
+        let held = lock(brk).hit;
         let wait_ms = outgoing.front().map_or(5, |(due, _)| {
             due.saturating_duration_since(Instant::now())
                 .as_millis()
@@ -196,61 +264,62 @@ fn run(
         }
         // A board reads one line at a time: while a reply is still to be sent, the next
         // line waits in the pty's buffer.
-        if outgoing.is_empty() {
+        if outgoing.is_empty() && incoming.is_empty() && !held {
             match nix::unistd::read(master.as_raw_fd(), &mut buf) {
                 Ok(0) => {}
-                Ok(n) => {
-                    for line in link.feed(&buf[..n]) {
-                        let text = String::from_utf8_lossy(&line);
-                        let text = if opts.marlin {
-                            match marlin.check(&text) {
-                                Ok(body) => body,
-                                Err(answer) => {
-                                    if link.deliver() {
-                                        outgoing.push_back((
-                                            Instant::now() + delay,
-                                            answer.into_bytes(),
-                                        ));
-                                    }
-                                    continue;
-                                }
-                            }
-                        } else {
-                            text.into_owned()
-                        };
-                        let mut b = lock(bench);
-                        let arrival = if opts.realtime {
-                            t0 + start.elapsed().as_secs_f64()
-                        } else {
-                            b.firmware.clock()
-                        };
-                        let reply = b.line_at(&text, arrival);
-                        drop(b);
-                        if reply.kind == ReplyKind::Silent || !link.deliver() {
-                            continue;
-                        }
-                        let at = if opts.realtime {
-                            start + Duration::from_secs_f64((reply.at - t0).max(0.0))
-                        } else {
-                            Instant::now()
-                        };
-                        let text = if opts.marlin {
-                            marlin_reply(&reply.text)
-                        } else {
-                            reply.text
-                        };
-                        outgoing.push_back((at + delay, text.into_bytes()));
-                    }
-                }
+                Ok(n) => incoming.extend(link.feed(&buf[..n])),
                 Err(nix::errno::Errno::EAGAIN) | Err(nix::errno::Errno::EINTR) => {}
                 // EIO: no host has the pty open (we hold the slave, so this is transient).
                 Err(nix::errno::Errno::EIO) => std::thread::sleep(Duration::from_millis(5)),
                 Err(e) => return Err(e.into()),
             }
         }
-        while outgoing
-            .front()
-            .is_some_and(|(due, _)| *due <= Instant::now())
+        while !lock(brk).hit {
+            let Some(line) = incoming.pop_front() else {
+                break;
+            };
+            let text = String::from_utf8_lossy(&line);
+            let text = if opts.marlin {
+                match marlin.check(&text) {
+                    Ok(body) => body,
+                    Err(answer) => {
+                        if link.deliver() {
+                            outgoing.push_back((Instant::now() + delay, answer.into_bytes()));
+                        }
+                        continue;
+                    }
+                }
+            } else {
+                text.into_owned()
+            };
+            let mut b = lock(bench);
+            let arrival = if opts.realtime {
+                t0 + start.elapsed().as_secs_f64()
+            } else {
+                b.firmware.clock()
+            };
+            let reply = b.line_at(&text, arrival);
+            drop(b);
+            lock(brk).after(&text);
+            if reply.kind == ReplyKind::Silent || !link.deliver() {
+                continue;
+            }
+            let at = if opts.realtime {
+                start + Duration::from_secs_f64((reply.at - t0).max(0.0))
+            } else {
+                Instant::now()
+            };
+            let text = if opts.marlin {
+                marlin_reply(&reply.text)
+            } else {
+                reply.text
+            };
+            outgoing.push_back((at + delay, text.into_bytes()));
+        }
+        while !lock(brk).hit
+            && outgoing
+                .front()
+                .is_some_and(|(due, _)| *due <= Instant::now())
         {
             if let Some((_, bytes)) = outgoing.pop_front() {
                 write_all(master, &bytes, stop)?;
@@ -322,10 +391,10 @@ fn marlin_reply(text: &str) -> String {
     text.to_owned()
 }
 
-fn lock(bench: &Mutex<Bench>) -> std::sync::MutexGuard<'_, Bench> {
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     // A panic while holding the bench cannot leave it half-updated in a way that matters to
     // a simulation; carry on with it.
-    bench.lock().unwrap_or_else(|p| p.into_inner())
+    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 fn write_all(fd: &OwnedFd, mut bytes: &[u8], stop: &AtomicBool) -> io::Result<()> {
@@ -387,4 +456,31 @@ fn side_door_request(conn: UnixStream, bench: &Mutex<Bench>, plan: Option<&Plan>
         (other, _) => format!("error unknown request `{}`\n", other.escape_debug()).into_bytes(),
     };
     let _ = conn.write_all(&answer);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_breakpoint_stops_at_the_nth_line_of_its_command_however_framed() {
+        assert_eq!(framed_command("N12 M42 P0 S1*57"), "M42 P0 S1");
+        assert_eq!(framed_command("M42 P0 S1\n"), "M42 P0 S1");
+        assert_eq!(framed_command("N7 G4 S12*3"), "G4 S12");
+        // `*` with no checksum after it, and an `N` word that is not a line number.
+        assert_eq!(framed_command("M117 a*b"), "M117 a*b");
+        assert_eq!(framed_command("Nx G28"), "Nx G28");
+        let mut b = Breakpoint {
+            command: Some("G4 S12".into()),
+            left: 2,
+            hit: false,
+        };
+        assert!(!b.after("N1 G4 S124*1"));
+        assert!(!b.after("N2 G4 S12*2"));
+        assert!(!b.after("N3 M400*3"));
+        assert!(b.after("N4 G4 S12*4"));
+        // It stays stopped until released.
+        assert!(b.after("N5 M400*5"));
+        assert!(!Breakpoint::default().after("G4 S12"));
+    }
 }
