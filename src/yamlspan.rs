@@ -219,6 +219,70 @@ impl<'s> YamlIndex<'s> {
             _ => span,
         }
     }
+
+    /// Where the character `c` of the scalar at `path` is written, when its value sits on
+    /// one line: the character itself, or the escape of a double-quoted scalar that stands
+    /// for it (`"\e"`, `"\x1b"`, `"\u200B"`). Otherwise the span of the value or its key.
+    pub fn char_span(&self, path: &[Seg<'_>], c: char) -> Span {
+        let value = self.value_span(path);
+        let raw = self.src.get(value.start..value.end).unwrap_or("");
+        if let Some(i) = raw.find(c) {
+            return Span::new(value.start + i, value.start + i + c.len_utf8());
+        }
+        if raw.starts_with('"') {
+            let mut rest = raw.char_indices().skip(1);
+            while let Some((i, ch)) = rest.next() {
+                if ch != '\\' {
+                    continue;
+                }
+                let Some((len, decoded)) = yaml_escape(&raw[i + 1..]) else {
+                    continue;
+                };
+                if decoded == Some(c) {
+                    return Span::new(value.start + i, value.start + i + 1 + len);
+                }
+                // Skip the rest of the escape (its first character was read already).
+                for _ in 0..raw[i + 1..i + 1 + len].chars().count() {
+                    rest.next();
+                }
+            }
+        }
+        value
+    }
+}
+
+/// A YAML double-quoted escape (the text after its `\\`): how many bytes it takes, and the
+/// character it stands for (`None` for a line break folded away).
+fn yaml_escape(after: &str) -> Option<(usize, Option<char>)> {
+    let e = after.chars().next()?;
+    let simple = match e {
+        '0' => '\0',
+        'a' => '\u{7}',
+        'b' => '\u{8}',
+        't' | '\t' => '\t',
+        'n' => '\n',
+        'v' => '\u{b}',
+        'f' => '\u{c}',
+        'r' => '\r',
+        'e' => '\u{1b}',
+        ' ' | '"' | '/' | '\\' => e,
+        'N' => '\u{85}',
+        '_' => '\u{a0}',
+        'L' => '\u{2028}',
+        'P' => '\u{2029}',
+        'x' | 'u' | 'U' => {
+            let digits = match e {
+                'x' => 2,
+                'u' => 4,
+                _ => 8,
+            };
+            let hex = after.get(1..1 + digits)?;
+            let code = u32::from_str_radix(hex, 16).ok()?;
+            return Some((1 + digits, char::from_u32(code)));
+        }
+        _ => return Some((e.len_utf8(), None)),
+    };
+    Some((1, Some(simple)))
 }
 
 #[cfg(test)]
@@ -285,5 +349,21 @@ mod tests {
         ];
         assert_eq!(at(DOC, y.span(&p)), "do");
         assert_eq!(y.span(&[Seg::Key("nope")]), Span::new(0, 0));
+    }
+
+    #[test]
+    fn finds_a_character_or_the_escape_that_stands_for_it() {
+        let doc = "a: \"x\\\\e\\e]0\"\nb: \"\\u200Bz\\x1B\"\nc: pla\u{200B}in\nd: \"\\U0001F600\"\ne: 'none'\n";
+        let y = YamlIndex::new(doc);
+        let k = |key| [Seg::Key(key)];
+        // `\\e` is a backslash and an `e`; the escape is the second one.
+        assert_eq!(at(doc, y.char_span(&k("a"), '\u{1b}')), "\\e");
+        assert_eq!(y.char_span(&k("a"), '\u{1b}').start, 8);
+        assert_eq!(at(doc, y.char_span(&k("b"), '\u{200b}')), "\\u200B");
+        assert_eq!(at(doc, y.char_span(&k("b"), '\u{1b}')), "\\x1B");
+        assert_eq!(at(doc, y.char_span(&k("c"), '\u{200b}')), "\u{200b}");
+        assert_eq!(at(doc, y.char_span(&k("d"), '😀')), "\\U0001F600");
+        // Not there: the whole value.
+        assert_eq!(at(doc, y.char_span(&k("e"), '\u{1b}')), "'none'");
     }
 }

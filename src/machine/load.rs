@@ -139,18 +139,19 @@ fn valid_pin(pin: &str) -> bool {
             .all(|c| c.is_ascii_alphanumeric() || c == '.' || c == '_')
 }
 
+/// A path of keys and list indices (`["racks", "0", "name"]`) as the index reads it.
+fn segs<'p>(path: &[&'p str]) -> Vec<Seg<'p>> {
+    path.iter()
+        .map(|p| match p.parse::<usize>() {
+            Ok(i) => Seg::Index(i),
+            Err(_) => Seg::Key(p),
+        })
+        .collect()
+}
+
 fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
     let mut errs = Vec::new();
-    let at = |path: &[&str]| {
-        let segs: Vec<Seg<'_>> = path
-            .iter()
-            .map(|p| match p.parse::<usize>() {
-                Ok(i) => Seg::Index(i),
-                Err(_) => Seg::Key(p),
-            })
-            .collect();
-        idx.span(&segs)
-    };
+    let at = |path: &[&str]| idx.span(&segs(path));
     let mut err = |code, path: &[&str], msg: String, help: &str| {
         errs.push(
             MachineError::new(code, at(path), msg)
@@ -175,6 +176,8 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
             r.name.as_str(),
         ));
     }
+    // Pushed ahead of the checks below once `err` is done with `errs`.
+    let mut text_errs = Vec::new();
     for (path, text) in texts {
         let mut prev = None;
         let bad = text.chars().find(|&c| {
@@ -185,27 +188,37 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
             hidden
         });
         let path: Vec<&str> = path.iter().map(String::as_str).collect();
+        let segs = segs(&path);
+        let name = path.join(".");
         if let Some(c) = bad {
-            err(
-                MachineCode::Text,
-                &path,
-                format!(
-                    "{} holds the character U+{:04X}, which cannot be shown safely",
-                    path.join("."),
-                    c as u32
+            text_errs.push(
+                MachineError::new(
+                    MachineCode::Text,
+                    idx.char_span(&segs, c),
+                    format!(
+                        "{name} holds the character U+{:04X}, which cannot be shown safely",
+                        c as u32
+                    ),
+                )
+                .label(format!("U+{:04X}", c as u32))
+                .help(
+                    "write it with visible characters only: no control, invisible or \
+                     direction-changing characters"
+                        .to_owned(),
                 ),
-                "write it with visible characters only: no control, invisible or direction-changing characters",
             );
         } else if text.chars().count() > MAX_TEXT {
-            err(
-                MachineCode::Text,
-                &path,
-                format!(
-                    "{} is {} characters long; at most {MAX_TEXT}",
-                    path.join("."),
-                    text.chars().count()
-                ),
-                "shorten it",
+            text_errs.push(
+                MachineError::new(
+                    MachineCode::Text,
+                    idx.value_span(&segs),
+                    format!(
+                        "{name} is {} characters long; at most {MAX_TEXT}",
+                        text.chars().count()
+                    ),
+                )
+                .label("too long")
+                .help("shorten it".to_owned()),
             );
         }
     }
@@ -578,6 +591,7 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
             "each output needs its own M950 port number",
         );
     }
+    errs.splice(0..0, text_errs);
     errs
 }
 
@@ -611,5 +625,30 @@ mod tests {
         assert_eq!(e.code, MachineCode::UnknownField);
         assert_eq!(&text[e.span.start..e.span.end], "safe_zz");
         assert_eq!(e.help.as_deref(), Some("did you mean `safe_z`?"));
+    }
+
+    #[test]
+    fn a_hidden_character_is_pointed_at_inside_its_value() {
+        let text = BENCHTOP
+            .replace("  - name: rack\n", "  - name: ra\u{202e}ck\n")
+            .replace(
+                "description: Duet 2",
+                &format!("description: {} Duet 2", "x".repeat(MAX_TEXT)),
+            );
+        let errs: Vec<_> = load_machine(&text)
+            .unwrap_err()
+            .into_iter()
+            .filter(|e| e.code == MachineCode::Text)
+            .collect();
+        assert_eq!(errs.len(), 2, "{errs:?}");
+        let shown: Vec<&str> = errs
+            .iter()
+            .map(|e| &text[e.span.start..e.span.end])
+            .collect();
+        assert!(shown[0].starts_with("xxxx") && shown[0].ends_with("rotor"));
+        assert_eq!(shown[1], "\u{202e}");
+        assert!(errs[1]
+            .message
+            .contains("racks.0.name holds the character U+202E"));
     }
 }
