@@ -12,8 +12,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use std::sync::{Arc, Mutex};
+
+use labrun::backend::Bench;
 use labrun::codegen::{self, Options};
+use labrun::server::http::HttpOptions;
 use labrun::sim::link::LinkFaults;
+use labrun::vision::render::Conditions;
 
 const PROTOCOL: &str = "protocols/dna_extraction.proto";
 
@@ -77,6 +82,15 @@ fn kill_when(
     }
 }
 
+/// The served board a run is killed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Board {
+    /// `--port`: the pty simulator, as a Duet over USB.
+    Pty,
+    /// `--duet`: the Duet HTTP API.
+    Http,
+}
+
 /// Where a run is killed.
 #[derive(Debug, Clone)]
 enum Point {
@@ -85,9 +99,9 @@ enum Point {
     Lines(usize),
     /// As a step of this kind starts (timing again).
     Starting(&'static str),
-    /// With the board stopped just after running the `nth` line whose command is this:
-    /// the line is in flight, its reply not yet read. Exact.
-    Break(String, usize),
+    /// With the board stopped just after running the `nth` line whose command is this, in
+    /// a step of this kind: the line is in flight, its reply not yet read. Exact.
+    Break(String, usize, &'static str),
 }
 
 /// Where a killed run ended: the last step record's number and kind, and the last record.
@@ -114,19 +128,42 @@ fn where_it_ended(journal: &Path) -> Ended {
 
 /// Kills the run at `point`, resumes it, and checks the world. Returns where the kill
 /// landed, or what went wrong.
-fn kill_and_resume(k: usize, point: &Point) -> Result<Ended, String> {
+fn kill_and_resume(k: usize, point: &Point, board: Board) -> Result<Ended, String> {
     let tmp = tempfile::tempdir().unwrap();
     let link = std::env::temp_dir().join(format!("labrun-crash-{}-{k}", std::process::id()));
-    let (c, bench, server) = common::serve_protocol(
-        PROTOCOL,
-        link.clone(),
-        100 + k as u64,
-        LinkFaults::default(),
-        false,
-    );
+    let seed = 100 + k as u64;
+    // The board: the pty simulator, or the same kind of bench served by the Duet HTTP API
+    // (fast-forward).
+    let (c, bench, pty, http) = match board {
+        Board::Pty => {
+            let (c, bench, server) =
+                common::serve_protocol(PROTOCOL, link.clone(), seed, LinkFaults::default(), false);
+            (c, bench, Some(server), None)
+        }
+        Board::Http => {
+            let c = labrun::driver::compile_file(&common::root().join(PROTOCOL), None).unwrap();
+            let bench = Arc::new(Mutex::new(Bench::for_plan(
+                &c.machine,
+                &c.plan,
+                Conditions::Hard,
+                seed,
+            )));
+            let opts = HttpOptions {
+                plan: Some(c.plan.clone()),
+                speed: f64::INFINITY,
+                ..HttpOptions::default()
+            };
+            let server = labrun::server::http::serve("127.0.0.1:0", bench.clone(), opts)
+                .expect("the HTTP server starts");
+            (c, bench, None, Some(server))
+        }
+    };
+    let (flag, target) = match &http {
+        Some(server) => ("--duet", server.url()),
+        None => ("--port", link.to_string_lossy().into_owned()),
+    };
     let runs = tmp.path().join("runs");
-    let link_s = link.to_string_lossy().into_owned();
-    let args = [PROTOCOL, "--port", &link_s];
+    let args = [PROTOCOL, flag, &target];
     let killed = match point {
         Point::Lines(at) => kill_when(&args, &runs, &format!("{at} lines were sent"), |j| {
             reached(j, *at, "")
@@ -137,7 +174,10 @@ fn kill_and_resume(k: usize, point: &Point) -> Result<Ended, String> {
                 reached(j, 0, &marker)
             })
         }
-        Point::Break(command, nth) => {
+        Point::Break(command, nth, _) => {
+            let Some(server) = &pty else {
+                return Err(format!("point {k}: breakpoints are the pty server's"));
+            };
             server.break_at(command, *nth);
             let killed = kill_when(
                 &args,
@@ -193,7 +233,8 @@ fn kill_and_resume(k: usize, point: &Point) -> Result<Ended, String> {
         return Err(format!("the journal does not end with `end`: {said}"));
     }
     drop(b);
-    drop(server);
+    drop(pty);
+    drop(http);
     Ok(ended)
 }
 
@@ -209,7 +250,7 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
     // Operator steps send few lines, so evenly spread points rarely land in one: these
     // kill the run as one starts (where exactly depends on timing).
     points.extend(["pause", "fill", "place"].map(Point::Starting));
-    points.extend(spin_breaks(&c.plan, &program));
+    points.extend(breaks(&c.plan, &program));
     // Two at a time: each kill point has its own bench, link and run folder.
     let mut results: Vec<(usize, Result<Ended, String>)> = std::thread::scope(|s| {
         let workers: Vec<_> = (0..2)
@@ -221,7 +262,7 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
                     .collect();
                 s.spawn(move || {
                     mine.into_iter()
-                        .map(|(k, point)| (k, kill_and_resume(k, point)))
+                        .map(|(k, point)| (k, kill_and_resume(k, point, Board::Pty)))
                         .collect::<Vec<_>>()
                 })
             })
@@ -253,11 +294,11 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
         *by_kind.entry(e.1.as_str()).or_default() += 1;
     }
     eprintln!("kills by the kind of step they landed in: {by_kind:?}");
-    // Every breakpoint stopped the run in a spin, with its line the last thing journaled.
+    // Every breakpoint stopped the run in its step, with its line the last thing journaled.
     for (point, e) in points.iter().zip(&ended) {
-        if let Point::Break(command, _) = point {
+        if let Point::Break(command, _, kind) = point {
             assert!(
-                e.1 == "spin" && e.2 == format!("\"sent\" \"{command}\""),
+                e.1 == *kind && e.2 == format!("\"sent\" \"{command}\""),
                 "{point:?} landed in step {} {}, after {}",
                 e.0,
                 e.1,
@@ -273,7 +314,7 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
     );
     let kinds: BTreeSet<&str> = ended.iter().map(|e| e.1.as_str()).collect();
     // The kinds of step with many lines, which evenly spread points always reach, and the
-    // spin, which the breakpoints reach.
+    // spin and detect, which the breakpoints reach.
     for kind in ["load", "unload", "spin", "detect"] {
         assert!(
             kinds.contains(kind),
@@ -282,40 +323,88 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
     }
 }
 
-/// Breakpoints in the spins: each spin of the protocol is stopped at one of its lines in
-/// turn (the centrifuge switched on, the spin's dwell, switched off, the coast), so that a
-/// kill lands with the rotor about to spin, spinning, and coasting. The spin's lines do not
-/// depend on what the camera sees, and no line of a detect is one of them, so the count of a
-/// line before it in the program is its count in the run.
-fn spin_breaks(plan: &labrun::plan::Plan, program: &codegen::Program) -> Vec<Point> {
+/// The same over the Duet HTTP API (`--duet URL`), at fewer points: the resume's logic is
+/// the one above; this covers its transport (the homed query and M114 through `rr_gcode` and
+/// `rr_reply`, and a resume that finds the run's own `--duet`).
+#[test]
+fn a_run_over_http_killed_and_resumed_ends_where_the_protocol_says() {
+    const HTTP_POINTS: usize = 6;
+    let c = labrun::driver::compile_file(&common::root().join(PROTOCOL), None).unwrap();
+    let program = codegen::generate(&c.plan, &c.machine, Options::default()).unwrap();
+    let total = program.commands().count();
+    let mut failed = Vec::new();
+    let mut ended = BTreeSet::new();
+    for i in 0..HTTP_POINTS {
+        let point = Point::Lines((2 * i + 1) * total / (2 * HTTP_POINTS));
+        match kill_and_resume(1000 + i, &point, Board::Http) {
+            Ok(e) => {
+                ended.insert(e);
+            }
+            Err(e) => failed.push(e),
+        }
+    }
+    assert!(failed.is_empty(), "{}", failed.join("\n\n"));
+    eprintln!("kills over HTTP landed in: {ended:?}");
+    assert_eq!(ended.len(), HTTP_POINTS, "{ended:?}");
+}
+
+/// Exact kill points, as breakpoints on the board:
+///
+/// - each spin of the protocol stopped at one of its lines in turn (the centrifuge switched
+///   on, the spin's dwell, switched off, the coast), so that kills land with the rotor about
+///   to spin, spinning and coasting;
+/// - the first, a middle and the last detect, as the camera moves over the rotor.
+///
+/// These lines do not depend on what the camera sees, and no other line of a run (a look
+/// again from a side, a load's moves) is one of them, so a line's count in the program is
+/// its count in the run.
+fn breaks(plan: &labrun::plan::Plan, program: &codegen::Program) -> Vec<Point> {
+    use labrun::plan::StepAction;
+    let detects = program
+        .steps()
+        .iter()
+        .filter(|s| matches!(plan.steps[s.step].action, StepAction::Detect { .. }))
+        .count();
+    let aimed_detects = [0, detects / 2, detects.saturating_sub(1)];
     let mut seen: std::collections::HashMap<&str, usize> = Default::default();
     for line in program.header() {
         *seen.entry(line.code).or_default() += 1;
     }
-    let mut points = Vec::new();
+    let (mut points, mut spins, mut detect) = (Vec::new(), 0, 0);
     for step in program.steps() {
-        let spin = matches!(
-            plan.steps[step.step].action,
-            labrun::plan::StepAction::Spin { .. }
-        );
         let lines: Vec<&str> = program
             .step_lines(step)
             .map(|l| l.code)
             .filter(|c| !c.is_empty())
             .collect();
-        let aimed = spin.then(|| {
-            let targets: Vec<&str> = lines.iter().copied().filter(|c| *c != "M400").collect();
-            targets[points.len() % targets.len()]
-        });
+        let aimed = match plan.steps[step.step].action {
+            StepAction::Spin { .. } => {
+                let targets: Vec<&str> = lines.iter().copied().filter(|c| *c != "M400").collect();
+                spins += 1;
+                Some(("spin", targets[(spins - 1) % targets.len()]))
+            }
+            StepAction::Detect { .. } => {
+                detect += 1;
+                aimed_detects
+                    .contains(&(detect - 1))
+                    .then(|| lines.iter().find(|c| c.starts_with("G1 X")))
+                    .flatten()
+                    .map(|c| ("detect", *c))
+            }
+            _ => None,
+        };
         for code in lines {
             let n = seen.entry(code).or_default();
             *n += 1;
-            if aimed == Some(code) {
-                points.push(Point::Break(code.to_owned(), *n));
+            if let Some((kind, _)) = aimed.filter(|(_, t)| *t == code) {
+                points.push(Point::Break(code.to_owned(), *n, kind));
             }
         }
     }
-    assert!(points.len() >= 4, "too few spins to aim at: {points:?}");
+    assert!(
+        spins >= 4 && points.len() == spins + 3,
+        "too few spins and detects to aim at: {points:?}"
+    );
     points
 }
 
