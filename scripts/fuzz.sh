@@ -60,10 +60,11 @@ summary() {
 }
 
 # Seed directories, read but never written: the project's fixtures where they fit, so the
-# seeds are the files the tests use, not copies of them.
+# seeds are the files the tests use, not copies of them. libFuzzer reads a directory with
+# its subdirectories, so ../protocols brings protocols/invalid and protocols/hostile too.
 seeds_of() {
     case $1 in
-        proto | yaml) echo ../protocols ../protocols/invalid ../protocols/hostile ;;
+        proto | yaml) echo ../protocols ;;
         machine) echo ../examples/machines ../protocols/invalid/machines ;;
         reply | gcode) echo "seeds/$1" ;;
         *) return 1 ;;
