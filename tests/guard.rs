@@ -128,14 +128,22 @@ fn a_move_over_the_rotor_before_the_spin_down_is_dwelt_is_refused() {
 fn a_path_across_the_keep_out_is_refused_though_both_ends_are_clear() {
     let m = benchtop();
     // (280, 20) and (20, 280) both lie 184 mm from the axis; the diagonal passes over it.
-    assert!(!m.in_keep_out(280.0, 20.0) && !m.in_keep_out(20.0, 280.0));
+    assert_eq!(m.in_keep_out(280.0, 20.0), None);
+    assert_eq!(m.in_keep_out(20.0, 280.0), None);
     let (n, code) = refused("M42 P0 S1\nG1 X20 Y280 F9000\n");
     assert_eq!((n, code), (2, GuardCode::KeepOut));
     // A chord that cuts the edge of the cylinder: y = 80 passes 70 mm from the axis, 15.5 mm
-    // inside the 85.5 mm keep-out, while y = 64 passes 86 mm from it, just outside.
-    let (_, code) = refused("G1 X20 Y80\nM42 P0 S1\nG1 X280 Y80\n");
-    assert_eq!(code, GuardCode::KeepOut);
-    passes("G1 X20 Y64\nM42 P0 S1\nG1 X280 Y64\n");
+    // inside the 85.5 mm keep-out. Along y = 64 the tool point passes 86 mm from it, just
+    // outside, but the camera, 45 mm towards +Y, passes 41 mm from it. Along y = 19 the
+    // camera passes 86 mm from it; and along y = 236 the tool point does, with the camera
+    // further off.
+    for y in [80, 64] {
+        let (_, code) = refused(&format!("G1 X20 Y{y}\nM42 P0 S1\nG1 X280 Y{y}\n"));
+        assert_eq!(code, GuardCode::KeepOut, "y = {y}");
+    }
+    for y in [19, 236] {
+        passes(&format!("G1 X20 Y{y}\nM42 P0 S1\nG1 X280 Y{y}\n"));
+    }
     // Round the outside, along two edges, is fine.
     passes("M42 P0 S1\nG1 X280 Y280\nG1 X20 Y280\nM42 P0 S0\nG4 S12\n");
     // The same diagonal with the rotor still is fine.

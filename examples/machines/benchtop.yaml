@@ -51,7 +51,7 @@ centrifuge:
   # move may enter while the rotor turns, nor until the G-code has dwelt spin_down_s after
   # the off. Here the swung-out tubes' reach (swing_radius + hole_radius = 65.5) plus 20 mm
   # for the gripper's fingers and a held tube, which is the default when the field is left
-  # out. gantry.park must lie outside it.
+  # out. At gantry.park the tool point and the camera must both lie outside it.
   keep_out_radius: 85.5
 
 racks:

@@ -26,9 +26,10 @@
 //!   it off too.
 //! - **The keep-out.** A vertical cylinder of [`Machine::keep_out_radius`] over the rotor
 //!   axis, from the deck to the top of travel. While the rotor spins or spins down, a move
-//!   whose straight-line path (in X/Y; the tool point's) comes inside it is refused
-//!   (`labrun::guard::keep_out`), and so is homing X or Y (the homing moves' path is the
-//!   firmware's). Switching the centrifuge on with the tool point inside it is refused too.
+//!   whose straight-line path (in X/Y) takes the tool point or the camera (at its offset,
+//!   [`Machine::carried`]) inside it is refused (`labrun::guard::keep_out`), and so is
+//!   homing X or Y (the homing moves' path is the firmware's). Switching the centrifuge on
+//!   with either of them inside it is refused too.
 //!   Where the check needs a position the guard does not know, the line is refused
 //!   (`labrun::guard::unknown_position`).
 //! - **Only what it understands.** A line is read as RRF reads it: a `;` comment, an
@@ -115,6 +116,8 @@ pub struct Guard {
     /// The centrifuge's pin, without `!`/`^`, lower case.
     pin: String,
     spin_down_s: f64,
+    /// What the arm carries over the deck, with its X/Y offset from the tool point.
+    carried: [(&'static str, [f64; 2]); 2],
     pos: [Option<f64>; 4],
     rotor: Rotor,
 }
@@ -238,6 +241,7 @@ impl Guard {
             port: m.ports.centrifuge_power.port,
             pin: bare_pin(&m.ports.centrifuge_power.pin),
             spin_down_s: c.spin_down_s,
+            carried: m.carried(),
             pos: [None; 4],
             rotor: Rotor::Still,
         }
@@ -390,15 +394,19 @@ impl Guard {
                 return Err(self.unknown(cmd.all, "to check this move's path"));
             };
             let (x1, y1) = (target[0].unwrap_or(x0), target[1].unwrap_or(y0));
-            let d = self.path_distance([x0, y0], [x1, y1]);
-            if d < self.radius {
+            if let Some((part, d)) = self.intrusion([x0, y0], [x1, y1]) {
                 let span = match (spans[0], spans[1]) {
                     (Some(a), Some(b)) => a.join(b),
                     (Some(a), None) | (None, Some(a)) => a,
                     _ => cmd.all,
                 };
+                let what = if part == "tool point" {
+                    String::new()
+                } else {
+                    format!(" takes the {part}, which")
+                };
                 let message = format!(
-                    "this move from ({}, {}) to ({}, {}) passes {} mm from the rotor axis, inside the keep-out radius of {} mm, while {}",
+                    "this move from ({}, {}) to ({}, {}){what} passes {} mm from the rotor axis, inside the keep-out radius of {} mm, while {}",
                     n3(x0),
                     n3(y0),
                     n3(x1),
@@ -467,12 +475,12 @@ impl Guard {
             let (Some(x), Some(y)) = (self.pos[0], self.pos[1]) else {
                 return Err(self.unknown(cmd.all, "to check where homing Z leaves the arm"));
             };
-            if self.path_distance([x, y], [x, y]) < self.radius {
+            if let Some((part, _)) = self.intrusion([x, y], [x, y]) {
                 return Err(GuardError::new(
                     GuardCode::KeepOut,
                     cmd.all,
                     format!(
-                        "homing with the tool point inside the keep-out while {}",
+                        "homing with the {part} inside the keep-out while {}",
                         self.rotor_words()
                     ),
                 )
@@ -515,13 +523,17 @@ impl Guard {
             let (Some(x), Some(y)) = (self.pos[0], self.pos[1]) else {
                 return Err(self.unknown(span, "to switch the centrifuge on"));
             };
-            let d = self.path_distance([x, y], [x, y]);
-            if d < self.radius {
+            if let Some((part, d)) = self.intrusion([x, y], [x, y]) {
+                let whose = if part == "tool point" {
+                    String::new()
+                } else {
+                    format!(" and the {part}")
+                };
                 return Err(GuardError::new(
                     GuardCode::KeepOut,
                     span,
                     format!(
-                        "switching the centrifuge on with the tool point at ({}, {}), {} mm from the rotor axis, inside the keep-out radius of {} mm",
+                        "switching the centrifuge on with the tool point at ({}, {}){whose} {} mm from the rotor axis, inside the keep-out radius of {} mm",
                         n3(x),
                         n3(y),
                         n3(d),
@@ -565,6 +577,19 @@ impl Guard {
                 Rotor::SpinningDown { dwelt_s: 0.0 }
             };
         }
+    }
+
+    /// The carried part that comes closest to the rotor axis as the tool point goes
+    /// straight from `a` to `b` (X/Y), with that distance, if it is inside the keep-out.
+    fn intrusion(&self, a: [f64; 2], b: [f64; 2]) -> Option<(&'static str, f64)> {
+        self.carried
+            .iter()
+            .map(|&(part, o)| {
+                let shift = |p: [f64; 2]| [p[0] + o[0], p[1] + o[1]];
+                (part, self.path_distance(shift(a), shift(b)))
+            })
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+            .filter(|&(_, d)| d < self.radius)
     }
 
     /// The least distance from the rotor axis to the segment `a`–`b` (X/Y).
@@ -857,8 +882,35 @@ mod tests {
     fn the_default_keep_out_is_the_swept_radius_plus_the_margin() {
         let m = bench();
         assert_eq!(m.keep_out_radius(), 60.0 + 5.5 + 20.0);
-        assert!(!m.in_keep_out(m.gantry.park[0], m.gantry.park[1]));
-        assert!(m.in_keep_out(150.0, 150.0));
+        assert_eq!(m.in_keep_out(m.gantry.park[0], m.gantry.park[1]), None);
+        assert_eq!(m.in_keep_out(150.0, 150.0), Some(("tool point", 0.0)));
+        // The camera hangs 45 mm towards +Y of the tool point.
+        assert_eq!(m.in_keep_out(150.0, 20.0), Some(("camera", 85.0)));
+    }
+
+    #[test]
+    fn the_camera_is_kept_out_as_well_as_the_tool_point() {
+        let mut g = parked();
+        g.check("M400").unwrap();
+        g.check("M42 P0 S1").unwrap();
+        // Along Y = 20 the tool point stays 130 mm from the axis at (150, 150), but the
+        // camera, at Y = 65, comes within 85 mm: inside the 85.5 mm keep-out.
+        let e = g.check("G1 X20 Y20").unwrap_err();
+        assert_eq!(e.code, GuardCode::KeepOut);
+        assert!(
+            e.message.contains("takes the camera, which passes 85 mm"),
+            "{}",
+            e.message
+        );
+        // Ending 2 mm further off, the camera passes 86 mm from the axis: clear.
+        g.check("G1 X20 Y18").unwrap();
+        // With the camera over the rotor the centrifuge stays off.
+        g.check("M42 P0 S0").unwrap();
+        g.check("G4 S12").unwrap();
+        g.check("G1 X150 Y20").unwrap();
+        let e = g.check("M42 P0 S1").unwrap_err();
+        assert_eq!(e.code, GuardCode::KeepOut);
+        assert!(e.message.contains("and the camera 85 mm"), "{}", e.message);
     }
 
     #[test]

@@ -426,20 +426,28 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
         }
         _ => finite(m.keep_out_radius()),
     };
-    if keep_out_ok && reach(g.park[0], g.park[1]) && m.in_keep_out(g.park[0], g.park[1]) {
-        let d = (g.park[0] - c.center[0]).hypot(g.park[1] - c.center[1]);
+    let parked_inside = (keep_out_ok && reach(g.park[0], g.park[1]))
+        .then(|| m.in_keep_out(g.park[0], g.park[1]))
+        .flatten();
+    if let Some((part, d)) = parked_inside {
+        let at = format!("({}, {})", g.park[0], g.park[1]);
+        let whose = if part == "tool point" {
+            format!("the park position {at} is")
+        } else {
+            format!("at the park position {at} the {part} is")
+        };
         err(
             MachineCode::KeepOut,
             &["gantry", "park"],
             format!(
-                "the park position ({}, {}) is {} mm from the rotor axis, inside the keep-out radius of {} mm",
-                g.park[0],
-                g.park[1],
+                "{whose} {} mm from the rotor axis, inside the keep-out radius of {} mm",
                 round3(d),
                 round3(m.keep_out_radius())
             ),
             &format!(
-                "the gantry waits at park while the rotor spins, and no move may enter the keep-out then; put park at least {} mm from centrifuge.center ({}, {})",
+                "the gantry waits at park while the rotor spins, and no move may enter the keep-out then; put park where the tool point and the camera (camera.offset {}, {} from it) are at least {} mm from centrifuge.center ({}, {})",
+                m.camera.offset[0],
+                m.camera.offset[1],
                 round3(m.keep_out_radius()),
                 c.center[0],
                 c.center[1]

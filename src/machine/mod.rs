@@ -350,10 +350,21 @@ impl Machine {
             .unwrap_or(c.swing_radius + c.hole_radius + KEEP_OUT_MARGIN_MM)
     }
 
-    /// Whether the tool point at (x, y) is inside the keep-out cylinder (at any height).
-    pub fn in_keep_out(&self, x: f64, y: f64) -> bool {
+    /// What the gantry carries that may reach over the rotor, each with its X/Y offset from
+    /// the tool point (mm): the tool point itself and the camera's lens.
+    pub fn carried(&self) -> [(&'static str, [f64; 2]); 2] {
+        let o = self.camera.offset;
+        [("tool point", [0.0, 0.0]), ("camera", [o[0], o[1]])]
+    }
+
+    /// With the tool point at (x, y), the first carried part (see [`Machine::carried`])
+    /// inside the keep-out cylinder (at any height), and its distance from the rotor axis.
+    pub fn in_keep_out(&self, x: f64, y: f64) -> Option<(&'static str, f64)> {
         let c = self.centrifuge.center;
-        (x - c[0]).hypot(y - c[1]) < self.keep_out_radius()
+        self.carried().into_iter().find_map(|(part, o)| {
+            let d = (x + o[0] - c[0]).hypot(y + o[1] - c[1]);
+            (d < self.keep_out_radius()).then_some((part, d))
+        })
     }
 
     /// Where G28 leaves each axis (X, Y, Z, A), as the simulated firmware homes: X and Y at

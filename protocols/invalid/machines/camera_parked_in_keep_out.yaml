@@ -1,0 +1,77 @@
+# A broken machine file: at the park position, where the gantry waits while the rotor spins,
+# the tool point is 90 mm from the rotor axis, just outside the 85.5 mm keep-out, but the
+# camera, 45 mm towards +Y of it, is 45 mm from the axis: inside. Used by
+# ../camera_parked_in_keep_out.proto.
+name: camera_parked_in_keep_out
+description: the benchtop bench with its park position putting the camera over the rotor
+
+gantry:
+  axes:                       # soft limits
+    x: {min: 0, max: 300}
+    y: {min: 0, max: 300}
+    z: {min: 0, max: 220}
+    a: {min: -90, max: 90}    # end-effector rotation about X, degrees
+  safe_z: 160                 # clears the centrifuge and racks with a tube in the gripper
+  park: [150, 60]             # tool point 90 mm from the rotor axis, camera 45 mm
+  # GT2 belts on X and Y; T8 lead screws with an 8 mm lead on Z (3000 mm/min is 375 rpm,
+  # well inside a NEMA 17's torque curve). Set these to the board's M203 and M201.
+  feed: {xy: 9000, z: 3000, a: 1800}
+  accel: {xy: 2000, z: 500, a: 600}
+
+ports:                        # RRF 3 on a Duet 2: M950 creates them, M42 / M280 drive them
+  centrifuge_power: {port: 0, pin: "fan2"}       # relay in the Gyro's supply (FAN2 header)
+  tool_magnet: {port: 1, pin: "e1heat"}          # electromagnet that holds the tool (E1 heater MOSFET)
+  gripper_servo: {servo: 0, pin: "exp.heater3"}  # two-finger gripper (expansion header)
+
+tool:
+  dock: [20, 280, 60]         # the gripper waits here; x, y, z of the magnet contact
+  gripper_open_deg: 80
+  gripper_closed_deg: 20
+  settle_ms: 300
+  a_vertical_deg: 0
+
+centrifuge:
+  model: miniPCR Gyro (custom swing-out rotor)
+  center: [150, 150]          # rotor axis in the gantry frame
+  yaw_deg: 0
+  buckets: 2
+  bucket_radius: 40           # bucket centres at rest, hanging vertically
+  swing_radius: 60            # swung out: 6708 ×g at 10,000 rpm
+  hole_radius: 5.5
+  top_z: 80                   # bucket openings
+  bucket_capacity_ul: 2000
+  place_z: 95                 # release height: the tube tip is inside the bucket
+  pick_z: 86                  # grasp height: the fingers close on the tube's cap collar
+  speed: {fixed_rpm: 10000}
+  spin_up_s: 4
+  spin_down_s: 12
+  balance_tolerance_g: 0.1
+  # no move enters this cylinder over the rotor axis while the rotor turns
+  keep_out_radius: 85.5
+
+racks:
+  - name: rack
+    a1: [30, 30]              # centre of slot A1
+    pitch: [18, 18]           # columns along x, rows along y
+    rows: 4
+    columns: 6
+    pick_z: 48
+    place_z: 56
+
+camera:                       # Logitech C270 looking down
+  resolution: [1280, 720]
+  fx: 1420
+  fy: 1420
+  cx: 640
+  cy: 360
+  distortion: [0, 0, 0, 0, 0]
+  offset: [0, 45, 150]        # lens relative to the tool point
+  capture_height: 250         # lens above the bucket openings: about 0.18 mm per pixel
+  settle_ms: 250
+
+vision:
+  preset: default             # or `paper`: the prototype's pipeline and parameters
+
+tubes:
+  empty_mass_g: 1.0           # a 1.5 mL microtube with its cap
+  density_g_per_ml: 1.0
