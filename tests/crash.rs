@@ -409,9 +409,11 @@ fn breaks(plan: &labrun::plan::Plan, program: &codegen::Program) -> Vec<Point> {
 }
 
 /// Kills an in-process simulated run of `protocol` once its journal shows `at` lines sent
-/// and contains `marker`.
+/// and contains `marker`. The run goes on the wall clock (`--realtime`), so that the state
+/// the kill is aimed at (a move under way, a tube in the gripper) lasts hundreds of
+/// milliseconds, not the few a fast-forward run takes: a late poll still finds it.
 fn killed_sim_run(protocol: &str, runs: &Path, at: usize, marker: &str) -> PathBuf {
-    kill_when(&[protocol], runs, "it was killed", |j| {
+    kill_when(&[protocol, "--realtime"], runs, "it was killed", |j| {
         reached(j, at, marker)
     })
     .expect("the run is killed")
