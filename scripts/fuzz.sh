@@ -5,7 +5,7 @@
 # fuzz/artifacts/<target>/), logging to fuzz/logs/<target>.log, and prints one summary
 # line per target. Exits 1 if any target crashed, hung or ran out of memory.
 #
-#   scripts/fuzz.sh [-t SECONDS] [TARGET...]     targets: proto yaml machine reply gcode
+#   scripts/fuzz.sh [-t SECONDS] [TARGET...]     targets: proto yaml machine reply gcode guard
 #
 # One libFuzzer process at a time, at `nice` NICE (default 10). Builds with the stable
 # toolchain and RUSTC_BOOTSTRAP=1; set TOOLCHAIN=+nightly to use a nightly one instead.
@@ -22,7 +22,7 @@ done
 shift $((OPTIND - 1))
 targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
-    targets=(proto yaml machine reply gcode)
+    targets=(proto yaml machine reply gcode guard)
 fi
 
 toolchain=${TOOLCHAIN:-}
@@ -67,6 +67,7 @@ seeds_of() {
         proto | yaml) echo ../protocols ;;
         machine) echo ../examples/machines ../protocols/invalid/machines ;;
         reply | gcode) echo "seeds/$1" ;;
+        guard) echo seeds/gcode ;;
         *) return 1 ;;
     esac
 }
