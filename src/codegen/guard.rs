@@ -27,7 +27,7 @@
 //! - **The keep-out.** A vertical cylinder of [`Machine::keep_out_radius`] over the rotor
 //!   axis, from the deck to the top of travel. While the rotor spins or spins down, a move
 //!   whose straight-line path (in X/Y) takes the tool point or the camera (at its offset,
-//!   [`Machine::carried`]) inside it is refused (`labrun::guard::keep_out`), and so is
+//!   [`Machine::keep_out`]) inside it is refused (`labrun::guard::keep_out`), and so is
 //!   homing X or Y (the homing moves' path is the firmware's). Switching the centrifuge on
 //!   with either of them inside it is refused too.
 //!   Where the check needs a position the guard does not know, the line is refused
@@ -48,7 +48,7 @@ use miette::Severity;
 
 use crate::backend::gcode;
 use crate::diag::{Code, StageError};
-use crate::machine::{Machine, Range};
+use crate::machine::{KeepOut, Machine, Range};
 use crate::span::Span;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -110,14 +110,11 @@ pub enum Rotor {
 pub struct Guard {
     limits: [Range; 4],
     home: [f64; 4],
-    center: [f64; 2],
-    radius: f64,
+    keep_out: KeepOut,
     port: u32,
     /// The centrifuge's pin, without `!`/`^`, lower case.
     pin: String,
     spin_down_s: f64,
-    /// What the arm carries over the deck, with its X/Y offset from the tool point.
-    carried: [(&'static str, [f64; 2]); 2],
     pos: [Option<f64>; 4],
     rotor: Rotor,
 }
@@ -236,12 +233,10 @@ impl Guard {
         Guard {
             limits: [a.x, a.y, a.z, a.a],
             home: m.home_position(),
-            center: c.center,
-            radius: m.keep_out_radius(),
+            keep_out: m.keep_out(),
             port: m.ports.centrifuge_power.port,
             pin: bare_pin(&m.ports.centrifuge_power.pin),
             spin_down_s: c.spin_down_s,
-            carried: m.carried(),
             pos: [None; 4],
             rotor: Rotor::Still,
         }
@@ -292,7 +287,7 @@ impl Guard {
 
     /// The radius of the keep-out cylinder, mm.
     pub fn keep_out_radius(&self) -> f64 {
-        self.radius
+        self.keep_out.radius
     }
 
     fn apply(&mut self, cmd: &Command) -> Result<(), GuardError> {
@@ -394,7 +389,7 @@ impl Guard {
                 return Err(self.unknown(cmd.all, "to check this move's path"));
             };
             let (x1, y1) = (target[0].unwrap_or(x0), target[1].unwrap_or(y0));
-            if let Some((part, d)) = self.intrusion([x0, y0], [x1, y1]) {
+            if let Some((part, d)) = self.keep_out.intrusion([x0, y0], [x1, y1]) {
                 let span = match (spans[0], spans[1]) {
                     (Some(a), Some(b)) => a.join(b),
                     (Some(a), None) | (None, Some(a)) => a,
@@ -412,7 +407,7 @@ impl Guard {
                     n3(x1),
                     n3(y1),
                     n3(d),
-                    n3(self.radius),
+                    n3(self.keep_out.radius),
                     self.rotor_words()
                 );
                 return Err(GuardError::new(GuardCode::KeepOut, span, message)
@@ -475,7 +470,7 @@ impl Guard {
             let (Some(x), Some(y)) = (self.pos[0], self.pos[1]) else {
                 return Err(self.unknown(cmd.all, "to check where homing Z leaves the arm"));
             };
-            if let Some((part, _)) = self.intrusion([x, y], [x, y]) {
+            if let Some((part, _)) = self.keep_out.intrusion([x, y], [x, y]) {
                 return Err(GuardError::new(
                     GuardCode::KeepOut,
                     cmd.all,
@@ -523,7 +518,7 @@ impl Guard {
             let (Some(x), Some(y)) = (self.pos[0], self.pos[1]) else {
                 return Err(self.unknown(span, "to switch the centrifuge on"));
             };
-            if let Some((part, d)) = self.intrusion([x, y], [x, y]) {
+            if let Some((part, d)) = self.keep_out.intrusion([x, y], [x, y]) {
                 let whose = if part == "tool point" {
                     String::new()
                 } else {
@@ -537,7 +532,7 @@ impl Guard {
                         n3(x),
                         n3(y),
                         n3(d),
-                        n3(self.radius)
+                        n3(self.keep_out.radius)
                     ),
                 )
                 .label("centrifuge on")
@@ -577,32 +572,6 @@ impl Guard {
                 Rotor::SpinningDown { dwelt_s: 0.0 }
             };
         }
-    }
-
-    /// The carried part that comes closest to the rotor axis as the tool point goes
-    /// straight from `a` to `b` (X/Y), with that distance, if it is inside the keep-out.
-    fn intrusion(&self, a: [f64; 2], b: [f64; 2]) -> Option<(&'static str, f64)> {
-        self.carried
-            .iter()
-            .map(|&(part, o)| {
-                let shift = |p: [f64; 2]| [p[0] + o[0], p[1] + o[1]];
-                (part, self.path_distance(shift(a), shift(b)))
-            })
-            .min_by(|x, y| x.1.total_cmp(&y.1))
-            .filter(|&(_, d)| d < self.radius)
-    }
-
-    /// The least distance from the rotor axis to the segment `a`–`b` (X/Y).
-    fn path_distance(&self, a: [f64; 2], b: [f64; 2]) -> f64 {
-        let c = self.center;
-        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-        let len2 = dx * dx + dy * dy;
-        let t = if len2 > 0.0 {
-            (((c[0] - a[0]) * dx + (c[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        (a[0] + t * dx - c[0]).hypot(a[1] + t * dy - c[1])
     }
 
     fn rotor_words(&self) -> String {

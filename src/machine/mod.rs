@@ -299,6 +299,44 @@ pub struct TubeModel {
     pub density_g_per_ml: f64,
 }
 
+/// The keep-out cylinder over the rotor axis ([`Machine::keep_out_radius`], from the deck to
+/// the top of travel) and what the gantry carries that may reach into it: the tool point and
+/// the camera's lens, each with its X/Y offset from the tool point (mm).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KeepOut {
+    pub center: [f64; 2],
+    pub radius: f64,
+    pub carried: [(&'static str, [f64; 2]); 2],
+}
+
+impl KeepOut {
+    /// As the tool point goes straight from `a` to `b` (X/Y), the carried part that comes
+    /// closest to the rotor axis, with that distance, if it comes inside the cylinder.
+    pub fn intrusion(&self, a: [f64; 2], b: [f64; 2]) -> Option<(&'static str, f64)> {
+        self.carried
+            .iter()
+            .map(|&(part, o)| {
+                let shift = |p: [f64; 2]| [p[0] + o[0], p[1] + o[1]];
+                (part, self.path_distance(shift(a), shift(b)))
+            })
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+            .filter(|&(_, d)| d < self.radius)
+    }
+
+    /// The least distance from the rotor axis to the segment `a`–`b` (X/Y).
+    fn path_distance(&self, a: [f64; 2], b: [f64; 2]) -> f64 {
+        let c = self.center;
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let len2 = dx * dx + dy * dy;
+        let t = if len2 > 0.0 {
+            (((c[0] - a[0]) * dx + (c[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (a[0] + t * dx - c[0]).hypot(a[1] + t * dy - c[1])
+    }
+}
+
 impl Machine {
     pub fn swing_radius(&self) -> Length {
         Length(self.centrifuge.swing_radius)
@@ -350,21 +388,20 @@ impl Machine {
             .unwrap_or(c.swing_radius + c.hole_radius + KEEP_OUT_MARGIN_MM)
     }
 
-    /// What the gantry carries that may reach over the rotor, each with its X/Y offset from
-    /// the tool point (mm): the tool point itself and the camera's lens.
-    pub fn carried(&self) -> [(&'static str, [f64; 2]); 2] {
+    /// The keep-out cylinder and what the gantry carries into it.
+    pub fn keep_out(&self) -> KeepOut {
         let o = self.camera.offset;
-        [("tool point", [0.0, 0.0]), ("camera", [o[0], o[1]])]
+        KeepOut {
+            center: self.centrifuge.center,
+            radius: self.keep_out_radius(),
+            carried: [("tool point", [0.0, 0.0]), ("camera", [o[0], o[1]])],
+        }
     }
 
-    /// With the tool point at (x, y), the first carried part (see [`Machine::carried`])
-    /// inside the keep-out cylinder (at any height), and its distance from the rotor axis.
+    /// With the tool point at (x, y), the carried part closest to the rotor axis if it is
+    /// inside the keep-out cylinder (at any height), and its distance from the axis.
     pub fn in_keep_out(&self, x: f64, y: f64) -> Option<(&'static str, f64)> {
-        let c = self.centrifuge.center;
-        self.carried().into_iter().find_map(|(part, o)| {
-            let d = (x + o[0] - c[0]).hypot(y + o[1] - c[1]);
-            (d < self.keep_out_radius()).then_some((part, d))
-        })
+        self.keep_out().intrusion([x, y], [x, y])
     }
 
     /// Where G28 leaves each axis (X, Y, Z, A), as the simulated firmware homes: X and Y at
