@@ -77,26 +77,14 @@ struct Breakpoint {
 }
 
 impl Breakpoint {
-    /// The board has run `line` (as framed on the link); whether it stops now.
-    fn after(&mut self, line: &str) -> bool {
-        if !self.hit && self.command.as_deref() == Some(framed_command(line)) {
+    /// The board has run `command` (as its firmware read it: no line number, checksum or
+    /// comment); whether it stops now.
+    fn after(&mut self, command: &str) -> bool {
+        if !self.hit && self.command.as_deref() == Some(command) {
             self.left = self.left.saturating_sub(1);
             self.hit = self.left == 0;
         }
         self.hit
-    }
-}
-
-/// The command of a line as a host frames it (`N<n> <command>*<checksum>`), or the line.
-fn framed_command(line: &str) -> &str {
-    let line = line.trim();
-    let line = match line.split_once('*') {
-        Some((body, cs)) if cs.bytes().all(|b| b.is_ascii_digit()) => body,
-        _ => line,
-    };
-    match line.strip_prefix('N').and_then(|r| r.split_once(' ')) {
-        Some((n, rest)) if n.bytes().all(|b| b.is_ascii_digit()) => rest.trim(),
-        _ => line.trim(),
     }
 }
 
@@ -298,9 +286,12 @@ fn run(
             } else {
                 b.firmware.clock()
             };
+            let ran = b.firmware.executed().len();
             let reply = b.line_at(&text, arrival);
+            if let Some(e) = b.firmware.executed().get(ran) {
+                lock(brk).after(&e.command);
+            }
             drop(b);
-            lock(brk).after(&text);
             if reply.kind == ReplyKind::Silent || !link.deliver() {
                 continue;
             }
@@ -463,24 +454,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_breakpoint_stops_at_the_nth_line_of_its_command_however_framed() {
-        assert_eq!(framed_command("N12 M42 P0 S1*57"), "M42 P0 S1");
-        assert_eq!(framed_command("M42 P0 S1\n"), "M42 P0 S1");
-        assert_eq!(framed_command("N7 G4 S12*3"), "G4 S12");
-        // `*` with no checksum after it, and an `N` word that is not a line number.
-        assert_eq!(framed_command("M117 a*b"), "M117 a*b");
-        assert_eq!(framed_command("Nx G28"), "Nx G28");
+    fn a_breakpoint_stops_at_the_nth_line_of_its_command() {
         let mut b = Breakpoint {
             command: Some("G4 S12".into()),
             left: 2,
             hit: false,
         };
-        assert!(!b.after("N1 G4 S124*1"));
-        assert!(!b.after("N2 G4 S12*2"));
-        assert!(!b.after("N3 M400*3"));
-        assert!(b.after("N4 G4 S12*4"));
+        assert!(!b.after("G4 S124"));
+        assert!(!b.after("G4 S12"));
+        assert!(!b.after("M400"));
+        assert!(b.after("G4 S12"));
         // It stays stopped until released.
-        assert!(b.after("N5 M400*5"));
+        assert!(b.after("M400"));
         assert!(!Breakpoint::default().after("G4 S12"));
     }
 }
