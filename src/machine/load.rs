@@ -120,10 +120,10 @@ fn serde_error(e: &serde_yaml::Error, text: &str) -> MachineError {
     err
 }
 
-/// A length as a message shows it: at most 3 decimals.
 /// The longest name or description a machine file may hold, in characters.
 const MAX_TEXT: usize = 200;
 
+/// A length as a message shows it: at most 3 decimals.
 fn round3(v: f64) -> f64 {
     (v * 1000.0).round() / 1000.0
 }
@@ -149,36 +149,31 @@ fn segs<'p>(path: &[&'p str]) -> Vec<Seg<'p>> {
         .collect()
 }
 
-fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
-    let mut errs = Vec::new();
-    let at = |path: &[&str]| idx.span(&segs(path));
-    let mut err = |code, path: &[&str], msg: String, help: &str| {
-        errs.push(
-            MachineError::new(code, at(path), msg)
-                .label("here")
-                .help(help.to_owned()),
-        );
-    };
-    let finite = |v: f64| v.is_finite();
-
-    // Names and descriptions reach the terminal, the plan and G-code comments.
+/// Names and descriptions reach the terminal, the plan and G-code comments: none may hold a
+/// control, invisible or direction-changing character, or run past [`MAX_TEXT`].
+fn check_texts(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
+    use Seg::{Index, Key};
     let mut texts = vec![
-        (vec!["name".to_owned()], m.name.as_str()),
-        (vec!["description".to_owned()], m.description.as_str()),
+        (vec![Key("name")], m.name.as_str()),
+        (vec![Key("description")], m.description.as_str()),
         (
-            vec!["centrifuge".to_owned(), "model".to_owned()],
+            vec![Key("centrifuge"), Key("model")],
             m.centrifuge.model.as_str(),
         ),
     ];
     for (i, r) in m.racks.iter().enumerate() {
-        texts.push((
-            vec!["racks".to_owned(), i.to_string(), "name".to_owned()],
-            r.name.as_str(),
-        ));
+        texts.push((vec![Key("racks"), Index(i), Key("name")], r.name.as_str()));
     }
-    // Pushed ahead of the checks below once `err` is done with `errs`.
-    let mut text_errs = Vec::new();
+    let mut errs = Vec::new();
     for (path, text) in texts {
+        let name = path
+            .iter()
+            .map(|s| match s {
+                Key(k) => (*k).to_owned(),
+                Index(i) => i.to_string(),
+            })
+            .collect::<Vec<_>>()
+            .join(".");
         let mut prev = None;
         let bad = text.chars().find(|&c| {
             let hidden = c.is_control()
@@ -187,14 +182,12 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
             prev = Some(c);
             hidden
         });
-        let path: Vec<&str> = path.iter().map(String::as_str).collect();
-        let segs = segs(&path);
-        let name = path.join(".");
+        let len = text.chars().count();
         if let Some(c) = bad {
-            text_errs.push(
+            errs.push(
                 MachineError::new(
                     MachineCode::Text,
-                    idx.char_span(&segs, c),
+                    idx.char_span(&path, c),
                     format!(
                         "{name} holds the character U+{:04X}, which cannot be shown safely",
                         c as u32
@@ -207,21 +200,32 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
                         .to_owned(),
                 ),
             );
-        } else if text.chars().count() > MAX_TEXT {
-            text_errs.push(
+        } else if len > MAX_TEXT {
+            errs.push(
                 MachineError::new(
                     MachineCode::Text,
-                    idx.value_span(&segs),
-                    format!(
-                        "{name} is {} characters long; at most {MAX_TEXT}",
-                        text.chars().count()
-                    ),
+                    idx.value_span(&path),
+                    format!("{name} is {len} characters long; at most {MAX_TEXT}"),
                 )
                 .label("too long")
                 .help("shorten it".to_owned()),
             );
         }
     }
+    errs
+}
+
+fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
+    let mut errs = check_texts(m, idx);
+    let at = |path: &[&str]| idx.span(&segs(path));
+    let mut err = |code, path: &[&str], msg: String, help: &str| {
+        errs.push(
+            MachineError::new(code, at(path), msg)
+                .label("here")
+                .help(help.to_owned()),
+        );
+    };
+    let finite = |v: f64| v.is_finite();
 
     let axes = &m.gantry.axes;
     for (name, r) in [("x", axes.x), ("y", axes.y), ("z", axes.z), ("a", axes.a)] {
@@ -599,7 +603,6 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
             "each output needs its own M950 port number",
         );
     }
-    errs.splice(0..0, text_errs);
     errs
 }
 
