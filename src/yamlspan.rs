@@ -230,21 +230,17 @@ impl<'s> YamlIndex<'s> {
             return Span::new(value.start + i, value.start + i + c.len_utf8());
         }
         if raw.starts_with('"') {
-            let mut rest = raw.char_indices().skip(1);
-            while let Some((i, ch)) = rest.next() {
-                if ch != '\\' {
-                    continue;
+            // Each escape from its backslash; a broken one is skipped by its backslash alone.
+            let mut from = 1;
+            while let Some(k) = raw[from..].find('\\') {
+                let i = from + k;
+                let escape = yaml_escape(&raw[i + 1..]);
+                if let Some((len, Some(d))) = escape {
+                    if d == c {
+                        return Span::new(value.start + i, value.start + i + 1 + len);
+                    }
                 }
-                let Some((len, decoded)) = yaml_escape(&raw[i + 1..]) else {
-                    continue;
-                };
-                if decoded == Some(c) {
-                    return Span::new(value.start + i, value.start + i + 1 + len);
-                }
-                // Skip the rest of the escape (its first character was read already).
-                for _ in 0..raw[i + 1..i + 1 + len].chars().count() {
-                    rest.next();
-                }
+                from = i + 1 + escape.map_or(0, |(len, _)| len);
             }
         }
         value
