@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Runs the cargo-fuzz targets one after another, each for SECONDS (default 600), from its
 # seeds (the project's own protocols and machine files for the compile and machine targets,
-# fuzz/seeds/<target>/ for the others; what it finds goes to fuzz/corpus/<target>/, crashes to
+# fuzz/seeds/ for the others; what it finds goes to fuzz/corpus/<target>/, crashes to
 # fuzz/artifacts/<target>/), logging to fuzz/logs/<target>.log, and prints one summary
 # line per target. Exits 1 if any target crashed, hung or ran out of memory.
 #
@@ -66,8 +66,8 @@ seeds_of() {
     case $1 in
         proto | yaml) echo ../protocols ;;
         machine) echo ../examples/machines ../protocols/invalid/machines ;;
-        reply | gcode) echo "seeds/$1" ;;
-        guard) echo seeds/gcode ;;
+        reply) echo seeds/reply ;;
+        gcode | guard) echo seeds/gcode ;; # a G-code stream, or a file to send
         *) return 1 ;;
     esac
 }

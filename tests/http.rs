@@ -37,7 +37,7 @@ fn start(bench: &Arc<Mutex<Bench>>, opts: HttpOptions) -> HttpServer {
     serve("127.0.0.1:0", Arc::clone(bench), opts).expect("the server starts")
 }
 
-/// Where the simulated world has every tube, as plan places.
+/// How many detects the plan has.
 fn detects(c: &Compiled) -> usize {
     c.plan
         .steps
