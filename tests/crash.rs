@@ -12,23 +12,22 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use std::sync::{Arc, Mutex};
-
-use labrun::backend::Bench;
-use labrun::codegen::{self, Options};
+use labrun::codegen::{self, Options, Program};
+use labrun::driver::Compiled;
 use labrun::server::http::HttpOptions;
 use labrun::sim::link::LinkFaults;
-use labrun::vision::render::Conditions;
 
 const PROTOCOL: &str = "protocols/dna_extraction.proto";
 
 /// How many points the run is killed at.
 const POINTS: usize = 52;
 
-fn sent_lines(journal: &Path) -> usize {
-    std::fs::read_to_string(journal)
-        .map(|t| t.matches("\"ev\":\"sent\"").count())
-        .unwrap_or(0)
+/// The protocol compiled, and its dry-run program: the lines a run sends at least (a detect
+/// that looks again sends more).
+fn dna() -> (Compiled, Program) {
+    let c = labrun::driver::compile_file(&common::root().join(PROTOCOL), None).unwrap();
+    let program = codegen::generate(&c.plan, &c.machine, Options::default()).unwrap();
+    (c, program)
 }
 
 fn run_dir(runs: &Path) -> Option<PathBuf> {
@@ -39,10 +38,11 @@ fn run_dir(runs: &Path) -> Option<PathBuf> {
         .find(|p| p.join("journal.jsonl").is_file())
 }
 
-/// Whether the run has reached the point to kill it at, given its journal.
+/// Whether the run has reached the point to kill it at: its journal shows `at` lines sent
+/// and contains `marker`.
 fn reached(journal: &Path, at: usize, marker: &str) -> bool {
-    sent_lines(journal) >= at
-        && (marker.is_empty() || std::fs::read_to_string(journal).is_ok_and(|t| t.contains(marker)))
+    std::fs::read_to_string(journal)
+        .is_ok_and(|t| t.matches("\"ev\":\"sent\"").count() >= at && t.contains(marker))
 }
 
 /// Runs `labrun ARGS --runs RUNS` and kills it with SIGKILL as soon as `ready` says so of
@@ -141,13 +141,7 @@ fn kill_and_resume(k: usize, point: &Point, board: Board) -> Result<Ended, Strin
             (c, bench, Some(server), None)
         }
         Board::Http => {
-            let c = labrun::driver::compile_file(&common::root().join(PROTOCOL), None).unwrap();
-            let bench = Arc::new(Mutex::new(Bench::for_plan(
-                &c.machine,
-                &c.plan,
-                Conditions::Hard,
-                seed,
-            )));
+            let (c, bench) = common::bench_for_protocol(PROTOCOL, seed);
             let opts = HttpOptions {
                 plan: Some(c.plan.clone()),
                 speed: f64::INFINITY,
@@ -240,9 +234,7 @@ fn kill_and_resume(k: usize, point: &Point, board: Board) -> Result<Ended, Strin
 
 #[test]
 fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says() {
-    let c = labrun::driver::compile_file(&common::root().join(PROTOCOL), None).unwrap();
-    // The lines a run sends at least (a detect that looks again sends more).
-    let program = codegen::generate(&c.plan, &c.machine, Options::default()).unwrap();
+    let (c, program) = dna();
     let total = program.commands().count();
     let mut points: Vec<Point> = (0..POINTS)
         .map(|k| Point::Lines(1 + k * (total - 2) / (POINTS - 1)))
@@ -329,8 +321,7 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
 #[test]
 fn a_run_over_http_killed_and_resumed_ends_where_the_protocol_says() {
     const HTTP_POINTS: usize = 6;
-    let c = labrun::driver::compile_file(&common::root().join(PROTOCOL), None).unwrap();
-    let program = codegen::generate(&c.plan, &c.machine, Options::default()).unwrap();
+    let (_, program) = dna();
     let total = program.commands().count();
     let mut failed = Vec::new();
     let mut ended = BTreeSet::new();
@@ -358,7 +349,7 @@ fn a_run_over_http_killed_and_resumed_ends_where_the_protocol_says() {
 /// These lines do not depend on what the camera sees, and no other line of a run (a look
 /// again from a side, a load's moves) is one of them, so a line's count in the program is
 /// its count in the run.
-fn breaks(plan: &labrun::plan::Plan, program: &codegen::Program) -> Vec<Point> {
+fn breaks(plan: &labrun::plan::Plan, program: &Program) -> Vec<Point> {
     use labrun::plan::StepAction;
     let detects = program
         .steps()

@@ -115,6 +115,24 @@ pub fn interrupt(child: &std::process::Child) {
     .expect("the child can be signalled");
 }
 
+/// `protocol` compiled, and a simulated bench for it (hard conditions) to serve.
+pub fn bench_for_protocol(
+    protocol: &str,
+    seed: u64,
+) -> (
+    labrun::driver::Compiled,
+    std::sync::Arc<std::sync::Mutex<labrun::backend::Bench>>,
+) {
+    let c = labrun::driver::compile_file(&root().join(protocol), None).expect("it compiles");
+    let bench = std::sync::Arc::new(std::sync::Mutex::new(labrun::backend::Bench::for_plan(
+        &c.machine,
+        &c.plan,
+        labrun::vision::render::Conditions::Hard,
+        seed,
+    )));
+    (c, bench)
+}
+
 /// A protocol's bench served on a pty at `link`, as `labrun sim serve` serves it
 /// (fast-forward, no link faults): the compiled protocol, the bench (to look at its world)
 /// and the server.
@@ -129,13 +147,7 @@ pub fn serve_protocol(
     std::sync::Arc<std::sync::Mutex<labrun::backend::Bench>>,
     labrun::server::pty::PtyServer,
 ) {
-    let c = labrun::driver::compile_file(&root().join(protocol), None).expect("it compiles");
-    let bench = std::sync::Arc::new(std::sync::Mutex::new(labrun::backend::Bench::for_plan(
-        &c.machine,
-        &c.plan,
-        labrun::vision::render::Conditions::Hard,
-        seed,
-    )));
+    let (c, bench) = bench_for_protocol(protocol, seed);
     let server = labrun::server::pty::serve(
         bench.clone(),
         labrun::server::pty::PtyOptions {
