@@ -24,15 +24,15 @@ use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
 
 use super::camera::{Lens, PlaneCamera};
-use super::{BucketSeen, Context, Detection, VisionError};
+use super::holes::{self, Plane};
+use super::{BucketSeen, Context, Detection, Method, VisionError};
 use crate::machine::{Machine, Preset};
 
 /// Below this confidence a bucket's reading should not be acted on: capture again.
 pub const LOW_CONFIDENCE: f64 = 0.5;
 
-/// Proportions of the rotor, in multiples of the hole radius (the renderer draws the same).
-pub const RIM_RADIUS: f64 = 1.6;
-pub const ROTOR_MARGIN: f64 = 2.5;
+/// The paper preset's mask beyond the rotor: the bucket circle plus this many hole radii.
+const PAPER_ROTOR_MARGIN: f64 = 2.5;
 
 /// Reads a camera frame, refusing what no bench camera gives.
 pub fn load_image(path: &str, m: &Machine) -> Result<Mat, VisionError> {
@@ -110,7 +110,7 @@ impl<'m> Detector<'m> {
     /// Analyses one BGR frame (already checked with [`check_frame`]).
     pub fn detect(&self, img: &Mat, name: &str) -> Result<Detection, VisionError> {
         let start = Instant::now();
-        let (rotor, buckets) = match self.preset {
+        let (rotor, buckets, method) = match self.preset {
             Preset::Paper => self.paper(img)?,
             Preset::Default => self.default(img)?,
         };
@@ -119,6 +119,7 @@ impl<'m> Detector<'m> {
             rotor_center_px: rotor.map(|c| [c.x, c.y]),
             buckets,
             elapsed_ms: start.elapsed().as_secs_f64() * 1000.0,
+            method,
         })
     }
 
@@ -132,7 +133,7 @@ impl<'m> Detector<'m> {
 
     // ---- the paper's pipeline --------------------------------------------------------
 
-    fn paper(&self, img: &Mat) -> Result<(Option<Point2<f64>>, Vec<BucketSeen>), VisionError> {
+    fn paper(&self, img: &Mat) -> Result<Answer, VisionError> {
         let p = &self.m.vision.paper;
         let mut gray = Mat::default();
         imgproc::cvt_color(img, &mut gray, imgproc::COLOR_BGR2GRAY, 0)
@@ -162,7 +163,7 @@ impl<'m> Detector<'m> {
         imgproc::circle(
             &mut mask,
             cpt,
-            (rb + ROTOR_MARGIN * rh).round() as i32,
+            (rb + PAPER_ROTOR_MARGIN * rh).round() as i32,
             Scalar::all(255.0),
             -1,
             imgproc::LINE_8,
@@ -273,110 +274,156 @@ impl<'m> Detector<'m> {
                 }
             })
             .collect();
-        Ok((Some(center), buckets))
+        Ok((Some(center), buckets, Method::Paper))
     }
 
     // ---- labrun's pipeline -----------------------------------------------------------
 
-    fn default(&self, img: &Mat) -> Result<(Option<Point2<f64>>, Vec<BucketSeen>), VisionError> {
+    fn default(&self, img: &Mat) -> Result<Answer, VisionError> {
         let mut gray = Mat::default();
         imgproc::cvt_color(img, &mut gray, imgproc::COLOR_BGR2GRAY, 0)
             .during("converting to gray")?;
         let g = Plane::new(&gray)?;
         let bgr = Plane::new(img)?;
         let n = self.m.centrifuge.buckets as usize;
-        let rh0 = self.hole_radius_px();
-        let rb0 = self.bucket_radius_px();
+        let rh = self.hole_radius_px();
+        let rb = self.bucket_radius_px();
         let nominal = self.cam.to_px(Point2::new(
             self.m.centrifuge.center[0],
             self.m.centrifuge.center[1],
         ));
+        if n == 0 {
+            return Ok((Some(nominal), Vec::new(), Method::Holes));
+        }
+        // What the machine file leaves open: where the camera really was (the rotor centre
+        // within `tol`), its height (the scale within ±6 %), and the look of everything.
+        let tol = 0.15 * rb;
+        let radius = [0.72 * rh, 1.25 * rh];
+        let band = tol + 0.06 * rb;
+        let reach = rb + band + 1.3 * radius[1];
+        let region = core::Rect::new(
+            (nominal.x - reach).floor() as i32,
+            (nominal.y - reach).floor() as i32,
+            (2.0 * reach).ceil() as i32,
+            (2.0 * reach).ceil() as i32,
+        );
+        // 1. Centre votes from the edges near the bucket circle only.
+        let edge_band = band + 1.3 * radius[1];
+        let votes = holes::votes(&gray, region, radius, |x, y| {
+            let d = ((x - nominal.x).powi(2) + (y - nominal.y).powi(2)).sqrt();
+            (d - rb).abs() <= edge_band
+        })?;
+        let on_circle = |p: Point2<f64>| ((p - nominal).norm() - rb).abs() <= band;
+        let cands = votes.peaks(MIN_VOTES * 0.5, 0.5 * rh, 24, on_circle);
 
-        // 1. The rotor disc, from its rim (dark rotor, lighter body around it).
-        let rotor_r0 = rb0 + ROTOR_MARGIN * rh0;
-        // The disc's edge is soft (bevel, shadow), so its radius is no measure of scale: the
-        // buckets give the scale below.
-        let Some((center, _disc_radius)) = find_rotor(&g, nominal, rotor_r0) else {
-            return Ok((None, Vec::new()));
+        // 2. The rotor: every pair of candidates that the bucket polygon can explain, and
+        //    every single candidate about the nominal centre, scored by the votes at all
+        //    the places that rotor puts its buckets.
+        let period = TAU / n as f64;
+        let mut hyps: Vec<RotorModel> = Vec::new();
+        for (a, _) in &cands {
+            let d = a - nominal;
+            hyps.push(RotorModel {
+                center: nominal,
+                radius: rb,
+                theta: d.y.atan2(d.x),
+            });
+            for (b, _) in &cands {
+                if a == b {
+                    continue;
+                }
+                let chord = b - a;
+                let len = chord.norm();
+                for k in 1..n {
+                    let half = std::f64::consts::PI * k as f64 / n as f64;
+                    let r = len / (2.0 * half.sin());
+                    if (r / rb - 1.0).abs() > 0.06 {
+                        continue;
+                    }
+                    let u = chord / len;
+                    let c = Point2::from((a.coords + b.coords) / 2.0)
+                        + Vector2::new(-u.y, u.x) * (r * half.cos());
+                    if (c - nominal).norm() > tol {
+                        continue;
+                    }
+                    let d = a - c;
+                    hyps.push(RotorModel {
+                        center: c,
+                        radius: r,
+                        theta: d.y.atan2(d.x),
+                    });
+                }
+            }
+        }
+        let support = |h: &RotorModel| -> f64 {
+            (0..n)
+                .map(|i| votes.max_near(h.position(i, n), 0.15 * rh).0)
+                .sum::<f64>()
+                / n as f64
         };
-        let (rb, rh, rim) = (rb0, rh0, RIM_RADIUS * rh0);
+        let mut scored: Vec<(f64, RotorModel)> =
+            hyps.into_iter().map(|h| (support(&h), h)).collect();
+        scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let Some(&(best_support, best)) = scored.first() else {
+            return self.fallback(img);
+        };
+        if best_support < MIN_VOTES {
+            return self.fallback(img);
+        }
+        // The best rival: a rotor that puts its buckets elsewhere.
+        let rival = scored
+            .iter()
+            .find(|(_, h)| {
+                let dt = (h.theta - best.theta).rem_euclid(period);
+                dt.min(period - dt) > 0.35 * rh / rb
+            })
+            .map_or(0.0, |(s, _)| *s);
+        let margin = ((1.0 - rival / best_support) / 0.3).clamp(0.0, 1.0);
+        let mut model = RotorModel {
+            theta: best.theta.rem_euclid(period),
+            ..best
+        };
 
-        // 2. The rotor angle: all buckets at once, on the bucket circle only.
-        let score = |theta: f64| -> f64 {
+        // 3. Each hole to sub-pixel precision from its edge, then the rotor refitted.
+        // From where the rotor puts the hole and from the votes' peak near it, the better.
+        let locate = |model: &RotorModel| -> Vec<Option<holes::Refined>> {
             (0..n)
                 .map(|i| {
-                    let a = theta + TAU * i as f64 / n as f64;
-                    ring_contrast(&g, center + Vector2::new(a.cos(), a.sin()) * rb, rh, rim)
+                    let want = model.position(i, n);
+                    let peak = votes.max_near(want, 0.35 * rh).1;
+                    [want, peak]
+                        .into_iter()
+                        .filter_map(|start| holes::refine(&g, start, radius, Some(rh)))
+                        .filter(|f| f.quality >= 0.4 && (f.center - want).norm() <= 0.35 * rh)
+                        .max_by(|a, b| a.quality.total_cmp(&b.quality))
                 })
-                .sum()
+                .collect()
         };
-        let period = TAU / n as f64;
-        let steps = 360;
-        let mut best = (0.0, f64::MIN);
-        for k in 0..steps {
-            let t = period * k as f64 / steps as f64;
-            let v = score(t);
-            if v > best.1 {
-                best = (t, v);
-            }
-        }
-        let mut theta = best.0;
-        let mut step = period / steps as f64;
-        for _ in 0..4 {
-            let (l, c, r) = (score(theta - step), score(theta), score(theta + step));
-            if l > c && l >= r {
-                theta -= step;
-            } else if r > c {
-                theta += step;
-            }
-            step /= 2.0;
-        }
-        if best.1 <= 0.0 {
-            return Ok((None, Vec::new()));
-        }
-
-        // 3. Each bucket from its rim edge, then the rotor refitted to the buckets.
-        let predicted: Vec<Point2<f64>> = (0..n)
-            .map(|i| {
-                let a = theta + TAU * i as f64 / n as f64;
-                center + Vector2::new(a.cos(), a.sin()) * rb
-            })
-            .collect();
-        let mut fits: Vec<Option<RimFit>> = predicted
-            .iter()
-            .map(|&p| fit_rim(&g, p, rim, true))
-            .collect();
-        let mut model = fit_rotor(&fits, n, center, rb, theta);
-        // A bucket that was not found, or disagrees with the rotor the others make, is looked
-        // for again where the rotor puts it.
-        for (i, fit) in fits.iter_mut().enumerate() {
-            let want = model.position(i, n);
-            if fit
-                .as_ref()
-                .is_none_or(|f| (f.center - want).norm() > 0.25 * rh)
-            {
-                *fit =
-                    fit_rim(&g, want, rim, false).filter(|f| (f.center - want).norm() <= 0.25 * rh);
-            }
-        }
-        model = fit_rotor(&fits, n, center, rb, theta);
+        let mut fits = locate(&model);
+        model = fit_rotor(&fits, n, &model, tol);
+        fits = locate(&model);
+        model = fit_rotor(&fits, n, &model, tol);
 
         // 4. Occupancy and colour of each bucket.
+        let white = bright_level(&g, model.center, rb + radius[1]);
         let mut buckets = Vec::with_capacity(n);
         for (i, fit) in fits.iter().enumerate() {
             let want = model.position(i, n);
+            let vote = votes.max_near(want, 0.15 * rh).0;
             let (at, geo_conf) = match fit {
                 Some(f) => {
                     let off = (f.center - want).norm();
+                    let q = ((f.quality - 0.4) / 0.3).clamp(0.0, 1.0);
+                    let v = ((vote - MIN_VOTES) / MIN_VOTES).clamp(0.0, 1.0);
                     (
                         f.center,
-                        (f.quality * (1.0 - off / (0.5 * rh))).clamp(0.0, 1.0),
+                        (q.min(v) * (1.0 - off / (0.3 * rh))).clamp(0.0, 1.0),
                     )
                 }
                 None => (want, 0.2),
             };
-            let cues = occupancy(&bgr, &g, at, rh, rim);
-            let confidence = geo_conf.min(cues.confidence);
+            let cues = occupancy(&bgr, &g, at, rh, white);
+            let confidence = geo_conf.min(cues.confidence).min(margin);
             buckets.push(BucketSeen {
                 center_px: [at.x, at.y],
                 radius_px: rh,
@@ -386,9 +433,34 @@ impl<'m> Detector<'m> {
                 gantry_mm: angle_radius_to_gantry(self.m, model.center, at),
             });
         }
-        Ok((Some(model.center), buckets))
+        Ok((Some(model.center), buckets, Method::Holes))
+    }
+
+    /// The prototype's hole finding, for a frame where the default model found no rotor it
+    /// could trust. Its buckets keep the paper's own confidence of 1 only when they sit on
+    /// the bucket circle; anything else is marked low.
+    fn fallback(&self, img: &Mat) -> Result<Answer, VisionError> {
+        let (center, mut buckets, _) = self.paper(img)?;
+        let rb = self.bucket_radius_px();
+        if let Some(c) = center {
+            for b in &mut buckets {
+                let d = (Point2::new(b.center_px[0], b.center_px[1]) - c).norm();
+                b.confidence = if (d / rb - 1.0).abs() < 0.08 {
+                    0.45
+                } else {
+                    0.1
+                };
+            }
+        }
+        Ok((center, buckets, Method::PaperFallback))
     }
 }
+
+/// A detector's answer: the rotor centre, the buckets, and which path gave them.
+type Answer = (Option<Point2<f64>>, Vec<BucketSeen>, Method);
+
+/// Votes (see [`holes::votes`]) below which a place on the bucket circle holds no hole.
+const MIN_VOTES: f64 = 0.25;
 
 /// The angle-plus-radius method: the direction from the rotor centre to the bucket (in
 /// undistorted image coordinates, image axes along the gantry's), times the known bucket
@@ -423,248 +495,8 @@ const PAPER_HSV: &[(&str, &[HsvRange])] = &[
     ("pink", &[([151.0, 60.0, 100.0], [171.0, 255.0, 255.0])]),
 ];
 
-/// An 8-bit image's bytes, for sampling without copies.
-struct Plane<'a> {
-    data: &'a [u8],
-    width: usize,
-    height: usize,
-    channels: usize,
-}
-
-impl<'a> Plane<'a> {
-    fn new(m: &'a Mat) -> Result<Self, VisionError> {
-        if !m.is_continuous() {
-            return Err(VisionError::OpenCv {
-                during: "reading pixels",
-                message: "the image is not continuous".into(),
-            });
-        }
-        Ok(Plane {
-            data: m.data_bytes().during("reading pixels")?,
-            width: m.cols() as usize,
-            height: m.rows() as usize,
-            channels: m.channels() as usize,
-        })
-    }
-
-    fn inside(&self, p: Point2<f64>) -> bool {
-        p.x >= 0.0 && p.y >= 0.0 && p.x < (self.width - 1) as f64 && p.y < (self.height - 1) as f64
-    }
-
-    /// Bilinear sample of channel `ch`; `None` outside the image.
-    fn at(&self, p: Point2<f64>, ch: usize) -> Option<f64> {
-        if !self.inside(p) {
-            return None;
-        }
-        let (x0, y0) = (p.x.floor() as usize, p.y.floor() as usize);
-        let (fx, fy) = (p.x - x0 as f64, p.y - y0 as f64);
-        let idx = |x: usize, y: usize| self.data[(y * self.width + x) * self.channels + ch] as f64;
-        let top = idx(x0, y0) * (1.0 - fx) + idx(x0 + 1, y0) * fx;
-        let bottom = idx(x0, y0 + 1) * (1.0 - fx) + idx(x0 + 1, y0 + 1) * fx;
-        Some(top * (1.0 - fy) + bottom * fy)
-    }
-
-    /// Nearest sample of all channels (BGR).
-    fn px(&self, p: Point2<f64>) -> Option<[u8; 3]> {
-        if !self.inside(p) {
-            return None;
-        }
-        let i = (p.y.round() as usize * self.width + p.x.round() as usize) * self.channels;
-        Some([self.data[i], self.data[i + 1], self.data[i + 2]])
-    }
-}
-
-/// Mean gray on a circle of radius `r` around `c` (16 samples); `None` if off the image.
-fn ring_mean(g: &Plane<'_>, c: Point2<f64>, r: f64) -> Option<f64> {
-    let mut sum = 0.0;
-    for k in 0..16 {
-        let a = TAU * k as f64 / 16.0;
-        sum += g.at(c + Vector2::new(a.cos(), a.sin()) * r, 0)?;
-    }
-    Some(sum / 16.0)
-}
-
-/// Median gray on a circle of radius `r` around `c` (24 samples): a glare spot over part of
-/// the circle does not move it.
-fn ring_median(g: &Plane<'_>, c: Point2<f64>, r: f64) -> Option<f64> {
-    let mut v = [0.0; 24];
-    for (k, slot) in v.iter_mut().enumerate() {
-        let a = TAU * k as f64 / 24.0;
-        *slot = g.at(c + Vector2::new(a.cos(), a.sin()) * r, 0)?;
-    }
-    v.sort_by(f64::total_cmp);
-    Some(0.5 * (v[11] + v[12]))
-}
-
-/// How much a bucket's rim stands out at `c`: the rim annulus against the rotor around it.
-/// It does not look inside the hole, so full and empty buckets score alike.
-fn ring_contrast(g: &Plane<'_>, c: Point2<f64>, rh: f64, rim: f64) -> f64 {
-    let inner = (rh + rim) / 2.0;
-    let outer = rim * 1.3;
-    match (ring_mean(g, c, inner), ring_mean(g, c, outer)) {
-        (Some(a), Some(b)) => a - b,
-        _ => -255.0,
-    }
-}
-
-/// Finds the rotor disc's edge along rays from `guess`; returns its centre and radius.
-fn find_rotor(g: &Plane<'_>, guess: Point2<f64>, r0: f64) -> Option<(Point2<f64>, f64)> {
-    const RAYS: usize = 48;
-    let mut points = Vec::with_capacity(RAYS);
-    for k in 0..RAYS {
-        let a = TAU * k as f64 / RAYS as f64 + 0.013;
-        let dir = Vector2::new(a.cos(), a.sin());
-        let (lo, hi) = ((r0 * 0.85) as i32, (r0 * 1.15) as i32);
-        let mut best: Option<(f64, f64)> = None;
-        let mut prev: Vec<f64> = Vec::with_capacity((hi - lo + 8) as usize);
-        for r in (lo - 4)..=(hi + 4) {
-            match g.at(guess + dir * r as f64, 0) {
-                Some(v) => prev.push(v),
-                None => break,
-            }
-        }
-        if prev.len() < (hi - lo + 8) as usize {
-            continue;
-        }
-        for i in 4..prev.len() - 4 {
-            let d = (prev[i + 1] + prev[i + 2] + prev[i + 3])
-                - (prev[i - 1] + prev[i - 2] + prev[i - 3]);
-            if best.is_none_or(|(_, bd)| d > bd) {
-                best = Some(((lo - 4) as f64 + i as f64 + 0.5, d));
-            }
-        }
-        if let Some((r, d)) = best {
-            if d > 12.0 {
-                points.push(guess + dir * r);
-            }
-        }
-    }
-    let (mut c, mut r) = fit_circle(&points)?;
-    // Trim the rays that met something else (a bucket, a distractor), tighter each time.
-    for tol in [12.0, 6.0, 4.0] {
-        let kept: Vec<Point2<f64>> = points
-            .iter()
-            .copied()
-            .filter(|p| ((p - c).norm() - r).abs() < tol)
-            .collect();
-        if kept.len() < RAYS / 4 {
-            return None;
-        }
-        (c, r) = fit_circle(&kept)?;
-    }
-    ((r / r0 - 1.0).abs() < 0.15 && (c - guess).norm() < r0 * 0.3).then_some((c, r))
-}
-
-/// Algebraic (Kåsa) least-squares circle through points.
-fn fit_circle(points: &[Point2<f64>]) -> Option<(Point2<f64>, f64)> {
-    if points.len() < 3 {
-        return None;
-    }
-    let n = points.len() as f64;
-    let (mx, my) = (
-        points.iter().map(|p| p.x).sum::<f64>() / n,
-        points.iter().map(|p| p.y).sum::<f64>() / n,
-    );
-    let (mut suu, mut svv, mut suv, mut suuu, mut svvv, mut suvv, mut svuu) =
-        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    for p in points {
-        let (u, v) = (p.x - mx, p.y - my);
-        suu += u * u;
-        svv += v * v;
-        suv += u * v;
-        suuu += u * u * u;
-        svvv += v * v * v;
-        suvv += u * v * v;
-        svuu += v * u * u;
-    }
-    let det = suu * svv - suv * suv;
-    if det.abs() < 1e-9 {
-        return None;
-    }
-    let b1 = 0.5 * (suuu + suvv);
-    let b2 = 0.5 * (svvv + svuu);
-    let uc = (b1 * svv - b2 * suv) / det;
-    let vc = (b2 * suu - b1 * suv) / det;
-    let r = (uc * uc + vc * vc + (suu + svv) / n).sqrt();
-    Some((Point2::new(mx + uc, my + vc), r))
-}
-
-struct RimFit {
-    center: Point2<f64>,
-    /// 0..1: share of rays that found the rim edge, less for a poor circle.
-    quality: f64,
-}
-
-/// Locates a bucket from the outer edge of its rim (bright rim, darker rotor outside), which
-/// is there whether or not the bucket holds a tube.
-fn fit_rim(g: &Plane<'_>, guess: Point2<f64>, rim: f64, wide: bool) -> Option<RimFit> {
-    const RAYS: usize = 32;
-    let mut c = guess;
-    let mut quality = 0.0;
-    for pass in usize::from(!wide)..3 {
-        // The first pass looks wide for a rough guess but not so far in as the cap's edge.
-        let (lo, hi) = if pass == 0 {
-            (rim * 0.75, rim * 1.45)
-        } else {
-            (rim * 0.8, rim * 1.2)
-        };
-        let mut points = Vec::with_capacity(RAYS);
-        for k in 0..RAYS {
-            let a = TAU * k as f64 / RAYS as f64;
-            let dir = Vector2::new(a.cos(), a.sin());
-            let mut best: Option<(f64, f64)> = None;
-            let mut r = lo;
-            let mut prev = g.at(c + dir * (r - 1.0), 0);
-            let mut cur = g.at(c + dir * r, 0);
-            while r < hi {
-                let next = g.at(c + dir * (r + 1.0), 0);
-                if let (Some(p), Some(q)) = (prev, next) {
-                    // Going outward, the rim's edge falls from bright to dark.
-                    let d = p - q;
-                    if best.is_none_or(|(_, bd)| d > bd) {
-                        best = Some((r, d));
-                    }
-                }
-                prev = cur;
-                cur = next;
-                r += 1.0;
-            }
-            if let Some((r_edge, d)) = best {
-                if d > 6.0 {
-                    // Sub-pixel: the derivative's peak by a parabola through its neighbours.
-                    let dd = |rr: f64| -> Option<f64> {
-                        Some(g.at(c + dir * (rr - 1.0), 0)? - g.at(c + dir * (rr + 1.0), 0)?)
-                    };
-                    let off = match (dd(r_edge - 1.0), dd(r_edge + 1.0)) {
-                        (Some(l), Some(rr)) if (l - 2.0 * d + rr).abs() > 1e-9 => {
-                            (0.5 * (l - rr) / (l - 2.0 * d + rr)).clamp(-0.5, 0.5)
-                        }
-                        _ => 0.0,
-                    };
-                    points.push(c + dir * (r_edge + off));
-                }
-            }
-        }
-        let (fc, fr) = fit_circle(&points)?;
-        let kept: Vec<Point2<f64>> = points
-            .iter()
-            .copied()
-            .filter(|p| ((p - fc).norm() - fr).abs() < 2.0)
-            .collect();
-        let (fc, fr) = fit_circle(&kept).unwrap_or((fc, fr));
-        if (fr / rim - 1.0).abs() > 0.25 || (fc - guess).norm() > rim {
-            return None;
-        }
-        c = fc;
-        quality = kept.len() as f64 / RAYS as f64;
-    }
-    Some(RimFit {
-        center: c,
-        quality: ((quality - 0.4) / 0.4).clamp(0.0, 1.0),
-    })
-}
-
 /// The rotor as the buckets place it: centre, radius and angle, in pixels.
+#[derive(Debug, Clone, Copy)]
 struct RotorModel {
     center: Point2<f64>,
     radius: f64,
@@ -678,14 +510,14 @@ impl RotorModel {
     }
 }
 
-/// Fits centre, radius and angle to the located buckets (a similarity between the ideal
-/// bucket polygon and the image, in complex numbers: p = a + b·q); falls back to the disc.
+/// Fits centre, radius and angle to the located holes (a similarity between the ideal
+/// bucket polygon and the image, in complex numbers: p = a + b·q); keeps `prior` where the
+/// holes cannot fix it (one hole: the prior's centre and the hole's angle).
 fn fit_rotor(
-    fits: &[Option<RimFit>],
+    fits: &[Option<holes::Refined>],
     n: usize,
-    disc: Point2<f64>,
-    rb: f64,
-    theta: f64,
+    prior: &RotorModel,
+    tol: f64,
 ) -> RotorModel {
     let pairs: Vec<(Vector2<f64>, Point2<f64>)> = fits
         .iter()
@@ -697,24 +529,15 @@ fn fit_rotor(
         })
         .collect();
     if pairs.len() == 1 {
-        // One bucket and the disc's centre fix the rest.
         let (q, p) = pairs[0];
-        let d = p - disc;
-        let angle = d.y.atan2(d.x) - q.y.atan2(q.x);
-        if (d.norm() / rb - 1.0).abs() < 0.06 {
-            return RotorModel {
-                center: disc,
-                radius: d.norm(),
-                theta: angle,
-            };
-        }
+        let d = p - prior.center;
+        return RotorModel {
+            theta: d.y.atan2(d.x) - q.y.atan2(q.x),
+            ..*prior
+        };
     }
     if pairs.len() < 2 {
-        return RotorModel {
-            center: disc,
-            radius: rb,
-            theta,
-        };
+        return *prior;
     }
     let k = pairs.len() as f64;
     let qm: Vector2<f64> = pairs.iter().map(|(q, _)| *q).sum::<Vector2<f64>>() / k;
@@ -728,11 +551,7 @@ fn fit_rotor(
         den += dq.norm_squared();
     }
     if den < 1e-12 {
-        return RotorModel {
-            center: disc,
-            radius: rb,
-            theta,
-        };
+        return *prior;
     }
     let (br, bi) = (re / den, im / den);
     // a = p̄ - b·q̄
@@ -746,15 +565,42 @@ fn fit_rotor(
         radius,
         theta: bi.atan2(br),
     };
-    // With two buckets the fit is exact; keep it only if it agrees with the disc.
-    if (model.center - disc).norm() > 0.1 * rb || (radius / rb - 1.0).abs() > 0.06 {
-        return RotorModel {
-            center: disc,
-            radius: rb,
-            theta,
-        };
+    if (model.center - prior.center).norm() > tol || (radius / prior.radius - 1.0).abs() > 0.08 {
+        return *prior;
     }
     model
+}
+
+/// A bright reference level of the scene around the rotor: the 90th percentile of gray on
+/// rings inside `reach` of `c` (the bench's lightest surfaces under this frame's light).
+fn bright_level(g: &Plane<'_>, c: Point2<f64>, reach: f64) -> f64 {
+    let mut v = Vec::with_capacity(512);
+    for ring in 1..=8 {
+        let r = reach * ring as f64 / 8.0;
+        for k in 0..64 {
+            let a = TAU * (k as f64 + 0.5 * ring as f64) / 64.0;
+            if let Some(x) = g.at(c + Vector2::new(a.cos(), a.sin()) * r, 0) {
+                v.push(x);
+            }
+        }
+    }
+    if v.is_empty() {
+        return 128.0;
+    }
+    let k = v.len() * 9 / 10;
+    let (_, x, _) = v.select_nth_unstable_by(k, f64::total_cmp);
+    x.max(16.0)
+}
+
+/// Median gray on a circle of radius `r` around `c` (32 samples); `None` if off the image.
+fn ring_median(g: &Plane<'_>, c: Point2<f64>, r: f64) -> Option<f64> {
+    let mut v = [0.0; 32];
+    for (k, slot) in v.iter_mut().enumerate() {
+        let a = TAU * k as f64 / 32.0;
+        *slot = g.at(c + Vector2::new(a.cos(), a.sin()) * r, 0)?;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(0.5 * (v[15] + v[16]))
 }
 
 struct Cues {
@@ -763,7 +609,7 @@ struct Cues {
     confidence: f64,
 }
 
-/// Chroma (8-bit units) above which a cap counts as coloured rather than clear.
+/// Chroma (8-bit units, at a bright level of 200) above which a cap counts as coloured.
 const COLOR_CHROMA: f64 = 26.0;
 
 /// Hue ranges (degrees) of the colours; anything without enough chroma is `clear`.
@@ -777,18 +623,18 @@ const HUES: &[(&str, f64, f64)] = &[
     ("pink", 295.0, 340.0),
 ];
 
-/// Reads a bucket's hole. Every cue is a difference against the bucket's own rim and the
-/// rotor next to it, so a lighting gain scales it away and additive glare cancels.
-fn occupancy(bgr: &Plane<'_>, g: &Plane<'_>, c: Point2<f64>, rh: f64, rim: f64) -> Cues {
-    let rim_level = ring_median(g, c, (rh + rim) / 2.0).unwrap_or(0.0);
-    let rotor_level = ring_median(g, c, rim * 1.3).unwrap_or(0.0);
-    let contrast = (rim_level - rotor_level).max(4.0);
-    let mut grays = Vec::with_capacity(200);
-    let mut chroma_hue: Vec<(f64, f64)> = Vec::with_capacity(200);
-    let step = (rh / 7.0).max(1.0);
-    // Brightness and texture from the middle of the hole; colour out to the cap's edge, where
-    // glare on the cap's face leaves its colour.
-    let (inner, reach) = (rh * 0.72, rh * 0.92);
+/// Reads a hole found at `c`. A hole is a recess: darker than whatever surrounds it and
+/// than the scene's light surfaces, grey and flat. A tube's cap, coloured or clear, lifts
+/// it towards the light, adds colour, texture or a highlight. Every cue is a ratio to this
+/// frame's own levels, so exposure cancels; clipped pixels are left out of colour.
+fn occupancy(bgr: &Plane<'_>, g: &Plane<'_>, c: Point2<f64>, rh: f64, white: f64) -> Cues {
+    let around = ring_median(g, c, 1.45 * rh)
+        .or_else(|| ring_median(g, c, 1.25 * rh))
+        .unwrap_or(white);
+    let mut grays = Vec::with_capacity(160);
+    let mut chroma_hue: Vec<(f64, f64)> = Vec::with_capacity(240);
+    let step = (rh / 8.0).max(1.0);
+    let (inner, reach) = (rh * 0.6, rh * 0.9);
     let mut y = -reach;
     while y <= reach {
         let mut x = -reach;
@@ -801,67 +647,67 @@ fn occupancy(bgr: &Plane<'_>, g: &Plane<'_>, c: Point2<f64>, rh: f64, rim: f64) 
                     if d2 <= inner * inner {
                         grays.push(0.114 * b + 0.587 * gr + 0.299 * r);
                     }
-                    if clipped {
-                        // A clipped channel shifts the hue: glare, not the tube.
-                        x += step;
-                        continue;
+                    if !clipped {
+                        let max = b.max(gr).max(r);
+                        let min = b.min(gr).min(r);
+                        let chroma = max - min;
+                        let hue = if chroma < 1e-9 {
+                            0.0
+                        } else if max == r {
+                            60.0 * (((gr - b) / chroma).rem_euclid(6.0))
+                        } else if max == gr {
+                            60.0 * ((b - r) / chroma + 2.0)
+                        } else {
+                            60.0 * ((r - gr) / chroma + 4.0)
+                        };
+                        chroma_hue.push((chroma, hue));
                     }
-                    let max = b.max(gr).max(r);
-                    let min = b.min(gr).min(r);
-                    let chroma = max - min;
-                    let hue = if chroma < 1e-9 {
-                        0.0
-                    } else if max == r {
-                        60.0 * (((gr - b) / chroma).rem_euclid(6.0))
-                    } else if max == gr {
-                        60.0 * ((b - r) / chroma + 2.0)
-                    } else {
-                        60.0 * ((r - gr) / chroma + 4.0)
-                    };
-                    chroma_hue.push((chroma, hue));
                 }
             }
             x += step;
         }
         y += step;
     }
-    if grays.len() < 10 {
+    if grays.len() < 10 || chroma_hue.len() < 10 {
         return Cues {
             occupied: false,
             color: None,
             confidence: 0.0,
         };
     }
+    grays.sort_by(f64::total_cmp);
+    let median = grays[grays.len() / 2];
     let mean = grays.iter().sum::<f64>() / grays.len() as f64;
-    let var = grays.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / grays.len() as f64;
-    // Darkness: 1 where the hole is as dark as an empty hole should be below the rotor level,
-    // 0 at the rotor level, negative when brighter.
-    let darkness = (rotor_level - mean) / contrast;
-    let texture = var.sqrt() / contrast;
-    // Specular highlight: a bright spot in the hole brighter than the rim (a cap's gloss; an
-    // empty hole's walls are matt).
-    let bright = rim_level + 0.25 * contrast;
-    let specular = grays.iter().filter(|v| **v > bright).count() as f64 / grays.len() as f64;
+    let sd = (grays.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / grays.len() as f64).sqrt();
+    let white = white.max(40.0);
+    // How light the hole is, against the scene's light surfaces and against its surround.
+    let lift_scene = median / white;
+    let lift_local = median / around.max(8.0);
+    let texture = sd / white;
+    // A highlight: part of the hole brighter than its surround (a cap's gloss; an empty
+    // hole's walls are matt and in shadow).
+    let specular = grays
+        .iter()
+        .filter(|v| **v > around.max(0.5 * white))
+        .count() as f64
+        / grays.len() as f64;
     chroma_hue.sort_by(|a, b| b.0.total_cmp(&a.0));
     let top = &chroma_hue[..chroma_hue.len().div_ceil(3)];
-    let chroma = top.iter().map(|(c, _)| c).sum::<f64>() / top.len() as f64 / contrast;
-    // Empty: darker than the rotor, flat, grey and matt. A tube cap, coloured or clear, lifts
-    // the hole towards or above the rotor level, adds texture (its rim, a plug ring), colour
-    // or a specular highlight.
-    let evidence = 2.2 * (0.35 - darkness)
-        + 2.0 * (texture - 0.18)
-        + 1.2 * (chroma - 0.35)
-        + 1.0 * (specular.min(0.3) - 0.02);
+    let chroma = top.iter().map(|(c, _)| c).sum::<f64>() / top.len() as f64 * 200.0 / white;
+    let colored = (chroma / COLOR_CHROMA).ln() / 0.5;
+    let light = 1.6 * ((lift_scene - 0.22) / 0.1).min((lift_local - 0.55) / 0.2)
+        + 3.0 * (texture - 0.08)
+        + 2.0 * (specular.min(0.3) - 0.03);
+    let evidence = colored.max(light);
     let occupied = evidence > 0.0;
-    let mut confidence = (evidence.abs() / 0.6).clamp(0.0, 1.0);
-    // Colour: the chroma (max − min channel) of the cap's most colourful third. Additive glare
-    // leaves it unchanged (clipped pixels are left out), and a dyed cap has several times the
-    // chroma that a colour cast or noise gives a clear one.
-    let chroma_abs = chroma * contrast;
+    let mut confidence = (evidence.abs() / 1.0).clamp(0.0, 1.0);
     let color = occupied.then(|| {
-        let margin = (chroma_abs / COLOR_CHROMA).ln().abs() / 0.5;
-        confidence = confidence.min(margin.clamp(0.0, 1.0));
-        if chroma_abs < COLOR_CHROMA {
+        confidence = confidence.min((colored.abs()).clamp(0.0, 1.0).max(if colored < 0.0 {
+            light.clamp(0.0, 1.0)
+        } else {
+            0.0
+        }));
+        if chroma < COLOR_CHROMA {
             return "clear";
         }
         // Circular mean of the most chromatic third's hues.

@@ -9,6 +9,7 @@ pub mod camera;
 pub mod detect;
 mod error;
 pub mod eval;
+pub mod holes;
 pub mod render;
 
 pub use error::{Context, VisionError};
@@ -41,4 +42,19 @@ pub struct Detection {
     pub buckets: Vec<BucketSeen>,
     /// Analysis time of the frame (decoding excluded).
     pub elapsed_ms: f64,
+    /// Which path of the pipeline gave the answer.
+    pub method: Method,
+}
+
+/// The path of the pipeline that answered a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// The `paper` preset: the prototype's pipeline.
+    Paper,
+    /// The default preset's own model: the holes on the bucket circle, fitted as one rotor.
+    Holes,
+    /// The default preset's model found no rotor it could trust, and the prototype's hole
+    /// finding answered instead.
+    PaperFallback,
 }

@@ -1,0 +1,644 @@
+//! Finding circular edges: the hole finder's circle-and-edge stage.
+//!
+//! Nothing here knows what a bucket, a rim or a rotor looks like. It knows one thing: a hole
+//! (or a cap over it) has a circular edge of a known radius, darker or brighter inside than
+//! out. Two steps:
+//! - **Votes** ([`votes`]): every strong gradient votes for the centres it could belong to,
+//!   along its gradient line at each radius of the window, on both sides, as OpenCV's
+//!   `HOUGH_GRADIENT` does; a circle's edge piles its votes on its centre, whatever colour
+//!   and shape surround it. Peaks of the smoothed accumulator are candidate centres.
+//! - **Refinement** ([`refine_circle`]): from a candidate centre, rays find the edge to
+//!   sub-pixel precision (the gradient's peak along each ray, one polarity for all rays, so
+//!   the hole's edge and a cap's edge inside it are never mixed), and a circle is fitted
+//!   with the rays that met something else (a hinge tab, glare, a label) trimmed away.
+
+use std::f64::consts::TAU;
+
+use nalgebra::{Point2, Vector2};
+use opencv::core::{self, Mat, Rect, Size};
+use opencv::imgproc;
+use opencv::prelude::*;
+
+use super::{Context, VisionError};
+
+/// A circular edge found in an image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Circle {
+    /// Centre, px (x right, y down).
+    pub center: [f64; 2],
+    pub radius: f64,
+    /// 0..1: the share of rays that met the edge where the circle says (after trimming).
+    pub score: f64,
+}
+
+/// An 8-bit image's bytes, sampled without copies.
+pub(crate) struct Plane<'a> {
+    data: &'a [u8],
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+    channels: usize,
+}
+
+impl<'a> Plane<'a> {
+    pub(crate) fn new(m: &'a Mat) -> Result<Self, VisionError> {
+        if !m.is_continuous() || m.depth() != core::CV_8U {
+            return Err(VisionError::OpenCv {
+                during: "reading pixels",
+                message: "the image is not a continuous 8-bit image".into(),
+            });
+        }
+        Ok(Plane {
+            data: m.data_bytes().during("reading pixels")?,
+            width: m.cols().max(0) as usize,
+            height: m.rows().max(0) as usize,
+            channels: m.channels().max(1) as usize,
+        })
+    }
+
+    pub(crate) fn inside(&self, p: Point2<f64>) -> bool {
+        p.x >= 0.0
+            && p.y >= 0.0
+            && p.x < self.width.saturating_sub(1) as f64
+            && p.y < self.height.saturating_sub(1) as f64
+    }
+
+    /// Bilinear sample of channel `ch`; `None` outside the image.
+    pub(crate) fn at(&self, p: Point2<f64>, ch: usize) -> Option<f64> {
+        if !self.inside(p) {
+            return None;
+        }
+        let (x0, y0) = (p.x.floor() as usize, p.y.floor() as usize);
+        let (fx, fy) = (p.x - x0 as f64, p.y - y0 as f64);
+        let idx = |x: usize, y: usize| self.data[(y * self.width + x) * self.channels + ch] as f64;
+        let top = idx(x0, y0) * (1.0 - fx) + idx(x0 + 1, y0) * fx;
+        let bottom = idx(x0, y0 + 1) * (1.0 - fx) + idx(x0 + 1, y0 + 1) * fx;
+        Some(top * (1.0 - fy) + bottom * fy)
+    }
+
+    /// Nearest sample of the first three channels (BGR).
+    pub(crate) fn px(&self, p: Point2<f64>) -> Option<[u8; 3]> {
+        if !self.inside(p) || self.channels < 3 {
+            return None;
+        }
+        let i = (p.y.round() as usize * self.width + p.x.round() as usize) * self.channels;
+        Some([self.data[i], self.data[i + 1], self.data[i + 2]])
+    }
+}
+
+/// Algebraic (Kåsa) least-squares circle through points.
+pub(crate) fn fit_circle(points: &[Point2<f64>]) -> Option<(Point2<f64>, f64)> {
+    if points.len() < 3 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let (mx, my) = (
+        points.iter().map(|p| p.x).sum::<f64>() / n,
+        points.iter().map(|p| p.y).sum::<f64>() / n,
+    );
+    let (mut suu, mut svv, mut suv, mut suuu, mut svvv, mut suvv, mut svuu) =
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for p in points {
+        let (u, v) = (p.x - mx, p.y - my);
+        suu += u * u;
+        svv += v * v;
+        suv += u * v;
+        suuu += u * u * u;
+        svvv += v * v * v;
+        suvv += u * v * v;
+        svuu += v * u * u;
+    }
+    let det = suu * svv - suv * suv;
+    if det.abs() < 1e-9 {
+        return None;
+    }
+    let b1 = 0.5 * (suuu + suvv);
+    let b2 = 0.5 * (svvv + svuu);
+    let uc = (b1 * svv - b2 * suv) / det;
+    let vc = (b2 * suu - b1 * suv) / det;
+    let r = (uc * uc + vc * vc + (suu + svv) / n).sqrt();
+    r.is_finite().then(|| (Point2::new(mx + uc, my + vc), r))
+}
+
+/// The centre-vote accumulator of a region of an image.
+pub(crate) struct Votes {
+    /// The region's top-left corner in the image.
+    pub(crate) origin: [i32; 2],
+    /// Image px per accumulator cell.
+    pub(crate) scale: f64,
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+    /// Smoothed votes, normalised so that a perfect, sharp circle of the window's mean
+    /// radius scores about 1 at its centre.
+    pub(crate) acc: Vec<f32>,
+}
+
+impl Votes {
+    /// The votes at an image point (bilinear); 0 outside the region.
+    pub(crate) fn at(&self, p: Point2<f64>) -> f64 {
+        let (x, y) = (
+            (p.x - self.origin[0] as f64) / self.scale,
+            (p.y - self.origin[1] as f64) / self.scale,
+        );
+        if x < 0.0 || y < 0.0 || x >= (self.width - 1) as f64 || y >= (self.height - 1) as f64 {
+            return 0.0;
+        }
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+        let i = y0 * self.width + x0;
+        let a = &self.acc;
+        let top = a[i] * (1.0 - fx) + a[i + 1] * fx;
+        let bottom = a[i + self.width] * (1.0 - fx) + a[i + self.width + 1] * fx;
+        (top * (1.0 - fy) + bottom * fy) as f64
+    }
+
+    /// The highest vote within `reach` px of `p` (on a 1 px grid), and where it is.
+    pub(crate) fn max_near(&self, p: Point2<f64>, reach: f64) -> (f64, Point2<f64>) {
+        let mut best = (self.at(p), p);
+        let k = reach.ceil() as i32;
+        for dy in -k..=k {
+            for dx in -k..=k {
+                let (dx, dy) = (dx as f64, dy as f64);
+                if dx * dx + dy * dy > reach * reach {
+                    continue;
+                }
+                let q = p + Vector2::new(dx, dy);
+                let v = self.at(q);
+                if v > best.0 {
+                    best = (v, q);
+                }
+            }
+        }
+        best
+    }
+
+    /// Local maxima (3x3, strictly above `floor`), best first, at most `max`, each at least
+    /// `min_dist` px from every better one; `keep` filters them by image position.
+    pub(crate) fn peaks(
+        &self,
+        floor: f64,
+        min_dist: f64,
+        max: usize,
+        keep: impl Fn(Point2<f64>) -> bool,
+    ) -> Vec<(Point2<f64>, f64)> {
+        let (w, h) = (self.width, self.height);
+        let a = &self.acc;
+        let mut cands: Vec<(Point2<f64>, f64)> = Vec::new();
+        for y in 1..h.saturating_sub(1) {
+            for x in 1..w.saturating_sub(1) {
+                let i = y * w + x;
+                let v = a[i];
+                if (v as f64) <= floor {
+                    continue;
+                }
+                let neighbours = [
+                    i - w - 1,
+                    i - w,
+                    i - w + 1,
+                    i - 1,
+                    i + 1,
+                    i + w - 1,
+                    i + w,
+                    i + w + 1,
+                ];
+                // Ties go to the first in scan order, so a flat top gives one peak.
+                if neighbours
+                    .iter()
+                    .enumerate()
+                    .any(|(k, &j)| a[j] > v || (k < 4 && a[j] == v))
+                {
+                    continue;
+                }
+                // Sub-pixel position by a parabola through the neighbours on each axis.
+                let sub = |l: f32, c: f32, r: f32| -> f64 {
+                    let d = l - 2.0 * c + r;
+                    if d.abs() < 1e-9 {
+                        0.0
+                    } else {
+                        (0.5 * (l - r) / d).clamp(-0.5, 0.5) as f64
+                    }
+                };
+                let p = Point2::new(
+                    self.origin[0] as f64 + self.scale * (x as f64 + sub(a[i - 1], v, a[i + 1])),
+                    self.origin[1] as f64 + self.scale * (y as f64 + sub(a[i - w], v, a[i + w])),
+                );
+                if keep(p) {
+                    cands.push((p, v as f64));
+                }
+            }
+        }
+        cands.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let mut out: Vec<(Point2<f64>, f64)> = Vec::new();
+        for c in cands {
+            if out.len() >= max {
+                break;
+            }
+            if out.iter().all(|o| (o.0 - c.0).norm() >= min_dist) {
+                out.push(c);
+            }
+        }
+        out
+    }
+}
+
+/// Casts the centre votes of the circular edges with a radius in `radius` (px) inside
+/// `region` of the 8-bit gray image; `keep` says which edge pixels may vote (image
+/// coordinates), so a caller that knows where holes can be spends no time elsewhere.
+/// Circles larger than 16 px vote at half resolution: candidates need no more, and
+/// [`refine`] measures at full resolution.
+pub(crate) fn votes(
+    gray: &Mat,
+    region: Rect,
+    radius: [f64; 2],
+    keep: impl Fn(f64, f64) -> bool,
+) -> Result<Votes, VisionError> {
+    let full = Rect::new(0, 0, gray.cols(), gray.rows());
+    let region = region & full;
+    let scale = if radius[0] >= 16.0 { 2.0 } else { 1.0 };
+    let empty = |w: usize, h: usize| Votes {
+        origin: [region.x, region.y],
+        scale,
+        width: w.max(2),
+        height: h.max(2),
+        acc: vec![0.0; w.max(2) * h.max(2)],
+    };
+    if region.width < 16 || region.height < 16 || radius[1] < 1.0 || radius[0] > radius[1] {
+        return Ok(empty(0, 0));
+    }
+    let sub = Mat::roi(gray, region).during("cutting the region")?;
+    let mut smooth = Mat::default();
+    if scale > 1.0 {
+        imgproc::pyr_down(&sub, &mut smooth, Size::new(0, 0), core::BORDER_REPLICATE)
+            .during("halving the region")?;
+    } else {
+        imgproc::gaussian_blur(
+            &sub,
+            &mut smooth,
+            Size::new(0, 0),
+            1.2,
+            1.2,
+            core::BORDER_REPLICATE,
+        )
+        .during("smoothing")?;
+    }
+    let (w, h) = (smooth.cols() as usize, smooth.rows() as usize);
+    let mut gx = Mat::default();
+    let mut gy = Mat::default();
+    for (out, dx, dy) in [(&mut gx, 1, 0), (&mut gy, 0, 1)] {
+        imgproc::sobel(
+            &smooth,
+            out,
+            core::CV_32F,
+            dx,
+            dy,
+            3,
+            0.125 * scale,
+            0.0,
+            core::BORDER_REPLICATE,
+        )
+        .during("gradients")?;
+    }
+    let gx = gx.data_typed::<f32>().during("reading gradients")?;
+    let gy = gy.data_typed::<f32>().during("reading gradients")?;
+
+    // Which pixels vote: gradients well above the region's typical texture and noise (8-bit
+    // gray units per image px).
+    let to_image = |x: usize, y: usize| {
+        (
+            region.x as f64 + scale * x as f64,
+            region.y as f64 + scale * y as f64,
+        )
+    };
+    let mut mags: Vec<(usize, f32)> = Vec::with_capacity(w * h / 4);
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let i = y * w + x;
+            let m = (gx[i] * gx[i] + gy[i] * gy[i]).sqrt();
+            if m > 2.0 {
+                let (ix, iy) = to_image(x, y);
+                if keep(ix, iy) {
+                    mags.push((i, m));
+                }
+            }
+        }
+    }
+    let mut acc = vec![0f32; w * h];
+    if !mags.is_empty() {
+        let mut sorted: Vec<f32> = mags.iter().map(|m| m.1).collect();
+        let k80 = (sorted.len() * 4) / 5;
+        let k98 = (sorted.len() * 49) / 50;
+        let (_, &mut t80, _) = sorted.select_nth_unstable_by(k80, f32::total_cmp);
+        let (_, &mut t98, _) = sorted.select_nth_unstable_by(k98, f32::total_cmp);
+        let floor = t80.max(3.0);
+        let cap = t98.max(floor + 1.0);
+        let (r0, r1) = (radius[0].max(1.0) / scale, radius[1] / scale);
+        let steps = ((r1 - r0).ceil() as usize).max(1);
+        for &(i, m) in &mags {
+            if m < floor {
+                continue;
+            }
+            // A weight that saturates: one glare edge does not outvote a whole hole.
+            let wgt = (m.min(cap) - floor * 0.5) / (cap - floor * 0.5);
+            let (ux, uy) = (gx[i] / m, gy[i] / m);
+            let (x, y) = ((i % w) as f32, (i / w) as f32);
+            for s in 0..=steps {
+                let r = (r0 + (r1 - r0) * s as f64 / steps as f64) as f32;
+                for sign in [-1f32, 1.0] {
+                    let cx = x + sign * r * ux;
+                    let cy = y + sign * r * uy;
+                    if cx < 0.0 || cy < 0.0 {
+                        continue;
+                    }
+                    let (ix, iy) = ((cx + 0.5) as usize, (cy + 0.5) as usize);
+                    if ix < w && iy < h {
+                        acc[iy * w + ix] += wgt;
+                    }
+                }
+            }
+        }
+    }
+    // Smooth (an edge's votes spread over a cell or two) and normalise: a sharp circle of
+    // radius r has about 2πr/scale voting cells on each of two rows of an edge.
+    let m = Mat::new_rows_cols_with_data(h as i32, w as i32, &acc)
+        .during("the vote accumulator")?
+        .try_clone()
+        .during("the vote accumulator")?;
+    let mut blurred = Mat::default();
+    let sigma = 1.5 / scale;
+    imgproc::gaussian_blur(
+        &m,
+        &mut blurred,
+        Size::new(0, 0),
+        sigma,
+        sigma,
+        core::BORDER_CONSTANT,
+    )
+    .during("smoothing the votes")?;
+    let norm = (2.0 * TAU * 0.5 * (radius[0] + radius[1]) / scale) as f32 * 0.2 / scale as f32;
+    let acc: Vec<f32> = blurred
+        .data_typed::<f32>()
+        .during("reading the votes")?
+        .iter()
+        .map(|v| v / norm)
+        .collect();
+    Ok(Votes {
+        origin: [region.x, region.y],
+        scale,
+        width: w,
+        height: h,
+        acc,
+    })
+}
+
+/// A refined circle with what the refinement saw.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Refined {
+    pub(crate) center: Point2<f64>,
+    pub(crate) radius: f64,
+    /// Share of rays kept after trimming.
+    pub(crate) quality: f64,
+}
+
+const RAYS: usize = 48;
+
+/// One ray's edges: sub-pixel radius and strength of each local peak of the outward
+/// derivative, for each polarity (0: rising, dark inside; 1: falling, bright inside).
+type RayEdges = [Vec<(f64, f64)>; 2];
+
+/// The edges along `RAYS` rays from `c` between radii `lo` and `hi`; `None` for a ray that
+/// leaves the image.
+fn ray_edges(g: &Plane<'_>, c: Point2<f64>, lo: f64, hi: f64) -> Vec<Option<RayEdges>> {
+    let n = ((hi - lo) * 2.0).ceil().max(2.0) as usize;
+    let step = (hi - lo) / n as f64;
+    let mut prof = vec![0.0; n + 3];
+    (0..RAYS)
+        .map(|k| {
+            let a = TAU * (k as f64 + 0.25) / RAYS as f64;
+            let dir = Vector2::new(a.cos(), a.sin());
+            let tan = Vector2::new(-dir.y, dir.x);
+            for (j, slot) in prof.iter_mut().enumerate() {
+                let p = c + dir * (lo + (j as f64 - 1.0) * step);
+                // Three samples across the ray, against noise.
+                *slot = 0.25 * g.at(p - tan, 0)? + 0.5 * g.at(p, 0)? + 0.25 * g.at(p + tan, 0)?;
+            }
+            let d: Vec<f64> = (1..=n + 1)
+                .map(|j| (prof[j + 1] - prof[j - 1]) / (2.0 * step))
+                .collect();
+            let mut out: RayEdges = [Vec::new(), Vec::new()];
+            for (pol, sign) in [(0usize, 1.0), (1, -1.0)] {
+                for j in 0..d.len() {
+                    let v = sign * d[j];
+                    let l = if j > 0 { sign * d[j - 1] } else { f64::MIN };
+                    let r = if j + 1 < d.len() {
+                        sign * d[j + 1]
+                    } else {
+                        f64::MIN
+                    };
+                    if v <= 1.0 || v < l || v <= r {
+                        continue;
+                    }
+                    let off = if j > 0 && j + 1 < d.len() {
+                        let den = l - 2.0 * v + r;
+                        if den.abs() > 1e-9 {
+                            (0.5 * (l - r) / den).clamp(-0.5, 0.5)
+                        } else {
+                            0.0
+                        }
+                    } else {
+                        0.0
+                    };
+                    out[pol].push((lo + (j as f64 + off) * step, v));
+                }
+            }
+            Some(out)
+        })
+        .collect()
+}
+
+/// The edge that most rays agree on: the polarity and radius (px) where the rays' edges,
+/// weighted by strength, pile up, with that pile's weight.
+fn consensus(
+    rays: &[Option<RayEdges>],
+    lo: f64,
+    hi: f64,
+    prior: Option<f64>,
+) -> Option<(usize, f64, f64)> {
+    let bins = ((hi - lo) / 0.5).ceil() as usize + 1;
+    let mut best: Option<(usize, f64, f64)> = None;
+    for pol in 0..2 {
+        let mut h = vec![0.0; bins];
+        for r in rays.iter().flatten() {
+            // Each ray counts once per bin: its strongest edge there.
+            let mut own = vec![0.0f64; bins];
+            for &(rad, v) in &r[pol] {
+                let b = (((rad - lo) / 0.5).round().max(0.0) as usize).min(bins - 1);
+                own[b] = own[b].max(v.sqrt());
+            }
+            for (x, o) in h.iter_mut().zip(&own) {
+                *x += o;
+            }
+        }
+        // Smooth over ±1 px: an edge's radius wobbles with the centre's error.
+        for b in 0..bins {
+            let r = lo + b as f64 * 0.5;
+            let w = prior.map_or(1.0, |p| (-0.5 * ((r - p) / (0.3 * p)).powi(2)).exp());
+            let s: f64 = w * h[b.saturating_sub(2)..(b + 3).min(bins)]
+                .iter()
+                .sum::<f64>();
+            if best.is_none_or(|(_, _, w)| s > w) {
+                best = Some((pol, lo + b as f64 * 0.5, s));
+            }
+        }
+    }
+    best
+}
+
+/// Refines the circle near `guess` with a radius in `radius`: rays from the current centre
+/// find the edges, the radius and polarity most rays agree on is chosen, each ray's edge
+/// nearest it is kept, a circle is fitted and the outliers trimmed; three passes.
+pub(crate) fn refine(
+    g: &Plane<'_>,
+    guess: Point2<f64>,
+    radius: [f64; 2],
+    prior: Option<f64>,
+) -> Option<Refined> {
+    let (lo, hi) = (radius[0], radius[1]);
+    let mut c = guess;
+    let mut result = None;
+    let mut chosen: Option<(usize, f64)> = None;
+    for _pass in 0..3 {
+        let rays = ray_edges(g, c, lo, hi);
+        let (pol, want) = match chosen {
+            Some(x) => x,
+            None => {
+                let (pol, r, _) = consensus(&rays, lo, hi, prior)?;
+                (pol, r)
+            }
+        };
+        let window = if chosen.is_some() { 1.0 } else { 1.5 };
+        let mut pts: Vec<(Point2<f64>, f64)> = Vec::with_capacity(RAYS);
+        for (k, r) in rays.iter().enumerate() {
+            let Some(r) = r else { continue };
+            let a = TAU * (k as f64 + 0.25) / RAYS as f64;
+            let dir = Vector2::new(a.cos(), a.sin());
+            if let Some(&(rad, v)) = r[pol]
+                .iter()
+                .filter(|(rad, _)| (rad - want).abs() <= window)
+                .min_by(|a, b| (a.0 - want).abs().total_cmp(&(b.0 - want).abs()))
+            {
+                pts.push((c + dir * rad, v));
+            }
+        }
+        if pts.len() < RAYS / 3 {
+            return None;
+        }
+        let mut strengths: Vec<f64> = pts.iter().map(|p| p.1).collect();
+        strengths.sort_by(f64::total_cmp);
+        let med = strengths[strengths.len() / 2];
+        let strong: Vec<Point2<f64>> = pts
+            .iter()
+            .filter(|p| p.1 >= 0.3 * med)
+            .map(|p| p.0)
+            .collect();
+        let (mut fc, mut fr) = fit_circle(&strong)?;
+        let mut kept = strong.clone();
+        for tol in [2.0, 1.2, 0.8] {
+            let k: Vec<Point2<f64>> = strong
+                .iter()
+                .copied()
+                .filter(|p| ((p - fc).norm() - fr).abs() < tol)
+                .collect();
+            if k.len() < RAYS / 4 {
+                break;
+            }
+            (fc, fr) = fit_circle(&k)?;
+            kept = k;
+        }
+        if fr < lo || fr > hi || (fc - guess).norm() > radius[1] {
+            return None;
+        }
+        c = fc;
+        chosen = Some((pol, fr));
+        result = Some(Refined {
+            center: fc,
+            radius: fr,
+            quality: kept.len() as f64 / RAYS as f64,
+        });
+    }
+    result
+}
+
+fn gray_of(image: &Mat) -> Result<Mat, VisionError> {
+    if image.channels() == 1 {
+        return Ok(image.clone());
+    }
+    let mut gray = Mat::default();
+    let code = if image.channels() == 4 {
+        imgproc::COLOR_BGRA2GRAY
+    } else {
+        imgproc::COLOR_BGR2GRAY
+    };
+    imgproc::cvt_color(image, &mut gray, code, 0).during("converting to gray")?;
+    Ok(gray)
+}
+
+fn check_gray(image: &Mat) -> Result<(), VisionError> {
+    if image.depth() != core::CV_8U || image.empty() {
+        return Err(VisionError::OpenCv {
+            during: "finding circles",
+            message: "the image is empty or not 8-bit".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Circular edges with a radius in `radius` anywhere in an 8-bit image (gray or BGR), best
+/// first, at most `max`, centres at least `radius[0]` apart. Either polarity.
+pub fn find_circles(image: &Mat, radius: [f64; 2], max: usize) -> Result<Vec<Circle>, VisionError> {
+    check_gray(image)?;
+    let gray = gray_of(image)?;
+    let v = votes(
+        &gray,
+        Rect::new(0, 0, gray.cols(), gray.rows()),
+        radius,
+        |_, _| true,
+    )?;
+    let g = Plane::new(&gray)?;
+    let mut out: Vec<Circle> = Vec::new();
+    for (p, _) in v.peaks(0.1, radius[0], max * 3, |_| true) {
+        if let Some(r) = refine(&g, p, radius, None) {
+            let center = [r.center.x, r.center.y];
+            let dup = out
+                .iter()
+                .any(|o| (Point2::new(o.center[0], o.center[1]) - r.center).norm() < radius[0]);
+            if !dup && r.quality >= 0.4 {
+                out.push(Circle {
+                    center,
+                    radius: r.radius,
+                    score: r.quality,
+                });
+            }
+        }
+    }
+    out.sort_by(|a, b| b.score.total_cmp(&a.score));
+    out.truncate(max);
+    Ok(out)
+}
+
+/// Sub-pixel centre and radius of the circular edge near `guess`, its radius within
+/// `radius`; `None` when no such edge is there.
+pub fn refine_circle(
+    image: &Mat,
+    guess: [f64; 2],
+    radius: [f64; 2],
+) -> Result<Option<Circle>, VisionError> {
+    check_gray(image)?;
+    let gray = gray_of(image)?;
+    let g = Plane::new(&gray)?;
+    Ok(refine(&g, Point2::new(guess[0], guess[1]), radius, None)
+        .filter(|r| r.quality >= 0.4)
+        .map(|r| Circle {
+            center: [r.center.x, r.center.y],
+            radius: r.radius,
+            score: r.quality,
+        }))
+}
