@@ -8,7 +8,7 @@ use std::process::Command;
 
 use labrun::machine::{builtin, load_machine, Machine, Preset};
 use labrun::vision::detect::{check_frame, load_image, Detector};
-use labrun::vision::eval::score;
+use labrun::vision::eval::{score, FrameTruth};
 use labrun::vision::render::Truth;
 use labrun::vision::VisionError;
 use opencv::core::{Mat, Scalar, CV_8UC1, CV_8UC3};
@@ -27,8 +27,11 @@ fn frames() -> Vec<PathBuf> {
     v
 }
 
-fn truth(png: &Path) -> Truth {
-    serde_json::from_str(&std::fs::read_to_string(png.with_extension("json")).unwrap()).unwrap()
+fn truth(png: &Path) -> FrameTruth {
+    let t: Truth =
+        serde_json::from_str(&std::fs::read_to_string(png.with_extension("json")).unwrap())
+            .unwrap();
+    FrameTruth::from(&t)
 }
 
 #[test]
@@ -98,7 +101,7 @@ fn a_six_bucket_rotor_is_read_too() {
         .unwrap();
         let det = d.detect(&img, "six").unwrap();
         assert_eq!(det.buckets.len(), 6);
-        let r = score(&det, &t, hole);
+        let r = score(&det, &FrameTruth::from(&t), hole);
         assert!(r.all_right(), "frame {i}: {r:?}");
     }
 }

@@ -60,9 +60,12 @@ pub(crate) enum VisionCommand {
         #[arg(long, value_name = "DIR")]
         annotate: Option<PathBuf>,
     },
-    /// Measure a preset's accuracy on a rendered set (both presets when none is given).
+    /// Measure a preset's accuracy on sets of frames with ground truth (both presets when
+    /// none is given), each set (a scene family) reported on its own.
     Eval {
-        dir: PathBuf,
+        /// Folders of frames (PNG or JPEG) with a JSON truth beside each.
+        #[arg(required = true, value_name = "DIR")]
+        dirs: Vec<PathBuf>,
         #[command(flatten)]
         machine: MachineArg,
         #[arg(long, value_enum)]
@@ -148,7 +151,7 @@ pub(crate) fn run(cmd: VisionCommand) -> u8 {
             )
         }),
         VisionCommand::Eval {
-            dir,
+            dirs,
             machine,
             preset,
             json,
@@ -157,12 +160,14 @@ pub(crate) fn run(cmd: VisionCommand) -> u8 {
                 Some(p) => vec![p.into()],
                 None => vec![Preset::Default, Preset::Paper],
             };
-            for p in presets {
-                let r = eval::evaluate(m, p, &dir)?;
-                if json {
-                    println!("{}", serde_json::to_string(&r).unwrap_or_default());
-                } else {
-                    print!("{}", r.render_text());
+            for dir in &dirs {
+                for &p in &presets {
+                    let r = eval::evaluate(m, p, dir)?;
+                    if json {
+                        println!("{}", serde_json::to_string(&r).unwrap_or_default());
+                    } else {
+                        print!("{}", r.render_text());
+                    }
                 }
             }
             Ok(EXIT_OK)

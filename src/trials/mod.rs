@@ -56,7 +56,7 @@ use crate::plan::{lower, Place, Plan, SlotRef, StepAction, COLORS};
 use crate::sim::{Config, Fault, FaultKind, Firmware, Location, Tolerances, World, WorldConfig};
 use crate::syntax::{self, Format};
 use crate::vision::detect::{check_frame, Detector};
-use crate::vision::eval::{match_buckets, score};
+use crate::vision::eval::{match_buckets, score, FrameTruth};
 use crate::vision::render::{frame_rng, Conditions, Truth};
 use crate::vision::Detection;
 
@@ -275,6 +275,7 @@ pub struct Reading {
 
 impl Reading {
     pub fn new(d: &Detection, t: &Truth, hole_px: f64) -> Self {
+        let t = &FrameTruth::from(t);
         let r = score(d, t, hole_px);
         let identified = if r.no_rotor {
             0

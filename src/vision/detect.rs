@@ -385,17 +385,39 @@ impl<'m> Detector<'m> {
         };
 
         // 3. Each hole to sub-pixel precision from its edge, then the rotor refitted.
-        // From where the rotor puts the hole and from the votes' peak near it, the better.
+        // From where the rotor puts the hole and from the votes' peak near it, the better:
+        // most rays on one edge, at a radius near the hole's. A circle of the wrong size
+        // (glare can pull the votes' peak off the hole onto itself) is tried again from a
+        // ring of starts around it.
+        let fit_score =
+            |f: &holes::Refined| f.quality * (-0.5 * ((f.radius / rh - 1.0) / 0.3).powi(2)).exp();
         let locate = |model: &RotorModel| -> Vec<Option<holes::Refined>> {
             (0..n)
                 .map(|i| {
                     let want = model.position(i, n);
                     let peak = votes.max_near(want, 0.35 * rh).1;
-                    [want, peak]
-                        .into_iter()
-                        .filter_map(|start| holes::refine(&g, start, radius, Some(rh)))
-                        .filter(|f| f.quality >= 0.4 && (f.center - want).norm() <= 0.35 * rh)
-                        .max_by(|a, b| a.quality.total_cmp(&b.quality))
+                    let try_from = |starts: &mut dyn Iterator<Item = Point2<f64>>| {
+                        starts
+                            .filter_map(|start| holes::refine(&g, start, radius, Some(rh)))
+                            .filter(|f| f.quality >= 0.4 && (f.center - want).norm() <= 0.35 * rh)
+                            .max_by(|a, b| fit_score(a).total_cmp(&fit_score(b)))
+                    };
+                    let first = try_from(&mut [want, peak].into_iter());
+                    if first.as_ref().is_some_and(|f| (f.radius / rh - 1.0).abs() <= 0.2) {
+                        return first;
+                    }
+                    let around = first.as_ref().map_or(peak, |f| f.center);
+                    let ring = (0..6).map(|k| {
+                        let a = TAU * k as f64 / 6.0;
+                        around + Vector2::new(a.cos(), a.sin()) * (0.25 * rh)
+                    });
+                    let second = try_from(&mut ring.chain(first.map(|f| f.center)));
+                    match (first, second) {
+                        (Some(a), Some(b)) => {
+                            Some(if fit_score(&b) > fit_score(&a) { b } else { a })
+                        }
+                        (a, b) => a.or(b),
+                    }
                 })
                 .collect()
         };
@@ -437,8 +459,8 @@ impl<'m> Detector<'m> {
     }
 
     /// The prototype's hole finding, for a frame where the default model found no rotor it
-    /// could trust. Its buckets keep the paper's own confidence of 1 only when they sit on
-    /// the bucket circle; anything else is marked low.
+    /// could trust: its circles on the bucket circle, every one marked low-confidence, so a
+    /// run captures again rather than act on them; no rotor when it finds none there.
     fn fallback(&self, img: &Mat) -> Result<Answer, VisionError> {
         let (center, mut buckets, _) = self.paper(img)?;
         let rb = self.bucket_radius_px();
@@ -694,19 +716,22 @@ fn occupancy(bgr: &Plane<'_>, g: &Plane<'_>, c: Point2<f64>, rh: f64, white: f64
     chroma_hue.sort_by(|a, b| b.0.total_cmp(&a.0));
     let top = &chroma_hue[..chroma_hue.len().div_ceil(3)];
     let chroma = top.iter().map(|(c, _)| c).sum::<f64>() / top.len() as f64 * 200.0 / white;
+    // Colour counts only where the hole is lit enough for its colour to be more than noise.
     let colored = (chroma / COLOR_CHROMA).ln() / 0.5;
-    let light = 1.6 * ((lift_scene - 0.22) / 0.1).min((lift_local - 0.55) / 0.2)
-        + 3.0 * (texture - 0.08)
-        + 2.0 * (specular.min(0.3) - 0.03);
-    let evidence = colored.max(light);
+    // An empty hole is a recess in shadow: well below the scene's light surfaces and below
+    // its own surround. A cap, clear or coloured, sits at the top in the light.
+    let light = ((lift_scene - 0.25) / 0.08).min((lift_local - 0.3) / 0.1)
+        + 2.0 * (texture - 0.05).max(0.0)
+        + 2.0 * specular.min(0.3);
+    let evidence = light.max(colored - 1.5);
+    if std::env::var_os("LABRUN_DEBUG").is_some() {
+        eprintln!("FEAT {:.1} {:.1} lift_scene {lift_scene:.3} lift_local {lift_local:.3} texture {texture:.3} specular {specular:.3} chroma {chroma:.1} colored {colored:.2} light {light:.2}", c.x, c.y);
+    }
     let occupied = evidence > 0.0;
-    let mut confidence = (evidence.abs() / 1.0).clamp(0.0, 1.0);
+    let mut confidence = evidence.abs().clamp(0.0, 1.0);
     let color = occupied.then(|| {
-        confidence = confidence.min((colored.abs()).clamp(0.0, 1.0).max(if colored < 0.0 {
-            light.clamp(0.0, 1.0)
-        } else {
-            0.0
-        }));
+        // Near the line between clear and coloured, be less sure.
+        confidence = confidence.min(colored.abs().clamp(0.0, 1.0));
         if chroma < COLOR_CHROMA {
             return "clear";
         }

@@ -3,13 +3,57 @@
 use std::path::{Path, PathBuf};
 
 use nalgebra::Point2;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::camera::{Lens, PlaneCamera, PlaneMap};
 use super::detect::{angle_radius_to_gantry, load_image, Detector, LOW_CONFIDENCE};
-use super::render::Truth;
-use super::{Detection, VisionError};
+use super::render::{Truth, TruthBucket};
+use super::{Detection, Method, VisionError};
 use crate::machine::{Machine, Preset};
+
+/// A frame's ground truth as any scene family writes it (labrun's renderer, the varied
+/// renderer, the path-traced set): the rotor centre, the buckets in index order, and the
+/// rotor angle, at the top level or inside `scene`.
+#[derive(Debug, Clone, Deserialize)]
+pub struct FrameTruth {
+    #[serde(default)]
+    pub family: Option<String>,
+    pub rotor_center_px: [f64; 2],
+    pub buckets: Vec<TruthBucket>,
+    #[serde(default)]
+    pub rotor_deg: Option<f64>,
+    #[serde(default)]
+    scene: Option<SceneAngle>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+struct SceneAngle {
+    #[serde(default)]
+    rotor_deg: Option<f64>,
+}
+
+impl FrameTruth {
+    /// The rotor angle, degrees, where the truth gives it.
+    pub fn rotor_deg(&self) -> Option<f64> {
+        self.rotor_deg
+            .or_else(|| self.scene.as_ref().and_then(|s| s.rotor_deg))
+    }
+}
+
+impl From<&Truth> for FrameTruth {
+    fn from(t: &Truth) -> Self {
+        FrameTruth {
+            family: Some("labrun".to_owned()),
+            rotor_center_px: t.rotor_center_px,
+            buckets: t.buckets.clone(),
+            rotor_deg: Some(t.scene.rotor_deg),
+            scene: None,
+        }
+    }
+}
+
+/// Confidence bins of the reliability table: [0, 0.1), [0.1, 0.2), …, [0.9, 1].
+pub const RELIABILITY_BINS: usize = 10;
 
 /// How one frame went.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -25,6 +69,12 @@ pub struct FrameResult {
     pub flagged_wrong: usize,
     /// Buckets flagged low-confidence (right or wrong).
     pub low_confidence: usize,
+    /// A wrong reading given with a confidence of at least [`LOW_CONFIDENCE`]: what a run
+    /// would act on.
+    pub confident_wrong: usize,
+    /// Each matched bucket's confidence, and whether its reading was right.
+    pub readings: Vec<(f64, bool)>,
+    pub method: Option<Method>,
     pub center_errors_px: Vec<f64>,
     /// Gantry-frame error of each found bucket, mm, by pixel-to-gantry method: the reported
     /// one (angle from the refitted rotor centre), the paper's (angle from the rotor centre
@@ -81,6 +131,8 @@ pub struct GantryErrors {
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
     pub preset: Preset,
+    /// The scene family: the truth files' `family`, or the folder's name.
+    pub family: String,
     pub frames: usize,
     pub all_right: usize,
     pub all_right_rate: f64,
@@ -95,6 +147,13 @@ pub struct Report {
     /// Wrong readings the detector flagged as low-confidence (it said so rather than guess).
     pub flagged_wrong: usize,
     pub low_confidence_buckets: usize,
+    /// Wrong readings (and invented buckets) given with a confidence of at least
+    /// [`LOW_CONFIDENCE`]: what a run would have acted on. It must be 0.
+    pub confidently_wrong: usize,
+    /// Confidence against accuracy, in [`RELIABILITY_BINS`] bins.
+    pub reliability: Vec<ReliabilityBin>,
+    /// How many frames each path of the pipeline answered.
+    pub methods: Vec<(Method, usize)>,
     pub center_error_px: Quantiles,
     /// Gantry error, mm: as reported, by the paper's angle-from-nominal-centre method, and by
     /// the plane homography calibrated at the nominal capture pose.
@@ -105,10 +164,11 @@ pub struct Report {
 }
 
 /// Compares a detection with its ground truth.
-pub fn score(d: &Detection, t: &Truth, hole_px: f64) -> FrameResult {
+pub fn score(d: &Detection, t: &FrameTruth, hole_px: f64) -> FrameResult {
     let mut r = FrameResult {
         image: d.image.clone(),
         elapsed_ms: d.elapsed_ms,
+        method: Some(d.method),
         ..Default::default()
     };
     if d.rotor_center_px.is_none() {
@@ -137,23 +197,35 @@ pub fn score(d: &Detection, t: &Truth, hole_px: f64) -> FrameResult {
                     }
                     _ => false,
                 };
+                r.readings.push((b.confidence, !wrong));
                 if b.confidence < LOW_CONFIDENCE {
                     r.low_confidence += 1;
                     if wrong {
                         r.flagged_wrong += 1;
                     }
+                } else if wrong {
+                    r.confident_wrong += 1;
                 }
             }
             _ => r.missed += 1,
         }
     }
     r.spurious = d.buckets.len() - matches.iter().flatten().count();
+    // An invented bucket is wrong too, and confidently so unless flagged.
+    for (i, b) in d.buckets.iter().enumerate() {
+        if !matches.iter().flatten().any(|(j, _)| *j == i) {
+            r.readings.push((b.confidence, false));
+            if b.confidence >= LOW_CONFIDENCE {
+                r.confident_wrong += 1;
+            }
+        }
+    }
     r
 }
 
 /// Pairs each true bucket with the nearest unclaimed detection within half a hole radius
 /// (at least 6 px): its index and distance, or `None` when it was missed.
-pub fn match_buckets(d: &Detection, t: &Truth, hole_px: f64) -> Vec<Option<(usize, f64)>> {
+pub fn match_buckets(d: &Detection, t: &FrameTruth, hole_px: f64) -> Vec<Option<(usize, f64)>> {
     let tol = (0.5 * hole_px).max(6.0);
     let mut used = vec![false; d.buckets.len()];
     t.buckets
@@ -176,7 +248,7 @@ pub fn match_buckets(d: &Detection, t: &Truth, hole_px: f64) -> Vec<Option<(usiz
         .collect()
 }
 
-/// The frames of a rendered set: `*.png` with a `*.json` truth beside each.
+/// The frames of a set: `*.png`, `*.jpg` or `*.jpeg` with a `*.json` truth beside each.
 pub fn frames(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>, VisionError> {
     let entries = std::fs::read_dir(dir).map_err(|e| VisionError::Unreadable {
         path: dir.display().to_string(),
@@ -184,7 +256,11 @@ pub fn frames(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>, VisionError> {
     })?;
     let mut v: Vec<(PathBuf, PathBuf)> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .filter(|p| {
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
+        })
         .map(|p| {
             let j = p.with_extension("json");
             (p, j)
@@ -201,23 +277,33 @@ pub fn evaluate(m: &Machine, preset: Preset, dir: &Path) -> Result<Report, Visio
     let hole_px = m.centrifuge.hole_radius * m.camera.fx / m.camera.capture_height;
     let plane = calibrated_plane(m)?;
     let mut results = Vec::new();
+    let mut family: Option<String> = None;
     for (png, json) in frames(dir)? {
         let name = png.display().to_string();
         let text = std::fs::read_to_string(&json).map_err(|e| VisionError::Unreadable {
             path: json.display().to_string(),
             why: e.to_string(),
         })?;
-        let truth: Truth = serde_json::from_str(&text).map_err(|e| VisionError::Unreadable {
-            path: json.display().to_string(),
-            why: e.to_string(),
-        })?;
+        let truth: FrameTruth =
+            serde_json::from_str(&text).map_err(|e| VisionError::Unreadable {
+                path: json.display().to_string(),
+                why: e.to_string(),
+            })?;
         let img = load_image(&name, m)?;
         let d = detector.detect(&img, &name)?;
         let mut r = score(&d, &truth, hole_px);
         r.gantry_errors_mm = gantry_errors(m, &d, &truth, &plane, hole_px);
+        if family.is_none() {
+            family = truth.family.clone();
+        }
         results.push(r);
     }
-    Ok(summarize(preset, results))
+    let family = family.unwrap_or_else(|| {
+        dir.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    });
+    Ok(summarize(preset, family, results))
 }
 
 /// The plane homography as a calibration at the bucket height would give it: fitted to a
@@ -245,17 +331,20 @@ pub fn calibrated_plane(m: &Machine) -> Result<PlaneMap, VisionError> {
 fn gantry_errors(
     m: &Machine,
     d: &Detection,
-    t: &Truth,
+    t: &FrameTruth,
     plane: &PlaneMap,
     hole_px: f64,
 ) -> [Vec<f64>; 3] {
     let mut out: [Vec<f64>; 3] = Default::default();
     let nominal = PlaneCamera::at_capture(m)
         .to_px(Point2::new(m.centrifuge.center[0], m.centrifuge.center[1]));
+    let Some(rotor_deg) = t.rotor_deg() else {
+        return out;
+    };
     for (i, found) in match_buckets(d, t, hole_px).into_iter().enumerate() {
         let Some((j, _)) = found else { continue };
         let b = &d.buckets[j];
-        let truth = m.bucket_xy(i, t.scene.rotor_deg);
+        let truth = m.bucket_xy(i, rotor_deg);
         let px = Point2::new(b.center_px[0], b.center_px[1]);
         let err = |g: [f64; 2]| (Point2::new(g[0], g[1]) - truth).norm();
         out[0].push(err(b.gantry_mm));
@@ -266,12 +355,58 @@ fn gantry_errors(
     out
 }
 
-fn summarize(preset: Preset, results: Vec<FrameResult>) -> Report {
+/// One bin of the reliability table.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReliabilityBin {
+    /// The bin's confidence range, [lo, hi).
+    pub confidence: [f64; 2],
+    pub buckets: usize,
+    pub right: usize,
+    /// `right / buckets`; 0 for an empty bin.
+    pub accuracy: f64,
+}
+
+fn reliability(results: &[FrameResult]) -> Vec<ReliabilityBin> {
+    let mut bins: Vec<ReliabilityBin> = (0..RELIABILITY_BINS)
+        .map(|k| ReliabilityBin {
+            confidence: [
+                k as f64 / RELIABILITY_BINS as f64,
+                (k + 1) as f64 / RELIABILITY_BINS as f64,
+            ],
+            buckets: 0,
+            right: 0,
+            accuracy: 0.0,
+        })
+        .collect();
+    for (c, right) in results.iter().flat_map(|r| r.readings.iter()) {
+        let k = ((c.clamp(0.0, 1.0) * RELIABILITY_BINS as f64) as usize).min(RELIABILITY_BINS - 1);
+        bins[k].buckets += 1;
+        bins[k].right += usize::from(*right);
+    }
+    for b in &mut bins {
+        b.accuracy = if b.buckets == 0 {
+            0.0
+        } else {
+            b.right as f64 / b.buckets as f64
+        };
+    }
+    bins
+}
+
+fn summarize(preset: Preset, family: String, results: Vec<FrameResult>) -> Report {
     let frames = results.len();
+    let mut methods: Vec<(Method, usize)> = Vec::new();
+    for m in results.iter().filter_map(|r| r.method) {
+        match methods.iter_mut().find(|(k, _)| *k == m) {
+            Some((_, n)) => *n += 1,
+            None => methods.push((m, 1)),
+        }
+    }
     let all_right = results.iter().filter(|r| r.all_right()).count();
     let sum = |f: fn(&FrameResult) -> usize| results.iter().map(f).sum::<usize>();
     Report {
         preset,
+        family,
         frames,
         all_right,
         all_right_rate: if frames == 0 {
@@ -292,6 +427,9 @@ fn summarize(preset: Preset, results: Vec<FrameResult>) -> Report {
         wrong_color: sum(|r| r.wrong_color),
         flagged_wrong: sum(|r| r.flagged_wrong),
         low_confidence_buckets: sum(|r| r.low_confidence),
+        confidently_wrong: sum(|r| r.confident_wrong),
+        reliability: reliability(&results),
+        methods,
         center_error_px: quantiles(
             results
                 .iter()
@@ -338,7 +476,8 @@ impl Report {
             }
         };
         format!(
-            "preset {:?}: {} frames\n  all buckets and occupancies right: {} ({:.2}%)\n  frames with a spurious bucket: {} ({:.2}%), with a missed bucket: {}, no rotor found: {}\n  occupancy: {} occupied read as empty, {} empty read as occupied; wrong colour: {}\n  low-confidence buckets: {} (of which wrong: {})\n  centre error px: p50 {:.2}, p95 {:.2}, max {:.2}\n  gantry error mm (p50 / p95 / max): reported {:.3} / {:.3} / {:.3}; paper's angle from the nominal centre {:.3} / {:.3} / {:.3}; plane homography {:.3} / {:.3} / {:.3}\n  analysis ms per frame: p50 {:.2}, p95 {:.2}, max {:.2}\n",
+            "{} preset {:?}: {} frames\n  all buckets and occupancies right: {} ({:.2}%)\n  frames with a spurious bucket: {} ({:.2}%), with a missed bucket: {}, no rotor found: {}\n  occupancy: {} occupied read as empty, {} empty read as occupied; wrong colour: {}\n  low-confidence buckets: {} (of which wrong: {}); confidently wrong: {}\n  centre error px: p50 {:.2}, p95 {:.2}, max {:.2}\n  gantry error mm (p50 / p95 / max): reported {:.3} / {:.3} / {:.3}; paper's angle from the nominal centre {:.3} / {:.3} / {:.3}; plane homography {:.3} / {:.3} / {:.3}\n  analysis ms per frame: p50 {:.2}, p95 {:.2}, max {:.2}\n",
+            self.family,
             self.preset,
             self.frames,
             self.all_right,
@@ -352,6 +491,7 @@ impl Report {
             self.wrong_color,
             self.low_confidence_buckets,
             self.flagged_wrong,
+            self.confidently_wrong,
             self.center_error_px.p50,
             self.center_error_px.p95,
             self.center_error_px.max,
@@ -367,6 +507,38 @@ impl Report {
             self.elapsed_ms.p50,
             self.elapsed_ms.p95,
             self.elapsed_ms.max,
-        )
+        ) + &self.render_extra()
+    }
+
+    /// The paths that answered and the reliability table.
+    fn render_extra(&self) -> String {
+        let methods: Vec<String> = self
+            .methods
+            .iter()
+            .map(|(m, n)| {
+                format!(
+                    "{} {n}",
+                    serde_json::to_value(m)
+                        .ok()
+                        .and_then(|v| v.as_str().map(str::to_owned))
+                        .unwrap_or_default()
+                )
+            })
+            .collect();
+        let mut out = format!(
+            "  answered by: {}\n  reliability (confidence: buckets, accuracy):",
+            methods.join(", ")
+        );
+        for b in self.reliability.iter().filter(|b| b.buckets > 0) {
+            out += &format!(
+                " [{:.1}, {:.1}): {}, {:.1}%;",
+                b.confidence[0],
+                b.confidence[1],
+                b.buckets,
+                100.0 * b.accuracy
+            );
+        }
+        out.pop();
+        out + "\n"
     }
 }

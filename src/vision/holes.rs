@@ -261,9 +261,16 @@ pub(crate) fn votes(
         height: h.max(2),
         acc: vec![0.0; w.max(2) * h.max(2)],
     };
-    if region.width < 16 || region.height < 16 || radius[1] < 1.0 || radius[0] > radius[1] {
+    let diagonal = ((region.width as f64).powi(2) + (region.height as f64).powi(2)).sqrt();
+    if region.width < 16
+        || region.height < 16
+        || !(radius[0] <= radius[1])
+        || radius[1] < 1.0
+        || radius[0] > diagonal
+    {
         return Ok(empty(0, 0));
     }
+    let radius = [radius[0].max(1.0), radius[1].min(diagonal)];
     let sub = Mat::roi(gray, region).during("cutting the region")?;
     let mut smooth = Mat::default();
     if scale > 1.0 {
@@ -331,7 +338,8 @@ pub(crate) fn votes(
         let floor = t80.max(3.0);
         let cap = t98.max(floor + 1.0);
         let (r0, r1) = (radius[0].max(1.0) / scale, radius[1] / scale);
-        let steps = ((r1 - r0).ceil() as usize).max(1);
+        // One vote per cell of radius, at most 64 (a window wider than that votes coarser).
+        let steps = ((r1 - r0).ceil() as usize).clamp(1, 64);
         for &(i, m) in &mags {
             if m < floor {
                 continue;
@@ -454,16 +462,18 @@ fn ray_edges(g: &Plane<'_>, c: Point2<f64>, lo: f64, hi: f64) -> Vec<Option<RayE
         .collect()
 }
 
-/// The edge that most rays agree on: the polarity and radius (px) where the rays' edges,
-/// weighted by strength, pile up, with that pile's weight.
+/// The edges that most rays agree on: up to `k` (polarity, radius px, weight) piles of the
+/// rays' edges, weighted by strength and by `prior` (a radius to expect), best first, each
+/// at least 2 px from a better one of its polarity.
 fn consensus(
     rays: &[Option<RayEdges>],
     lo: f64,
     hi: f64,
     prior: Option<f64>,
-) -> Option<(usize, f64, f64)> {
+    k: usize,
+) -> Vec<(usize, f64, f64)> {
     let bins = ((hi - lo) / 0.5).ceil() as usize + 1;
-    let mut best: Option<(usize, f64, f64)> = None;
+    let mut piles: Vec<(usize, f64, f64)> = Vec::new();
     for pol in 0..2 {
         let mut h = vec![0.0; bins];
         for r in rays.iter().flatten() {
@@ -478,18 +488,82 @@ fn consensus(
             }
         }
         // Smooth over ±1 px: an edge's radius wobbles with the centre's error.
+        let sm: Vec<f64> = (0..bins)
+            .map(|b| {
+                let r = lo + b as f64 * 0.5;
+                let w = prior.map_or(1.0, |p| (-0.5 * ((r - p) / (0.3 * p)).powi(2)).exp());
+                w * h[b.saturating_sub(2)..(b + 3).min(bins)].iter().sum::<f64>()
+            })
+            .collect();
         for b in 0..bins {
-            let r = lo + b as f64 * 0.5;
-            let w = prior.map_or(1.0, |p| (-0.5 * ((r - p) / (0.3 * p)).powi(2)).exp());
-            let s: f64 = w * h[b.saturating_sub(2)..(b + 3).min(bins)]
-                .iter()
-                .sum::<f64>();
-            if best.is_none_or(|(_, _, w)| s > w) {
-                best = Some((pol, lo + b as f64 * 0.5, s));
+            let l = if b > 0 { sm[b - 1] } else { 0.0 };
+            let r = if b + 1 < bins { sm[b + 1] } else { 0.0 };
+            if sm[b] > 0.0 && sm[b] >= l && sm[b] > r {
+                piles.push((pol, lo + b as f64 * 0.5, sm[b]));
             }
         }
     }
-    best
+    piles.sort_by(|a, b| b.2.total_cmp(&a.2));
+    let mut out: Vec<(usize, f64, f64)> = Vec::new();
+    for p in piles {
+        if out.len() >= k {
+            break;
+        }
+        if out.iter().all(|o| o.0 != p.0 || (o.1 - p.1).abs() >= 2.0) {
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// The circle through the rays' edges of polarity `pol` nearest radius `want` (within
+/// `window` px) from `c`: fitted, with the outliers trimmed; the kept share of rays.
+fn fit_edges(
+    rays: &[Option<RayEdges>],
+    c: Point2<f64>,
+    pol: usize,
+    want: f64,
+    window: f64,
+) -> Option<(Point2<f64>, f64, f64)> {
+    let mut pts: Vec<(Point2<f64>, f64)> = Vec::with_capacity(RAYS);
+    for (k, r) in rays.iter().enumerate() {
+        let Some(r) = r else { continue };
+        let a = TAU * (k as f64 + 0.25) / RAYS as f64;
+        let dir = Vector2::new(a.cos(), a.sin());
+        if let Some(&(rad, v)) = r[pol]
+            .iter()
+            .filter(|(rad, _)| (rad - want).abs() <= window)
+            .min_by(|a, b| (a.0 - want).abs().total_cmp(&(b.0 - want).abs()))
+        {
+            pts.push((c + dir * rad, v));
+        }
+    }
+    if pts.len() < RAYS / 3 {
+        return None;
+    }
+    let mut strengths: Vec<f64> = pts.iter().map(|p| p.1).collect();
+    strengths.sort_by(f64::total_cmp);
+    let med = strengths[strengths.len() / 2];
+    let strong: Vec<Point2<f64>> = pts
+        .iter()
+        .filter(|p| p.1 >= 0.3 * med)
+        .map(|p| p.0)
+        .collect();
+    let (mut fc, mut fr) = fit_circle(&strong)?;
+    let mut kept = strong.len();
+    for tol in [2.0, 1.2, 0.8] {
+        let k: Vec<Point2<f64>> = strong
+            .iter()
+            .copied()
+            .filter(|p| ((p - fc).norm() - fr).abs() < tol)
+            .collect();
+        if k.len() < RAYS / 4 {
+            break;
+        }
+        (fc, fr) = fit_circle(&k)?;
+        kept = k.len();
+    }
+    Some((fc, fr, kept as f64 / RAYS as f64))
 }
 
 /// Refines the circle near `guess` with a radius in `radius`: rays from the current centre
@@ -501,70 +575,40 @@ pub(crate) fn refine(
     radius: [f64; 2],
     prior: Option<f64>,
 ) -> Option<Refined> {
-    let (lo, hi) = (radius[0], radius[1]);
-    let mut c = guess;
-    let mut result = None;
-    let mut chosen: Option<(usize, f64)> = None;
-    for _pass in 0..3 {
-        let rays = ray_edges(g, c, lo, hi);
-        let (pol, want) = match chosen {
-            Some(x) => x,
-            None => {
-                let (pol, r, _) = consensus(&rays, lo, hi, prior)?;
-                (pol, r)
-            }
-        };
-        let window = if chosen.is_some() { 1.0 } else { 1.5 };
-        let mut pts: Vec<(Point2<f64>, f64)> = Vec::with_capacity(RAYS);
-        for (k, r) in rays.iter().enumerate() {
-            let Some(r) = r else { continue };
-            let a = TAU * (k as f64 + 0.25) / RAYS as f64;
-            let dir = Vector2::new(a.cos(), a.sin());
-            if let Some(&(rad, v)) = r[pol]
-                .iter()
-                .filter(|(rad, _)| (rad - want).abs() <= window)
-                .min_by(|a, b| (a.0 - want).abs().total_cmp(&(b.0 - want).abs()))
-            {
-                pts.push((c + dir * rad, v));
-            }
-        }
-        if pts.len() < RAYS / 3 {
-            return None;
-        }
-        let mut strengths: Vec<f64> = pts.iter().map(|p| p.1).collect();
-        strengths.sort_by(f64::total_cmp);
-        let med = strengths[strengths.len() / 2];
-        let strong: Vec<Point2<f64>> = pts
-            .iter()
-            .filter(|p| p.1 >= 0.3 * med)
-            .map(|p| p.0)
-            .collect();
-        let (mut fc, mut fr) = fit_circle(&strong)?;
-        let mut kept = strong.clone();
-        for tol in [2.0, 1.2, 0.8] {
-            let k: Vec<Point2<f64>> = strong
-                .iter()
-                .copied()
-                .filter(|p| ((p - fc).norm() - fr).abs() < tol)
-                .collect();
-            if k.len() < RAYS / 4 {
-                break;
-            }
-            (fc, fr) = fit_circle(&k)?;
-            kept = k;
-        }
-        if fr < lo || fr > hi || (fc - guess).norm() > radius[1] {
-            return None;
-        }
-        c = fc;
-        chosen = Some((pol, fr));
-        result = Some(Refined {
-            center: fc,
-            radius: fr,
-            quality: kept.len() as f64 / RAYS as f64,
-        });
+    let diagonal = ((g.width * g.width + g.height * g.height) as f64).sqrt();
+    let (lo, hi) = (radius[0].max(1.0), radius[1].min(diagonal));
+    if !(lo < hi) {
+        return None;
     }
-    result
+    // First pass: the three strongest piles of edges, each fitted; the one that keeps
+    // most rays (near the expected radius) wins. An inner ring (a cap's plug, a coin's
+    // relief) piles up too, but fewer rays stay on it once fitted.
+    let rays = ray_edges(g, guess, lo, hi);
+    let window = (0.12 * hi).max(1.5);
+    let score = |r: f64, q: f64| {
+        q * prior.map_or(1.0, |p| (-0.5 * ((r - p) / (0.3 * p)).powi(2)).exp())
+    };
+    let (pol, mut c, mut r, mut q) = consensus(&rays, lo, hi, prior, 3)
+        .into_iter()
+        .filter_map(|(pol, want, _)| {
+            fit_edges(&rays, guess, pol, want, window).map(|(c, r, q)| (pol, c, r, q))
+        })
+        .filter(|(_, c, r, _)| *r >= lo && *r <= hi && (c - guess).norm() <= hi)
+        .max_by(|a, b| score(a.2, a.3).total_cmp(&score(b.2, b.3)))?;
+    // Then twice more from the new centre, on the same edge.
+    for window in [2.0, 1.0] {
+        let rays = ray_edges(g, c, lo, hi);
+        let (fc, fr, fq) = fit_edges(&rays, c, pol, r, window)?;
+        if fr < lo || fr > hi || (fc - guess).norm() > hi {
+            return None;
+        }
+        (c, r, q) = (fc, fr, fq);
+    }
+    Some(Refined {
+        center: c,
+        radius: r,
+        quality: q,
+    })
 }
 
 fn gray_of(image: &Mat) -> Result<Mat, VisionError> {
