@@ -18,6 +18,7 @@ pub const CAPTURE_S: f64 = 3.0 / 30.0;
 pub mod estimate;
 pub mod firmware;
 pub mod link;
+pub mod varied;
 pub mod world;
 
 pub use firmware::{
