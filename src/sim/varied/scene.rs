@@ -6,7 +6,7 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::raster::{dir, grey, hsv, lerp, sd_box, sd_circle, sd_segment, sub, Rgb, P};
+use super::raster::{dir, grey, hsv, len, lerp, sd_box, sd_circle, sd_segment, sub, Rgb, P};
 use crate::machine::Machine;
 
 /// Everything that decides a frame.
@@ -379,6 +379,34 @@ pub enum Distractor {
 }
 
 impl Distractor {
+    /// A centre and a radius that holds the whole footprint, mm.
+    pub fn bounds(&self) -> (P, f64) {
+        match self {
+            Distractor::Screw {
+                center_mm, head_mm, ..
+            } => (*center_mm, *head_mm),
+            Distractor::Label {
+                center_mm, half_mm, ..
+            }
+            | Distractor::Tape {
+                center_mm, half_mm, ..
+            }
+            | Distractor::Smudge {
+                center_mm, half_mm, ..
+            } => (*center_mm, len(*half_mm) + 1.0),
+            Distractor::Washer {
+                center_mm,
+                outer_mm,
+                ..
+            } => (*center_mm, *outer_mm),
+            Distractor::Cap {
+                center_mm,
+                radius_mm,
+                ..
+            } => (*center_mm, radius_mm + 4.0),
+        }
+    }
+
     /// Signed distance from `q` to the distractor's footprint, mm.
     pub fn distance(&self, q: P) -> f64 {
         match self {
@@ -989,7 +1017,12 @@ pub fn random_scene_impl(
             for _try in 0..30 {
                 let d = distractor(rng, center, radius, &housing, hub_r, view);
                 let clear_of_holes = poses.iter().all(|(c, _)| d.distance(*c) > hr * 1.4 + 0.5);
-                if clear_of_holes {
+                // Nothing hangs across the open well: it lies on the housing (or the bench),
+                // or wholly on the rotor.
+                let (at, bound) = d.bounds();
+                let supported = d.distance(center) > housing.well_mm + 1.0
+                    || len(sub(at, center)) + bound < radius - 1.0;
+                if clear_of_holes && supported {
                     distractors.push(d);
                     break;
                 }
@@ -1048,7 +1081,7 @@ fn distractor(
     let on_housing =
         |rng: &mut _| spot(rng, c, housing.well_mm + 3.0, housing.outer_mm - 3.0, view);
     let on_rotor = |rng: &mut _| spot(rng, c, hub + 3.0, rotor - 3.0, view);
-    let anywhere = |rng: &mut _| spot(rng, c, hub + 3.0, housing.outer_mm + 30.0, view);
+    let anywhere = |rng: &mut _| spot(rng, c, housing.well_mm + 4.0, housing.outer_mm + 30.0, view);
     match rng.gen_range(0..6) {
         0 => Distractor::Screw {
             center_mm: if rng.gen_bool(0.6) {
