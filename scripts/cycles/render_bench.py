@@ -828,7 +828,7 @@ def render_frame(args, k):
     stem = os.path.join(args.out, f"frame_{k:04d}")
     scene.render.filepath = stem + ".jpg"
     t0 = time.time()
-    RENDER(write_still=True)
+    render_still()
     secs = time.time() - t0
     rec["render_seconds"] = round(secs, 2)
     truth = {"family": "cycles", "rotor_center_px": [round(rc[0], 6), round(rc[1], 6)],
@@ -841,8 +841,9 @@ def render_frame(args, k):
     return secs
 
 
-def RENDER(**kw):
-    bpy.ops.render.render(**kw)
+def render_still():
+    """Renders the scene's camera to its output path (one place to hook for profiling)."""
+    bpy.ops.render.render(write_still=True)
 
 
 def main():
