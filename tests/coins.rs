@@ -324,29 +324,43 @@ fn blank_and_bad_images() {
     assert!(find_circles(&empty, [16.0, 34.0], 10).is_err());
     assert!(refine_circle(&empty, [0.0, 0.0], [16.0, 24.0]).is_err());
 
-    // Guesses and windows that make no sense: an answer or an error, never a panic, and
-    // never a circle outside the window asked for.
-    let img = gray();
-    for (g, w) in [
-        ([-1e9, 5.0], [16.0, 24.0]),
-        ([f64::NAN, 100.0], [16.0, 24.0]),
-        ([100.0, 100.0], [24.0, 16.0]),
-        ([100.0, 100.0], [0.0, 0.0]),
-        ([100.0, 100.0], [-5.0, 20.0]),
-        ([100.0, 100.0], [f64::INFINITY, f64::INFINITY]),
-        ([100.0, 100.0], [1e7, 2e7]),
-    ] {
-        if let Ok(Some(c)) = refine_circle(&img, g, w) {
-            assert!(
-                c.radius >= w[0] && c.radius <= w[1] && c.center.iter().all(|v| v.is_finite()),
-                "guess {g:?} window {w:?} gave {c:?}"
-            );
+    // Guesses and windows that make no sense: an answer or an error, never a panic, never a
+    // circle outside the window asked for, and never a hang (a window wider than the image
+    // must be refused or clamped, not searched radius by radius): a watchdog thread.
+    let (done, finished) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let img = gray();
+        for (g, w) in [
+            ([-1e9, 5.0], [16.0, 24.0]),
+            ([f64::NAN, 100.0], [16.0, 24.0]),
+            ([100.0, 100.0], [24.0, 16.0]),
+            ([100.0, 100.0], [0.0, 0.0]),
+            ([100.0, 100.0], [-5.0, 20.0]),
+            ([100.0, 100.0], [f64::INFINITY, f64::INFINITY]),
+            ([100.0, 100.0], [1e7, 2e7]),
+        ] {
+            if let Ok(Some(c)) = refine_circle(&img, g, w) {
+                assert!(
+                    c.radius >= w[0] && c.radius <= w[1] && c.center.iter().all(|v| v.is_finite()),
+                    "guess {g:?} window {w:?} gave {c:?}"
+                );
+            }
+        }
+        for w in [[34.0, 16.0], [0.0, 0.0], [f64::NAN, 20.0], [1e7, 2e7]] {
+            if let Ok(v) = find_circles(&img, w, 5) {
+                assert!(v.len() <= 5, "window {w:?}: {} results", v.len());
+            }
+        }
+        let _ = find_circles(&img, [16.0, 34.0], 0);
+        let _ = done.send(());
+    });
+    match finished.recv_timeout(std::time::Duration::from_secs(120)) {
+        Ok(()) => {}
+        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+            panic!("a nonsense guess or window panicked or gave a circle outside it (above)")
+        }
+        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+            panic!("a nonsense radius window ran for over 120 s (a hang)")
         }
     }
-    for w in [[34.0, 16.0], [0.0, 0.0], [f64::NAN, 20.0], [1e7, 2e7]] {
-        if let Ok(v) = find_circles(&img, w, 5) {
-            assert!(v.len() <= 5, "window {w:?}: {} results", v.len());
-        }
-    }
-    let _ = find_circles(&img, [16.0, 34.0], 0);
 }
