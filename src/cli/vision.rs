@@ -29,6 +29,15 @@ impl From<PresetArg> for Preset {
     }
 }
 
+/// A scene family: a renderer of the bench camera's view.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub(crate) enum FamilyArg {
+    /// labrun's first renderer (`vision::render`): one bench's look, every sensor effect.
+    Labrun,
+    /// The second (`sim::varied`): bucket bodies, rotors, housings, caps and light varied.
+    Varied,
+}
+
 #[derive(Subcommand, Debug)]
 pub(crate) enum VisionCommand {
     /// Render bench-camera frames with their ground truth (PNG + JSON pairs).
@@ -41,6 +50,9 @@ pub(crate) enum VisionCommand {
         /// Clean conditions only: even light, no glare, no distractors, no pose error.
         #[arg(long)]
         clean: bool,
+        /// Which renderer draws the frames: two that share no drawing code.
+        #[arg(long, value_enum, default_value_t = FamilyArg::Labrun)]
+        family: FamilyArg,
         #[command(flatten)]
         machine: MachineArg,
     },
@@ -121,14 +133,20 @@ pub(crate) fn run(cmd: VisionCommand) -> u8 {
             seed,
             n,
             clean,
+            family,
             machine,
         } => with_machine(&machine, |m| {
-            let cond = if clean {
-                render::Conditions::Clean
-            } else {
-                render::Conditions::Hard
-            };
-            render::write_set(m, seed, n, &outdir, cond)?;
+            match family {
+                FamilyArg::Labrun => {
+                    let cond = if clean {
+                        render::Conditions::Clean
+                    } else {
+                        render::Conditions::Hard
+                    };
+                    render::write_set(m, seed, n, &outdir, cond)?;
+                }
+                FamilyArg::Varied => crate::sim::varied::write_set(m, seed, n, &outdir, !clean)?,
+            }
             println!(
                 "wrote {n} frames and their ground truth to {}",
                 outdir.display()

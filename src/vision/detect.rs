@@ -403,7 +403,10 @@ impl<'m> Detector<'m> {
                             .max_by(|a, b| fit_score(a).total_cmp(&fit_score(b)))
                     };
                     let first = try_from(&mut [want, peak].into_iter());
-                    if first.as_ref().is_some_and(|f| (f.radius / rh - 1.0).abs() <= 0.2) {
+                    if first
+                        .as_ref()
+                        .is_some_and(|f| (f.radius / rh - 1.0).abs() <= 0.2)
+                    {
                         return first;
                     }
                     let around = first.as_ref().map_or(peak, |f| f.center);
@@ -702,9 +705,11 @@ fn occupancy(bgr: &Plane<'_>, g: &Plane<'_>, c: Point2<f64>, rh: f64, white: f64
     let mean = grays.iter().sum::<f64>() / grays.len() as f64;
     let sd = (grays.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / grays.len() as f64).sqrt();
     let white = white.max(40.0);
-    // How light the hole is, against the scene's light surfaces and against its surround.
-    let lift_scene = median / white;
+    // How light the hole is against its surround, and how light the darkest tenth of it
+    // (an empty hole's floor, whatever light its walls catch) against the scene's light
+    // surfaces.
     let lift_local = median / around.max(8.0);
+    let floor = grays[grays.len() / 10] / white;
     let texture = sd / white;
     // A highlight: part of the hole brighter than its surround (a cap's gloss; an empty
     // hole's walls are matt and in shadow).
@@ -716,17 +721,15 @@ fn occupancy(bgr: &Plane<'_>, g: &Plane<'_>, c: Point2<f64>, rh: f64, white: f64
     chroma_hue.sort_by(|a, b| b.0.total_cmp(&a.0));
     let top = &chroma_hue[..chroma_hue.len().div_ceil(3)];
     let chroma = top.iter().map(|(c, _)| c).sum::<f64>() / top.len() as f64 * 200.0 / white;
-    // Colour counts only where the hole is lit enough for its colour to be more than noise.
+    // An empty hole is a recess: its floor lies in shadow, well below the scene's light
+    // surfaces, and the hole is darker than its surround. A cap, clear or coloured, sits at
+    // the top in the light, often with a highlight. Colour counts only where the hole is
+    // lit enough for its colour to be more than noise or a tinted wall.
     let colored = (chroma / COLOR_CHROMA).ln() / 0.5;
-    // An empty hole is a recess in shadow: well below the scene's light surfaces and below
-    // its own surround. A cap, clear or coloured, sits at the top in the light.
-    let light = ((lift_scene - 0.25) / 0.08).min((lift_local - 0.3) / 0.1)
+    let light = ((floor - 0.3) / 0.08).min((lift_local - 0.45) / 0.1)
         + 2.0 * (texture - 0.05).max(0.0)
         + 2.0 * specular.min(0.3);
-    let evidence = light.max(colored - 1.5);
-    if std::env::var_os("LABRUN_DEBUG").is_some() {
-        eprintln!("FEAT {:.1} {:.1} lift_scene {lift_scene:.3} lift_local {lift_local:.3} texture {texture:.3} specular {specular:.3} chroma {chroma:.1} colored {colored:.2} light {light:.2}", c.x, c.y);
-    }
+    let evidence = light.max((colored - 0.8).min((floor - 0.12) / 0.06));
     let occupied = evidence > 0.0;
     let mut confidence = evidence.abs().clamp(0.0, 1.0);
     let color = occupied.then(|| {

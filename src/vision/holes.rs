@@ -264,7 +264,8 @@ pub(crate) fn votes(
     let diagonal = ((region.width as f64).powi(2) + (region.height as f64).powi(2)).sqrt();
     if region.width < 16
         || region.height < 16
-        || !(radius[0] <= radius[1])
+        || radius[0].partial_cmp(&radius[1]) == Some(std::cmp::Ordering::Greater)
+        || radius.iter().any(|r| r.is_nan())
         || radius[1] < 1.0
         || radius[0] > diagonal
     {
@@ -492,7 +493,9 @@ fn consensus(
             .map(|b| {
                 let r = lo + b as f64 * 0.5;
                 let w = prior.map_or(1.0, |p| (-0.5 * ((r - p) / (0.3 * p)).powi(2)).exp());
-                w * h[b.saturating_sub(2)..(b + 3).min(bins)].iter().sum::<f64>()
+                w * h[b.saturating_sub(2)..(b + 3).min(bins)]
+                    .iter()
+                    .sum::<f64>()
             })
             .collect();
         for b in 0..bins {
@@ -577,24 +580,16 @@ pub(crate) fn refine(
 ) -> Option<Refined> {
     let diagonal = ((g.width * g.width + g.height * g.height) as f64).sqrt();
     let (lo, hi) = (radius[0].max(1.0), radius[1].min(diagonal));
-    if !(lo < hi) {
+    if lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less) {
         return None;
     }
-    // First pass: the three strongest piles of edges, each fitted; the one that keeps
-    // most rays (near the expected radius) wins. An inner ring (a cap's plug, a coin's
-    // relief) piles up too, but fewer rays stay on it once fitted.
+    // First pass: the pile of edges most rays agree on (near the expected radius).
     let rays = ray_edges(g, guess, lo, hi);
-    let window = (0.12 * hi).max(1.5);
-    let score = |r: f64, q: f64| {
-        q * prior.map_or(1.0, |p| (-0.5 * ((r - p) / (0.3 * p)).powi(2)).exp())
-    };
-    let (pol, mut c, mut r, mut q) = consensus(&rays, lo, hi, prior, 3)
-        .into_iter()
-        .filter_map(|(pol, want, _)| {
-            fit_edges(&rays, guess, pol, want, window).map(|(c, r, q)| (pol, c, r, q))
-        })
-        .filter(|(_, c, r, _)| *r >= lo && *r <= hi && (c - guess).norm() <= hi)
-        .max_by(|a, b| score(a.2, a.3).total_cmp(&score(b.2, b.3)))?;
+    let (pol, want, _) = *consensus(&rays, lo, hi, prior, 1).first()?;
+    let (mut c, mut r, mut q) = fit_edges(&rays, guess, pol, want, 1.5)?;
+    if r < lo || r > hi || (c - guess).norm() > hi {
+        return None;
+    }
     // Then twice more from the new centre, on the same edge.
     for window in [2.0, 1.0] {
         let rays = ray_edges(g, c, lo, hi);
