@@ -428,6 +428,11 @@ impl<'m> Detector<'m> {
         model = fit_rotor(&fits, n, &model, tol);
         fits = locate(&model);
         model = fit_rotor(&fits, n, &model, tol);
+        // A rotor is seen only where its holes are: at least half of them located by their
+        // own edges.
+        if 2 * fits.iter().flatten().count() < n {
+            return self.fallback(img);
+        }
 
         // 4. Occupancy and colour of each bucket.
         let white = bright_level(&g, model.center, rb + radius[1]);
@@ -439,7 +444,7 @@ impl<'m> Detector<'m> {
                 Some(f) => {
                     let off = (f.center - want).norm();
                     let q = ((f.quality - 0.4) / 0.3).clamp(0.0, 1.0);
-                    let v = ((vote - MIN_VOTES) / MIN_VOTES).clamp(0.0, 1.0);
+                    let v = ((vote - VOTE_SCALE) / VOTE_SCALE).clamp(0.0, 1.0);
                     (
                         f.center,
                         (q.min(v) * (1.0 - off / (0.3 * rh))).clamp(0.0, 1.0),
@@ -467,15 +472,18 @@ impl<'m> Detector<'m> {
     fn fallback(&self, img: &Mat) -> Result<Answer, VisionError> {
         let (center, mut buckets, _) = self.paper(img)?;
         let rb = self.bucket_radius_px();
-        if let Some(c) = center {
-            for b in &mut buckets {
-                let d = (Point2::new(b.center_px[0], b.center_px[1]) - c).norm();
-                b.confidence = if (d / rb - 1.0).abs() < 0.08 {
-                    0.45
-                } else {
-                    0.1
-                };
-            }
+        let Some(c) = center else {
+            return Ok((None, Vec::new(), Method::PaperFallback));
+        };
+        buckets.retain(|b| {
+            let d = (Point2::new(b.center_px[0], b.center_px[1]) - c).norm();
+            (d / rb - 1.0).abs() < 0.15
+        });
+        if buckets.is_empty() {
+            return Ok((None, Vec::new(), Method::PaperFallback));
+        }
+        for b in &mut buckets {
+            b.confidence = LOW_CONFIDENCE * 0.9;
         }
         Ok((center, buckets, Method::PaperFallback))
     }
@@ -484,8 +492,13 @@ impl<'m> Detector<'m> {
 /// A detector's answer: the rotor centre, the buckets, and which path gave them.
 type Answer = (Option<Point2<f64>>, Vec<BucketSeen>, Method);
 
-/// Votes (see [`holes::votes`]) below which a place on the bucket circle holds no hole.
-const MIN_VOTES: f64 = 0.25;
+/// Votes (see [`holes::votes`]) below which a place on the bucket circle holds no hole. An
+/// even grey bench with sensor noise (σ 12) reaches about 0.27; holes on the frames of every
+/// family reach 0.7 to 2 and more.
+const MIN_VOTES: f64 = 0.35;
+
+/// A hole's votes count towards its confidence from this level up, fully at twice it.
+const VOTE_SCALE: f64 = 0.25;
 
 /// The angle-plus-radius method: the direction from the rotor centre to the bucket (in
 /// undistorted image coordinates, image axes along the gantry's), times the known bucket

@@ -498,9 +498,9 @@ fn consensus(
                     .sum::<f64>()
             })
             .collect();
-        for b in 0..bins {
-            let l = if b > 0 { sm[b - 1] } else { 0.0 };
-            let r = if b + 1 < bins { sm[b + 1] } else { 0.0 };
+        // A pile at the window's bound is the slope of an edge outside it: not a peak.
+        for b in 1..bins.saturating_sub(1) {
+            let (l, r) = (sm[b - 1], sm[b + 1]);
             if sm[b] > 0.0 && sm[b] >= l && sm[b] > r {
                 piles.push((pol, lo + b as f64 * 0.5, sm[b]));
             }
@@ -583,21 +583,25 @@ pub(crate) fn refine(
     if lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less) {
         return None;
     }
-    // First pass: the pile of edges most rays agree on (near the expected radius).
-    let rays = ray_edges(g, guess, lo, hi);
-    let (pol, want, _) = *consensus(&rays, lo, hi, prior, 1).first()?;
-    let (mut c, mut r, mut q) = fit_edges(&rays, guess, pol, want, 1.5)?;
-    if r < lo || r > hi || (c - guess).norm() > hi {
-        return None;
-    }
-    // Then twice more from the new centre, on the same edge.
-    for window in [2.0, 1.0] {
+    // Twice: the pile of edges most rays agree on (near the expected radius), fitted; the
+    // second time from the first's centre, where the circle's edge piles up sharply.
+    let window = (0.05 * hi).max(1.5);
+    let mut c = guess;
+    let (mut pol, mut r) = (0, 0.0);
+    for _ in 0..2 {
         let rays = ray_edges(g, c, lo, hi);
-        let (fc, fr, fq) = fit_edges(&rays, c, pol, r, window)?;
+        let (p, want, _) = *consensus(&rays, lo, hi, prior, 1).first()?;
+        let (fc, fr, _) = fit_edges(&rays, c, p, want, window)?;
         if fr < lo || fr > hi || (fc - guess).norm() > hi {
             return None;
         }
-        (c, r, q) = (fc, fr, fq);
+        (pol, c, r) = (p, fc, fr);
+    }
+    // Then once more on the same edge, tightly.
+    let rays = ray_edges(g, c, lo, hi);
+    let (c, r, q) = fit_edges(&rays, c, pol, r, 1.0)?;
+    if r < lo || r > hi || (c - guess).norm() > hi {
+        return None;
     }
     Some(Refined {
         center: c,
