@@ -46,16 +46,8 @@ pub const FAMILY: &str = "varied";
 /// Largest frame side the renderer draws, px.
 const MAX_SIDE: u32 = 8192;
 
-/// One bucket as the camera really sees it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TruthBucket {
-    /// The hole's centre on the bucket-opening plane, projected through the true camera pose.
-    pub center_px: [f64; 2],
-    /// The hole's radius, px.
-    pub radius_px: f64,
-    pub occupied: bool,
-    pub color: Option<String>,
-}
+/// One bucket as the camera really sees it: the one truth record every family writes.
+pub use crate::vision::render::TruthBucket;
 
 /// The ground truth of a frame (the JSON beside each image of a set).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
