@@ -31,5 +31,8 @@ if ! command -v cargo >/dev/null 2>&1; then
   exit 1
 fi
 
-cargo build --release --locked
-./target/release/labrun protocols/dna_extraction.proto
+# The dev profile: labrun and its dependencies optimised at level 1 (Cargo.toml), fast
+# enough for a bench, and the very build the tests use, so the second Quick start command
+# builds only the tests. `cargo build --release` gives the fully optimised binary.
+cargo build --locked
+./target/debug/labrun protocols/dna_extraction.proto
