@@ -370,12 +370,19 @@ impl<'m> Detector<'m> {
         if best_support < MIN_VOTES {
             return self.fallback(img);
         }
-        // The best rival: a rotor that puts its buckets elsewhere.
+        // The best rival: a rotor that puts every one of its buckets elsewhere. One that
+        // shares a hole with the best (pivoted about a plainly seen hole, its other holes
+        // on a faint one's surroundings) is no rival rotor: where a faint hole lies is that
+        // hole's own confidence, from its votes and its edge, below.
         let rival = scored
             .iter()
             .find(|(_, h)| {
-                let dt = (h.theta - best.theta).rem_euclid(period);
-                dt.min(period - dt) > 0.35 * rh / rb
+                (0..n).all(|i| {
+                    (0..n)
+                        .map(|k| (h.position(k, n) - best.position(i, n)).norm())
+                        .fold(f64::INFINITY, f64::min)
+                        > 0.35 * rh
+                })
             })
             .map_or(0.0, |(s, _)| *s);
         let margin = ((1.0 - rival / best_support) / 0.3).clamp(0.0, 1.0);
@@ -386,9 +393,11 @@ impl<'m> Detector<'m> {
 
         // 3. Each hole to sub-pixel precision from its edge, then the rotor refitted.
         // From where the rotor puts the hole and from the votes' peak near it, the better:
-        // most rays on one edge, at a radius near the hole's. A circle of the wrong size
-        // (glare can pull the votes' peak off the hole onto itself) is tried again from a
-        // ring of starts around it.
+        // most rays on one edge, at a radius near the hole's. A circle of the wrong size, or
+        // one that not all rays agree on, is tried again from rings of starts a quarter and
+        // an eighth of the hole's radius around it: glare on a cap pulls the votes' peak, and
+        // so the rotor, a few px off the hole, and from there a cap's inner dome is the
+        // nearer circle; from within a few px the true edge wins every ray.
         let fit_score =
             |f: &holes::Refined| f.quality * (-0.5 * ((f.radius / rh - 1.0) / 0.3).powi(2)).exp();
         let locate = |model: &RotorModel| -> Vec<Option<holes::Refined>> {
@@ -405,14 +414,15 @@ impl<'m> Detector<'m> {
                     let first = try_from(&mut [want, peak].into_iter());
                     if first
                         .as_ref()
-                        .is_some_and(|f| (f.radius / rh - 1.0).abs() <= 0.2)
+                        .is_some_and(|f| (f.radius / rh - 1.0).abs() <= 0.2 && f.quality >= 0.95)
                     {
                         return first;
                     }
                     let around = first.as_ref().map_or(peak, |f| f.center);
-                    let ring = (0..6).map(|k| {
+                    let ring = (0..12).map(|k| {
                         let a = TAU * k as f64 / 6.0;
-                        around + Vector2::new(a.cos(), a.sin()) * (0.25 * rh)
+                        let r = if k < 6 { 0.25 } else { 0.12 };
+                        around + Vector2::new(a.cos(), a.sin()) * (r * rh)
                     });
                     let second = try_from(&mut ring.chain(first.map(|f| f.center)));
                     match (first, second) {
@@ -436,6 +446,21 @@ impl<'m> Detector<'m> {
 
         // 4. Occupancy and colour of each bucket.
         let white = bright_level(&g, model.center, rb + radius[1]);
+        // The votes this frame's noise and texture give a place on the bucket circle that
+        // holds no hole: a faint hole (a clear tube over it) counts as seen when it stands
+        // well above that, even below the absolute level a noisy frame needs.
+        let background = {
+            let mut v: Vec<f64> = (0..72)
+                .map(|k| {
+                    let a = model.theta + TAU * k as f64 / 72.0;
+                    model.center + Vector2::new(a.cos(), a.sin()) * model.radius
+                })
+                .filter(|p| (0..n).all(|i| (p - model.position(i, n)).norm() > 1.3 * rh))
+                .map(|p| votes.at(p))
+                .collect();
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() * 3 / 4).copied().unwrap_or(f64::INFINITY)
+        };
         let mut buckets = Vec::with_capacity(n);
         for (i, fit) in fits.iter().enumerate() {
             let want = model.position(i, n);
@@ -444,7 +469,9 @@ impl<'m> Detector<'m> {
                 Some(f) => {
                     let off = (f.center - want).norm();
                     let q = ((f.quality - 0.4) / 0.3).clamp(0.0, 1.0);
-                    let v = ((vote - VOTE_SCALE) / VOTE_SCALE).clamp(0.0, 1.0);
+                    let v = ((vote - VOTE_SCALE) / VOTE_SCALE)
+                        .max((vote / background.max(0.02) - 3.0) / 3.0)
+                        .clamp(0.0, 1.0);
                     (
                         f.center,
                         (q.min(v) * (1.0 - off / (0.3 * rh))).clamp(0.0, 1.0),
