@@ -439,6 +439,19 @@ fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(v["ending"]["state"], "cut_off");
     assert_eq!(v["tubes"].as_array().unwrap().len(), 2);
+    // Steps count from 1 in the JSON as in the text, and the text says how to carry on
+    // and ends on no dangling line.
+    assert_eq!(v["resume"]["step"], v["next_step"], "{json}");
+    assert!(v["resume"]["line"].as_u64().unwrap() >= 1, "{json}");
+    assert!(
+        out.contains(&format!(
+            "`labrun resume {}` carries on at step {}",
+            dir.display(),
+            v["next_step"]
+        )),
+        "{out}"
+    );
+    assert!(!out.trim_end().ends_with(':'), "{out}");
     // Its bench ended with the process: a new one is built as the journal left it, and the
     // run carries on there, homing first.
     let (code, out, err) = labrun_in(&["resume".as_ref(), dir.as_os_str()]);
@@ -476,21 +489,94 @@ fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
     assert!(err.contains("labrun::resume::journal"), "{err}");
 }
 
-#[test]
-fn a_finished_run_has_nothing_to_resume() {
-    let tmp = tempfile::tempdir().unwrap();
-    let runs = tmp.path().join("runs");
+/// `labrun protocols/minimal.proto` run to its end on the in-process simulator; its folder.
+fn finished_minimal_run(runs: &Path) -> PathBuf {
     let (code, _, err) = labrun_in(&[
         "protocols/minimal.proto".as_ref(),
         "--runs".as_ref(),
         runs.as_os_str(),
     ]);
     assert_eq!(code, 0, "{err}");
-    let dir = run_dir(&runs).unwrap();
+    run_dir(runs).unwrap()
+}
+
+#[test]
+fn a_finished_run_has_nothing_to_resume() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = finished_minimal_run(&tmp.path().join("runs"));
     let (code, out, err) = labrun_in(&["resume".as_ref(), dir.as_os_str()]);
     assert_eq!(code, 0, "{err}");
     assert!(err.contains("nothing to resume"), "{err}");
     assert!(out.contains("sample") && out.contains("rack.A1"), "{out}");
     let (_, out, _) = labrun_in(&["status".as_ref(), dir.as_os_str()]);
     assert!(out.contains("state: finished"), "{out}");
+}
+
+/// A run on the in-process simulator, cut off at every record of its spin: the centrifuge's
+/// on line sent and not acknowledged, acknowledged, the spin's dwell under way and done, the
+/// off line and the coast. A SIGKILL leaves exactly such a journal, since every record is
+/// synced as it is written, so each cut is made by truncating a finished run's journal: the
+/// moment is aimed, not timed. Each resumes on a bench rebuilt as a board that lost power
+/// (no ports, not homed), which must be configured before its centrifuge can be switched
+/// off, and must end with every tube where the clean run left it.
+#[test]
+fn an_in_process_run_cut_off_anywhere_in_a_spin_resumes_on_a_board_that_lost_power() {
+    let tmp = tempfile::tempdir().unwrap();
+    let clean = finished_minimal_run(&tmp.path().join("runs"));
+    let text = std::fs::read_to_string(clean.join("journal.jsonl")).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let records: Vec<serde_json::Value> = lines
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let end_ledger = records.last().unwrap()["ledger"].clone();
+    assert_eq!(records.last().unwrap()["ev"], "end");
+    let on = "M42 P0 S1";
+    let spin = records
+        .iter()
+        .find(|r| r["ev"] == "sent" && r["gcode"] == on)
+        .map(|r| r["step"].clone())
+        .expect("the run switches the centrifuge on");
+    let cuts: Vec<usize> = records
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r["step"] == spin && (r["ev"] == "sent" || r["ev"] == "ack"))
+        .map(|(i, _)| i)
+        .collect();
+    assert!(cuts.len() >= 8, "{cuts:?}");
+    let mut failures = Vec::new();
+    for (k, &cut) in cuts.iter().enumerate() {
+        let dir = tmp.path().join(format!("cut{k}"));
+        std::fs::create_dir_all(dir.join("frames")).unwrap();
+        std::fs::copy(clean.join("plan.json"), dir.join("plan.json")).unwrap();
+        let mut journal = lines[..=cut].join("\n");
+        journal.push('\n');
+        std::fs::write(dir.join("journal.jsonl"), journal).unwrap();
+        let at = format!("{} {}", records[cut]["ev"], records[cut]["gcode"]);
+        let (code, out, err) = labrun_in(&["resume".as_ref(), dir.as_os_str()]);
+        if code != 0 {
+            failures.push(format!("cut after `{at}`: exit {code}\n{out}{err}"));
+            continue;
+        }
+        let after = labrun::exec::journal::read(&dir.join("journal.jsonl")).unwrap();
+        let end = after.last().unwrap();
+        if end["ev"] != "end" || end["ledger"] != end_ledger {
+            failures.push(format!("cut after `{at}`: ended with {end}"));
+        }
+        // Once the on line has gone out, the resume must switch the centrifuge off, and a
+        // board that lost power only after configuring its ports.
+        let sent: Vec<&str> = after[cut + 1..]
+            .iter()
+            .filter(|r| r["ev"] == "sent")
+            .filter_map(|r| r["gcode"].as_str())
+            .collect();
+        let first_off = sent.iter().position(|l| *l == "M42 P0 S0");
+        let port = sent.iter().position(|l| l.starts_with("M950 P0"));
+        if !matches!((port, first_off), (Some(p), Some(o)) if p < o) {
+            failures.push(format!(
+                "cut after `{at}`: the resume sent {sent:?} (the port must be configured before the off line)"
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n\n"));
 }

@@ -204,9 +204,15 @@ pub(crate) fn status(a: StatusArgs) -> u8 {
         match plan {
             Ok(p) => {
                 println!(
-                    "`labrun resume` carries on at step {}, line {} (if the board is still homed):",
+                    "`labrun resume {}` carries on at step {}, line {} (steps and lines count from 1){}",
+                    a.dir.display(),
                     p.step + 1,
-                    p.line + 1
+                    p.line + 1,
+                    if p.notes.is_empty() {
+                        "."
+                    } else {
+                        "; first:"
+                    }
                 );
                 for n in &p.notes {
                     println!("  - {n}");

@@ -167,7 +167,11 @@ pub(crate) fn resume_here(
 
 /// Prints how a run ended and where every tube is; the exit code.
 pub(crate) fn finish(c: &crate::driver::Compiled, outcome: Outcome) -> u8 {
-    let Outcome { result, ledger } = outcome;
+    let Outcome {
+        result,
+        ledger,
+        dir,
+    } = outcome;
     let code = match result {
         Ok(report) => {
             summary(&c.plan.steps, &report);
@@ -180,6 +184,10 @@ pub(crate) fn finish(c: &crate::driver::Compiled, outcome: Outcome) -> u8 {
                 EXIT_ABORTED
             };
             eprintln!("{:?}", miette::Report::new(e));
+            eprintln!(
+                "labrun: to carry on from where it stopped, check the bench, then: labrun resume {}",
+                dir.display()
+            );
             code
         }
     };
@@ -233,6 +241,8 @@ pub(crate) fn run_folder(
 pub(crate) struct Outcome {
     result: Result<RunReport, crate::exec::ExecError>,
     ledger: Ledger,
+    /// The run folder, for the way to carry on after a stop.
+    dir: std::path::PathBuf,
 }
 
 /// Runs the plan (or resumes it, as `start` says) with the journal and progress bars as
@@ -248,6 +258,7 @@ pub(crate) fn execute<G: Gantry, C: crate::backend::Camera>(
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     start: Start<'_>,
 ) -> Outcome {
+    let dir = journal.dir().to_path_buf();
     let mut ex = Executor::new(&c.plan, &c.machine, gantry, camera, operator)
         .observe(journal)
         .observe(progress)
@@ -256,6 +267,7 @@ pub(crate) fn execute<G: Gantry, C: crate::backend::Camera>(
     Outcome {
         result,
         ledger: ex.ledger().clone(),
+        dir,
     }
 }
 

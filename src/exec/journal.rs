@@ -153,8 +153,6 @@ impl Observer for Journal {
         if let Value::Object(o) = &mut v {
             o.insert("ev".into(), "resume".into());
             o.insert("t".into(), t.into());
-            // 1-based, as every other record counts steps.
-            o.insert("step".into(), (how.step + 1).into());
         }
         self.write(&v)
     }

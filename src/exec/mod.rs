@@ -534,6 +534,12 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
         if r.spin_down {
             self.guard.assume_spinning_down();
         }
+        // A board that may have reset has no ports: the header configures them before any
+        // port or motion line (its last line is the centrifuge's off).
+        if r.header {
+            let lines = codegen::header_commands(self.plan, self.m).map_err(codegen_error(0))?;
+            self.send_all(&lines, part, report)?;
+        }
         if !r.home {
             let reply = self.send_line("M114", part, report)?;
             if let Some([x, y, z, _]) = crate::backend::serial::parse_m114(&reply) {
@@ -546,10 +552,6 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
         }
         if r.spin_down {
             let lines = codegen::spin_down_commands(self.m).map_err(codegen_error(0))?;
-            self.send_all(&lines, part, report)?;
-        }
-        if r.header {
-            let lines = codegen::header_commands(self.plan, self.m).map_err(codegen_error(0))?;
             self.send_all(&lines, part, report)?;
         }
         let again =
@@ -866,7 +868,8 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                 .tubes
                 .iter()
                 .find(|t| t.name == tube)
-                .and_then(|t| t.color.clone())
+                // A tube declared without a colour looks clear (see `plan::TubeInfo::color`).
+                .map(|t| t.color.clone().unwrap_or_else(|| "clear".to_owned()))
         };
         let mut fits = Vec::new();
         // The labelling that agrees with the ledger on most buckets, for the message.

@@ -7,11 +7,13 @@
 //! on, the rotor angle vision last read, and whether the tool is on.
 //!
 //! [`Resume::decide`] turns that into what a resumed run does before it carries on:
+//! - first the header again (units, absolute mode, the M950 ports, the centrifuge off) if
+//!   the board may have reset, since a reset board has no ports and refuses `M42`;
 //! - settle the line in flight by sending it again (every line is absolute), but only if the
 //!   board kept its state and nothing has moved the arm since; a gripper line in flight whose
 //!   outcome cannot be known stops the resume with the tube in doubt;
 //! - switch the centrifuge off and let it coast, if it may have been left on;
-//! - home again (with the header and the tool) if the board lost its position;
+//! - home again (and put the tool back on) if the board lost its position;
 //! - a fresh detect, which must agree with the ledger;
 //! - then carry on from the first unfinished step: a load or unload continues after its last
 //!   acknowledged gripper line, so a tube that was picked is never picked again and one that
@@ -361,8 +363,11 @@ pub struct Resume {
     pub attach_tool: bool,
     /// A fresh detect before carrying on (not needed when the next step is a detect).
     pub detect: bool,
-    /// Where the run carries on: this step (0-based) from this line.
+    /// Where the run carries on: this step (0-based) from this line (0-based) of its G-code.
+    /// Serialised 1-based, as the journal, `labrun status` and every message count them.
+    #[serde(serialize_with = "one_based")]
     pub step: usize,
+    #[serde(serialize_with = "one_based")]
     pub line: usize,
     /// Step `step` is complete but for its `done`: only the ledger and the journal move on.
     pub complete: bool,
@@ -372,6 +377,10 @@ pub struct Resume {
     pub ledger: Ledger,
     pub rotor_deg: Option<f64>,
     pub spun_from: Option<f64>,
+}
+
+fn one_based<S: serde::Serializer>(n: &usize, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_u64(*n as u64 + 1)
 }
 
 impl Resume {
