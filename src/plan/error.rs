@@ -28,6 +28,7 @@ pub enum PlanCode {
     Volume,
     NeedsPause,
     TooLarge,
+    LookAlike,
     // Warnings.
     UnusedTube,
     UnusedName,
@@ -62,6 +63,7 @@ impl Code for PlanCode {
             PlanCode::Volume => "labrun::plan::volume",
             PlanCode::NeedsPause => "labrun::plan::needs_pause",
             PlanCode::TooLarge => "labrun::plan::too_large",
+            PlanCode::LookAlike => "labrun::plan::look_alike",
             PlanCode::UnusedTube => "labrun::plan::unused_tube",
             PlanCode::UnusedName => "labrun::plan::unused_name",
             PlanCode::EmptySpin => "labrun::plan::empty_spin",

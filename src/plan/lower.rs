@@ -64,6 +64,9 @@ struct TubeState {
     /// check or unload error is made on its account (that would only repeat the load's).
     doubt: bool,
     color: Option<String>,
+    /// Its `color` was refused: its look is unknown, so no look-alike error is made on its
+    /// account (that would only repeat the colour's).
+    color_refused: bool,
     start: Option<SlotRef>,
     place: Place,
     /// The slot it last left, where a bare `unload` returns it.
@@ -261,6 +264,7 @@ impl<'a> Lowerer<'a> {
             volume,
             volume_known,
             doubt: false,
+            color_refused: t.color.is_some() && color.is_none(),
             color,
             home: start.clone(),
             start,
@@ -641,6 +645,7 @@ impl<'a> Lowerer<'a> {
         if let Some(reason) = self.rotor.take() {
             self.parked = false;
             let expect = self.expectation();
+            self.check_identities(span);
             self.rotor_touched = false;
             self.add(StepAction::Detect { expect }, span, reason);
         }
@@ -653,7 +658,69 @@ impl<'a> Lowerer<'a> {
             self.rotor_touched = false;
             self.parked = false;
             let expect = self.expectation();
+            self.check_identities(span);
             self.add(StepAction::Detect { expect }, span, reason);
+        }
+    }
+
+    /// Whether the camera can tell which bucket holds which tube at a detect here. The
+    /// rotor's angle is unknown at every detect (it may have turned since it was last seen:
+    /// a spin, or a hand on it), and a rotor of n buckets looks the same turned by any
+    /// multiple of 360/n degrees. So if turning the buckets' expected looks by one of those
+    /// steps gives the same looks, two tubes could have swapped places unseen. A tube's look
+    /// is its colour; a tube declared without one looks clear, as the executor expects it.
+    fn check_identities(&mut self, at: Span) {
+        let n = self.buckets.len();
+        if self
+            .buckets
+            .iter()
+            .flatten()
+            .any(|&t| self.tubes[t].color_refused)
+        {
+            return;
+        }
+        let look =
+            |b: usize| self.buckets[b].map(|t| self.tubes[t].color.as_deref().unwrap_or("clear"));
+        let alike = |a: Option<&str>, b: Option<&str>| a == b;
+        for k in 1..n {
+            if !(0..n).all(|i| alike(look(i), look((i + k) % n))) {
+                continue;
+            }
+            let Some(i) = (0..n).find(|&i| self.buckets[i].is_some()) else {
+                return;
+            };
+            let j = (i + k) % n;
+            let (Some(a), Some(b)) = (self.buckets[i], self.buckets[j]) else {
+                return;
+            };
+            let (ta, tb) = (&self.tubes[a], &self.tubes[b]);
+            let describe = |t: &TubeState| {
+                t.color
+                    .as_deref()
+                    .map_or("has no colour, so looks clear".to_owned(), |c| {
+                        format!("is {c}")
+                    })
+            };
+            let e = PlanError::new(
+                PlanCode::LookAlike,
+                ta.span,
+                format!(
+                    "`{}` (bucket {}) and `{}` (bucket {}) look alike to the camera: on a rotor turned by {} degrees they could swap places unseen",
+                    ta.name,
+                    i + 1,
+                    tb.name,
+                    j + 1,
+                    format_deg(360.0 * k as f64 / n as f64)
+                ),
+            )
+            .label(format!("`{}` {}", ta.name, describe(ta)))
+            .related(tb.span, format!("`{}` {}", tb.name, describe(tb)))
+            .related(at, "the camera must tell them apart here")
+            .help(
+                "give the tubes different colours (`color red`, `color blue`, ...), or load them so that no turn of the rotor maps one's colour pattern onto the other's",
+            );
+            self.report(e);
+            return;
         }
     }
 
@@ -810,6 +877,7 @@ impl<'a> Lowerer<'a> {
                 self.rotor_touched = false;
                 self.parked = false;
                 let expect = self.expectation();
+                self.check_identities(span);
                 self.push(StepAction::Detect { expect }, span, None);
             }
             ActionKind::Load { tube, bucket } => self.load(tube, bucket, span),
@@ -1470,5 +1538,15 @@ fn fmt_big(n: u64) -> String {
         format!("{:.1e}", n as f64)
     } else {
         n.to_string()
+    }
+}
+
+/// Degrees as a person writes them: `180`, `120`, `51.43`.
+fn format_deg(d: f64) -> String {
+    let r = (d * 100.0).round() / 100.0;
+    if r.fract() == 0.0 {
+        format!("{r:.0}")
+    } else {
+        format!("{r}")
     }
 }

@@ -36,6 +36,8 @@ pub struct Plan {
 pub struct TubeInfo {
     pub name: String,
     pub volume_ul: Volume,
+    /// One of the colours vision tells apart. `None`, declared without one: the tube looks
+    /// clear (an uncapped or natural polypropylene tube), and is expected to read as clear.
     pub color: Option<String>,
     pub start: Option<SlotRef>,
     pub span: Span,
