@@ -356,9 +356,13 @@ fn a_frame_that_disagrees_three_times_stops_before_any_pick() {
     script.extend(["G1 X158 Y105 F9000", "M400", "G4 P250"].map(ok));
     script.extend(["G1 X142 Y105 F9000", "M400", "G4 P250"].map(ok));
     script.extend(["M42 P0 S0", "G1 Z160 F3000", "M400"].map(ok));
-    // A tube the ledger knows nothing about sits in a bucket.
-    let stray = Scene::clean(ROTOR_DEG, vec![Some("red".into()), None]);
-    let r = run(script, vec![stray]);
+    // A tube the ledger knows nothing about sits in a bucket, in each of the three looks,
+    // each taken from where the camera went.
+    let stray = |dx: f64| Scene {
+        camera_offset_mm: [dx, 0.0],
+        ..Scene::clean(ROTOR_DEG, vec![Some("red".into()), None])
+    };
+    let r = run(script, vec![stray(0.0), stray(8.0), stray(-8.0)]);
     let e = r.result.unwrap_err();
     assert!(
         e.to_string()

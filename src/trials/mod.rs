@@ -991,9 +991,18 @@ fn classify(
     } else {
         Outcome::SafeStop
     };
-    // A stop at the detect is down to the frames it refused; a move, to the frame it took.
+    // A stop at the detect is down to the frames it refused; a move, to the frame it took:
+    // the last frame before a later detect that refused all its frames and stopped the run.
     let frames: &[Reading] = if attempted {
-        readings.last().map_or(&[], std::slice::from_ref)
+        let refused_after = match result {
+            Err(ExecError::Vision { .. }) => crate::exec::MAX_CAPTURES,
+            _ => 0,
+        };
+        readings
+            .len()
+            .checked_sub(1 + refused_after)
+            .or(readings.len().checked_sub(1))
+            .map_or(&[], |i| std::slice::from_ref(&readings[i]))
     } else {
         readings
     };
@@ -1040,23 +1049,43 @@ fn op_time(
     plan: &Plan,
     m: &Machine,
     report: &RunReport,
-    log: &[(f64, f64)],
+    log: &[Sent],
     detect_at: usize,
     op_at: usize,
 ) -> Option<f64> {
     let seen = report.rotor_angles_deg.last().copied().unwrap_or(0.0);
+    // Walk the log as the executor sent it: the header, then each step's lines in order. A
+    // detect that looked again sent more lines after its own (the camera to another
+    // viewpoint): they are its time too, up to the next step's first line (a fixed line,
+    // such as the rise to safe Z, in every step that follows a detect).
     let mut at = codegen::header_commands(plan, m).ok()?.len();
-    let mut ranges = Vec::with_capacity(plan.steps.len());
+    let mut ranges: Vec<std::ops::Range<usize>> = Vec::with_capacity(plan.steps.len());
+    let mut steps = Vec::with_capacity(plan.steps.len());
     for i in 0..plan.steps.len() {
         // The executor generates each step with the angle vision last measured.
         let rotor_deg = if i <= detect_at { 0.0 } else { seen };
-        let k = codegen::step_commands(plan, m, Options { rotor_deg }, i)
-            .ok()?
-            .len();
-        ranges.push(at..at + k);
-        at += k;
+        steps.push(codegen::step_commands(plan, m, Options { rotor_deg }, i).ok()?);
     }
-    if at + codegen::footer_commands(m).ok()?.len() != log.len() {
+    let footer = codegen::footer_commands(m).ok()?;
+    for (i, lines) in steps.iter().enumerate() {
+        // The same commands (a move's coordinates are where vision found each bucket, not
+        // where the dry run puts it).
+        let own = log.get(at..at + lines.len())?;
+        let word = |l: &str| l.split_whitespace().next().map(str::to_owned);
+        if own.iter().zip(lines).any(|(s, l)| word(&s.line) != word(l)) {
+            return None;
+        }
+        let mut end = at + lines.len();
+        if matches!(plan.steps[i].action, StepAction::Detect { .. }) {
+            let next = steps.get(i + 1).unwrap_or(&footer).first();
+            while end < log.len() && next.is_some_and(|n| log[end].line != *n) {
+                end += 1;
+            }
+        }
+        ranges.push(at..end);
+        at = end;
+    }
+    if at + footer.len() != log.len() {
         return None;
     }
     let own = |i: usize| -> Option<f64> {
@@ -1065,9 +1094,9 @@ fn op_time(
             .start
             .checked_sub(1)
             .and_then(|k| log.get(k))
-            .map_or(0.0, |l| l.1);
-        let begin = log.get(r.start)?.0.max(before);
-        let done = log.get(r.end.checked_sub(1)?)?.1;
+            .map_or(0.0, |l| l.done);
+        let begin = log.get(r.start)?.before.max(before);
+        let done = log.get(r.end.checked_sub(1)?)?.done;
         Some(done - begin)
     };
     Some(own(detect_at)? + own(op_at)?)
@@ -1077,7 +1106,15 @@ fn op_time(
 /// motion queued so far ends after it.
 struct Timed {
     bench: SimBench,
-    log: Rc<RefCell<Vec<(f64, f64)>>>,
+    log: Rc<RefCell<Vec<Sent>>>,
+}
+
+/// A line the gantry sent: the line, the clock before it, and when the motion queued so far
+/// ends after it.
+struct Sent {
+    line: String,
+    before: f64,
+    done: f64,
 }
 
 impl Gantry for Timed {
@@ -1088,7 +1125,11 @@ impl Gantry for Timed {
             let b = self.bench.0.borrow();
             b.firmware.motion_end().max(b.firmware.clock())
         };
-        self.log.borrow_mut().push((before, done));
+        self.log.borrow_mut().push(Sent {
+            line: line.to_owned(),
+            before,
+            done,
+        });
         reply
     }
 
