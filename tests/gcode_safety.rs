@@ -137,7 +137,7 @@ fn escaped(text: &str, code: impl Fn(char) -> String) -> String {
 fn with_strings(text: &str) -> Vec<u8> {
     let esc = escaped(text, |c| format!("\\u{{{:x}}}", c as u32));
     format!(
-        "protocol \"{esc}\" {{\n  tube s 1 mL at rack.A1\n  tube b 1 mL at rack.A2\n  step \"{esc}\" {{\n    pause \"{esc}\"\n    load s into bucket 1\n    load b into bucket 2\n    spin 10000 rpm for 10 s\n    unload s\n    unload b\n  }}\n}}\n"
+        "protocol \"{esc}\" {{\n  tube s 1 mL at rack.A1 color red\n  tube b 1 mL at rack.A2 color blue\n  step \"{esc}\" {{\n    pause \"{esc}\"\n    load s into bucket 1\n    load b into bucket 2\n    spin 10000 rpm for 10 s\n    unload s\n    unload b\n  }}\n}}\n"
     )
     .into_bytes()
 }
@@ -146,7 +146,7 @@ fn with_strings(text: &str) -> Vec<u8> {
 fn with_yaml_strings(text: &str) -> Vec<u8> {
     let q = format!("\"{}\"", escaped(text, |c| format!("\\U{:08x}", c as u32)));
     format!(
-        "protocol: {q}\ntubes:\n  - {{name: s, volume: 1 mL, at: rack.A1}}\n  - {{name: b, volume: 1 mL, at: rack.A2}}\nsteps:\n  - step: {q}\n    do:\n      - pause: {q}\n      - load: s\n        into: bucket 1\n      - load: b\n        into: bucket 2\n      - spin: 10000 rpm\n        for: 10 s\n      - unload: s\n      - unload: b\n"
+        "protocol: {q}\ntubes:\n  - {{name: s, volume: 1 mL, at: rack.A1, color: red}}\n  - {{name: b, volume: 1 mL, at: rack.A2, color: blue}}\nsteps:\n  - step: {q}\n    do:\n      - pause: {q}\n      - load: s\n        into: bucket 1\n      - load: b\n        into: bucket 2\n      - spin: 10000 rpm\n        for: 10 s\n      - unload: s\n      - unload: b\n"
     )
     .into_bytes()
 }

@@ -278,7 +278,7 @@ mod tests {
     }
 
     fn plan() -> Plan {
-        let src = "protocol \"t\" {\n tube a 500 uL at rack.A1\n tube b 500 uL at rack.A2\n step \"s\" {\n  load a into bucket 1\n  load b into bucket 2\n  spin 10000 rpm for 1 min\n  unload a\n  unload b\n }\n}\n";
+        let src = "protocol \"t\" {\n tube a 500 uL at rack.A1 color red\n tube b 500 uL at rack.A2 color blue\n step \"s\" {\n  load a into bucket 1\n  load b into bucket 2\n  spin 10000 rpm for 1 min\n  unload a\n  unload b\n }\n}\n";
         compile_bytes(
             "t.proto",
             src.as_bytes(),
