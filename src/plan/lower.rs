@@ -681,9 +681,8 @@ impl<'a> Lowerer<'a> {
         }
         let look =
             |b: usize| self.buckets[b].map(|t| self.tubes[t].color.as_deref().unwrap_or("clear"));
-        let alike = |a: Option<&str>, b: Option<&str>| a == b;
         for k in 1..n {
-            if !(0..n).all(|i| alike(look(i), look((i + k) % n))) {
+            if !(0..n).all(|i| look(i) == look((i + k) % n)) {
                 continue;
             }
             let Some(i) = (0..n).find(|&i| self.buckets[i].is_some()) else {
@@ -710,7 +709,7 @@ impl<'a> Lowerer<'a> {
                     i + 1,
                     tb.name,
                     j + 1,
-                    format_deg(360.0 * k as f64 / n as f64)
+                    show(360.0 * k as f64 / n as f64)
                 ),
             )
             .label(format!("`{}` {}", ta.name, describe(ta)))
@@ -1538,15 +1537,5 @@ fn fmt_big(n: u64) -> String {
         format!("{:.1e}", n as f64)
     } else {
         n.to_string()
-    }
-}
-
-/// Degrees as a person writes them: `180`, `120`, `51.43`.
-fn format_deg(d: f64) -> String {
-    let r = (d * 100.0).round() / 100.0;
-    if r.fract() == 0.0 {
-        format!("{r:.0}")
-    } else {
-        format!("{r}")
     }
 }
