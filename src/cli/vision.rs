@@ -124,6 +124,26 @@ pub(crate) enum CalibrateCommand {
         #[arg(short = 'o', long, value_name = "OUT")]
         output: Option<PathBuf>,
     },
+    /// This bench's look from its own frames: the hole's size in the image, the rotor axis
+    /// in the image, and the cap colours under its light (`vision.bench`).
+    Vision {
+        /// Frames from the bench camera at the capture pose, at any rotor angles (the
+        /// frames that --teach and --empty name count too).
+        #[arg(value_name = "FRAME", required_unless_present_any = ["teach", "empty"])]
+        frames: Vec<PathBuf>,
+        /// What a bucket holds: COLOUR=FRAME:BUCKET, the bucket by its number in
+        /// `labrun detect FRAME` or as U,V (a pixel inside its hole); COLOUR is a tube
+        /// colour, `clear`, or `empty`.
+        #[arg(long = "teach", value_name = "COLOUR=FRAME:BUCKET")]
+        teach: Vec<String>,
+        /// A frame of the empty rotor: every bucket empty.
+        #[arg(long = "empty", value_name = "FRAME")]
+        empty: Vec<PathBuf>,
+        #[command(flatten)]
+        machine: MachineArg,
+        #[arg(short = 'o', long, value_name = "OUT")]
+        output: Option<PathBuf>,
+    },
 }
 
 pub(crate) fn run(cmd: VisionCommand) -> u8 {
@@ -204,6 +224,13 @@ pub(crate) fn run(cmd: VisionCommand) -> u8 {
                 machine,
                 output,
             } => rotor(&points, pixels, &machine, output.as_deref()),
+            CalibrateCommand::Vision {
+                frames,
+                teach,
+                empty,
+                machine,
+                output,
+            } => learn(frames, &teach, &empty, &machine, output.as_deref()),
         },
     }
 }
@@ -324,6 +351,28 @@ fn machine_target(
     }
 }
 
+/// [`machine_target`], with the file loaded as a machine.
+fn loaded_target(
+    arg: &MachineArg,
+    output: Option<&Path>,
+) -> Result<(String, Option<PathBuf>, Machine), u8> {
+    let (text, to) = machine_target(arg, output)?;
+    match crate::machine::load_machine(&text) {
+        Ok(m) => Ok((text, to, m)),
+        Err(_) => {
+            eprintln!("labrun: the machine file does not load; check it with `labrun check`");
+            Err(EXIT_INPUT)
+        }
+    }
+}
+
+/// `X,Y` as two finite numbers.
+fn parse_xy(s: &str) -> Option<[f64; 2]> {
+    let (a, b) = s.split_once(',')?;
+    let xy = [a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?];
+    xy.iter().all(|v| v.is_finite()).then_some(xy)
+}
+
 fn write_machine(text: &str, to: Option<&Path>) -> u8 {
     if let Err(errs) = crate::machine::load_machine(text) {
         eprintln!(
@@ -393,27 +442,17 @@ fn chessboard(
 fn rotor(points: &[String], pixels: bool, arg: &MachineArg, output: Option<&Path>) -> u8 {
     let mut pts = Vec::new();
     for p in points {
-        match p
-            .split_once(',')
-            .and_then(|(a, b)| Some([a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?]))
-        {
-            Some(xy) if xy.iter().all(|v| v.is_finite()) => pts.push(xy),
-            _ => {
+        match parse_xy(p) {
+            Some(xy) => pts.push(xy),
+            None => {
                 eprintln!("labrun: --point takes X,Y (numbers), not {p:?}");
                 return EXIT_USAGE;
             }
         }
     }
-    let (text, to) = match machine_target(arg, output) {
+    let (text, to, machine) = match loaded_target(arg, output) {
         Ok(t) => t,
         Err(code) => return code,
-    };
-    let machine = match crate::machine::load_machine(&text) {
-        Ok(m) => m,
-        Err(_) => {
-            eprintln!("labrun: the machine file does not load; check it with `labrun check`");
-            return EXIT_INPUT;
-        }
     };
     let fit = if pixels {
         calibrate::register_rotor_from_pixels(&pts, &PlaneCamera::at_capture(&machine))
@@ -432,6 +471,142 @@ fn rotor(points: &[String], pixels: bool, arg: &MachineArg, output: Option<&Path
         fit.center[0], fit.center[1], fit.radius, machine.centrifuge.bucket_radius, fit.rms_mm, fit.points
     );
     match calibrate::write_rotor_center(&text, fit.center) {
+        Ok(updated) => write_machine(&updated, to.as_deref()),
+        Err(e) => {
+            eprintln!("{:?}", miette::Report::new(e));
+            EXIT_INPUT
+        }
+    }
+}
+
+/// `calibrate vision`: reads the frames (the labels' too), learns, writes `vision.bench`.
+fn learn(
+    mut frames: Vec<PathBuf>,
+    teach: &[String],
+    empty: &[PathBuf],
+    arg: &MachineArg,
+    output: Option<&Path>,
+) -> u8 {
+    use crate::vision::learn::{self, BucketRef, Label};
+    let (text, to, machine) = match loaded_target(arg, output) {
+        Ok(t) => t,
+        Err(code) => return code,
+    };
+    // One frame, however it is named: the same file given twice is read once.
+    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => a == b,
+    };
+    let index = |p: &Path, frames: &mut Vec<PathBuf>| match frames.iter().position(|f| same(f, p)) {
+        Some(i) => i,
+        None => {
+            frames.push(p.to_path_buf());
+            frames.len() - 1
+        }
+    };
+    let mut labels = Vec::new();
+    for t in teach {
+        let parsed = t.split_once('=').and_then(|(color, rest)| {
+            let (frame, bucket) = rest.rsplit_once(':')?;
+            let color = match color.trim() {
+                "empty" => None,
+                c => Some(*crate::vision::COLORS.iter().find(|k| **k == c)?),
+            };
+            let bucket = if bucket.contains(',') {
+                BucketRef::Pixel(parse_xy(bucket)?)
+            } else {
+                BucketRef::Number(bucket.trim().parse().ok()?)
+            };
+            Some((color, PathBuf::from(frame), bucket))
+        });
+        let Some((color, frame, bucket)) = parsed else {
+            eprintln!(
+                "labrun: --teach takes COLOUR=FRAME:BUCKET (COLOUR one of {}, clear or empty; BUCKET a number or U,V), not {t:?}",
+                crate::vision::COLORS
+                    .iter()
+                    .filter(|c| **c != "clear")
+                    .copied()
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            return EXIT_USAGE;
+        };
+        labels.push(Label {
+            frame: index(&frame, &mut frames),
+            bucket: Some(bucket),
+            color,
+        });
+    }
+    for e in empty {
+        labels.push(Label {
+            frame: index(e, &mut frames),
+            bucket: None,
+            color: None,
+        });
+    }
+    // Every frame is read; one that cannot be is set aside with its reason, like one that
+    // cannot teach anything.
+    let mut read = Vec::with_capacity(frames.len());
+    let mut unreadable = Vec::new();
+    let mut keep = Vec::with_capacity(frames.len());
+    for f in &frames {
+        let name = f.display().to_string();
+        match load_image(&name, &machine) {
+            Ok(img) => {
+                keep.push(Some(read.len()));
+                read.push((name, img));
+            }
+            Err(e) => {
+                keep.push(None);
+                unreadable.push((name, e.to_string()));
+            }
+        }
+    }
+    let labels: Vec<Label> = labels
+        .into_iter()
+        .filter_map(|l| keep[l.frame].map(|frame| Label { frame, ..l }))
+        .collect();
+    let fit = match learn::learn_bench(&machine, &read, &labels) {
+        Ok(f) => f,
+        Err(VisionError::Learn { why, mut frames }) => {
+            unreadable.append(&mut frames);
+            eprintln!(
+                "{:?}",
+                miette::Report::new(VisionError::Learn {
+                    why,
+                    frames: unreadable
+                })
+            );
+            return EXIT_INPUT;
+        }
+        Err(e) => {
+            eprintln!("{:?}", miette::Report::new(e));
+            return EXIT_INPUT;
+        }
+    };
+    let l = &fit.look;
+    eprintln!(
+        "learned from {} of {} frames: hole radius {:.2} px (from {} empty holes, sd {:.2}; the machine file gives {:.2}), rotor axis ({:.2}, {:.2}) px (frames' RMS spread {:.2} px)",
+        fit.used.len(),
+        frames.len(),
+        l.hole_radius_px,
+        fit.radius_from,
+        fit.radius_sd,
+        machine.centrifuge.hole_radius * PlaneCamera::at_capture(&machine).scale(),
+        l.rotor_center_px[0],
+        l.rotor_center_px[1],
+        fit.axis_rms
+    );
+    for (name, c) in &l.colors {
+        eprintln!(
+            "  {name}: hue {:.1}°, chroma {:.1}, from {} bucket(s)",
+            c.hue, c.chroma, c.samples
+        );
+    }
+    for (img, why) in unreadable.iter().chain(&fit.rejected) {
+        eprintln!("  set aside {img}: {why}");
+    }
+    match learn::write_bench(&text, l) {
         Ok(updated) => write_machine(&updated, to.as_deref()),
         Err(e) => {
             eprintln!("{:?}", miette::Report::new(e));

@@ -582,6 +582,58 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
         );
     }
 
+    if let Some(b) = &m.vision.bench {
+        let [w, h] = m.camera.resolution;
+        let (w, h) = (w as f64, h as f64);
+        if !(finite(b.hole_radius_px) && b.hole_radius_px > 1.0 && b.hole_radius_px < w.min(h)) {
+            err(
+                MachineCode::Value,
+                &["vision", "bench", "hole_radius_px"],
+                format!(
+                    "hole_radius_px is {}; it must be a radius inside the frame",
+                    b.hole_radius_px
+                ),
+                "run `labrun calibrate vision` again rather than edit what it learned",
+            );
+        }
+        let [u, v] = b.rotor_center_px;
+        if !(finite(u) && finite(v) && (0.0..w).contains(&u) && (0.0..h).contains(&v)) {
+            err(
+                MachineCode::Value,
+                &["vision", "bench", "rotor_center_px"],
+                format!("rotor_center_px ({u}, {v}) is not inside the {w}x{h} frame"),
+                "run `labrun calibrate vision` again rather than edit what it learned",
+            );
+        }
+        for (name, c) in &b.colors {
+            if !crate::plan::COLORS.contains(&name.as_str()) {
+                err(
+                    MachineCode::Value,
+                    &["vision", "bench", "colors", name],
+                    format!("`{}` is not a cap colour labrun names", name.escape_debug()),
+                    "taught colours are red, orange, yellow, green, blue, purple, pink or clear",
+                );
+            }
+            if !(finite(c.hue)
+                && (0.0..360.0).contains(&c.hue)
+                && finite(c.chroma)
+                && c.chroma >= 0.0)
+            {
+                err(
+                    MachineCode::Value,
+                    &["vision", "bench", "colors", name],
+                    format!(
+                        "colour `{}` has hue {} and chroma {}",
+                        name.escape_debug(),
+                        c.hue,
+                        c.chroma
+                    ),
+                    "a hue is 0 to 360 degrees and a chroma is 0 or more",
+                );
+            }
+        }
+    }
+
     let p = &m.ports;
     for (name, pin) in [
         ("centrifuge_power", &p.centrifuge_power.pin),

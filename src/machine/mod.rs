@@ -6,6 +6,8 @@ mod load;
 
 pub use load::{builtin, builtin_names, load_machine, MachineCode, MachineError};
 
+use std::collections::BTreeMap;
+
 use nalgebra::{Isometry2, Point2, Vector2};
 use serde::{Deserialize, Serialize};
 
@@ -288,6 +290,40 @@ impl Default for PaperVision {
 pub struct Vision {
     pub preset: Preset,
     pub paper: PaperVision,
+    /// What `labrun calibrate vision` measured on this bench; the default preset uses it
+    /// in place of what it would otherwise derive from the geometry above.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bench: Option<BenchLook>,
+}
+
+/// This bench's look, learned from its own frames (`labrun calibrate vision`). Every value
+/// is as the camera sees it at the capture pose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BenchLook {
+    /// How many frames taught it.
+    pub frames: u32,
+    /// A bucket hole's radius in the image (px).
+    pub hole_radius_px: f64,
+    /// The rotor axis in the image (px).
+    pub rotor_center_px: [f64; 2],
+    /// Cap colours under this bench's light, by name (`clear` too: a clear cap tinted by
+    /// the light).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub colors: BTreeMap<String, TaughtColor>,
+}
+
+/// One cap colour as this bench's camera and light show it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaughtColor {
+    /// Hue of the cap's most chromatic third, degrees (0 red, 120 green, 240 blue), and
+    /// its chroma, 8-bit units at a bright level of 200: the mean of the taught buckets' as
+    /// points of the chroma plane.
+    pub hue: f64,
+    pub chroma: f64,
+    /// How many taught buckets it was measured on.
+    pub samples: u32,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -539,7 +539,7 @@ pub fn write_rotor_center(machine_yaml: &str, center: [f64; 2]) -> Result<String
 }
 
 /// Loads the edited text as a machine, or says why it does not load.
-fn loads(text: &str, field: &str) -> Result<crate::machine::Machine, VisionError> {
+pub(super) fn loads(text: &str, field: &str) -> Result<crate::machine::Machine, VisionError> {
     load_machine(text).map_err(|errors| {
         let why: Vec<String> = errors.iter().map(|e| e.to_string()).collect();
         VisionError::MachineEdit {

@@ -85,14 +85,162 @@ pub struct Detector<'m> {
     m: &'m Machine,
     cam: PlaneCamera,
     preset: Preset,
+    priors: Priors,
+}
+
+/// What the default preset assumes before it looks: from the machine file's geometry, or
+/// from what `labrun calibrate vision` measured on this bench (`vision.bench`).
+#[derive(Debug, Clone)]
+struct Priors {
+    /// Where the rotor axis images differs from where the geometry puts it (px).
+    shift: Vector2<f64>,
+    /// A hole's radius in the image (px).
+    rh: f64,
+    /// The hole radii searched, as fractions of `rh`.
+    band: [f64; 2],
+    /// How far from the expected rotor axis a fitted one may lie, as a fraction of the
+    /// bucket circle's radius.
+    tol: f64,
+    /// What this bench's light does to the caps, where calibration taught it.
+    palette: Option<Palette>,
+    /// How far from a clear cap's colour (the origin of the chroma plane, or the tint
+    /// taught) a cap counts as coloured.
+    clear_chroma: f64,
+}
+
+impl Priors {
+    /// From the machine file alone: the camera's height may be off by ±6 % and the rotor
+    /// within 15 % of the bucket circle's radius; or, where calibration learned this bench,
+    /// its hole radius, its rotor axis, and its caps' colours.
+    fn of(m: &Machine, cam: &PlaneCamera) -> Priors {
+        let uncalibrated = Priors {
+            shift: Vector2::zeros(),
+            rh: m.centrifuge.hole_radius * cam.scale(),
+            band: [0.72, 1.25],
+            tol: 0.15,
+            palette: None,
+            clear_chroma: COLOR_CHROMA,
+        };
+        let Some(b) = &m.vision.bench else {
+            return uncalibrated;
+        };
+        let at_capture = PlaneCamera::at_capture(m);
+        let axis = Point2::new(m.centrifuge.center[0], m.centrifuge.center[1]);
+        let learned = Point2::new(b.rotor_center_px[0], b.rotor_center_px[1]);
+        let palette = (!b.colors.is_empty()).then(|| Palette::of(b));
+        Priors {
+            shift: learned - at_capture.to_px(axis),
+            rh: b.hole_radius_px,
+            clear_chroma: palette.as_ref().map_or(COLOR_CHROMA, |p| p.threshold(b)),
+            palette,
+            ..uncalibrated
+        }
+    }
+
+    /// For `calibrate vision`: nothing learned yet, and a wider search for the rotor and
+    /// the hole's size than a run allows.
+    fn searching(m: &Machine, cam: &PlaneCamera) -> Priors {
+        Priors {
+            band: [0.6, 1.5],
+            tol: 0.35,
+            ..Priors::of(&without_bench(m), cam)
+        }
+    }
+}
+
+/// A colour's point in the chroma plane (hue as the angle, chroma as the radius).
+fn chroma_point(hue_deg: f64, chroma: f64) -> Vector2<f64> {
+    let h = hue_deg.to_radians();
+    Vector2::new(h.cos(), h.sin()) * chroma
+}
+
+/// The cap colours of a bench whose colours were taught.
+#[derive(Debug, Clone)]
+struct Palette {
+    /// A clear cap's colour under this light (a tint), or no colour at all.
+    clear: Vector2<f64>,
+    /// Every colour's hue (degrees): as taught, or the centre of its built-in range.
+    hues: Vec<(&'static str, f64)>,
+}
+
+impl Palette {
+    fn of(b: &crate::machine::BenchLook) -> Palette {
+        Palette {
+            clear: b
+                .colors
+                .get("clear")
+                .map_or(Vector2::zeros(), |c| chroma_point(c.hue, c.chroma)),
+            hues: HUES
+                .iter()
+                .map(|&(name, lo, hi)| {
+                    let taught = b.colors.get(name).map(|c| c.hue);
+                    (name, taught.unwrap_or(((lo + hi) / 2.0).rem_euclid(360.0)))
+                })
+                .collect(),
+        }
+    }
+
+    /// How far a hole's colour lies from a clear cap's.
+    fn colourfulness(&self, hue: f64, chroma: f64) -> f64 {
+        (chroma_point(hue, chroma) - self.clear).norm()
+    }
+
+    /// The built-in level, or less where a taught colour lies nearer a clear cap's than a
+    /// quarter above it.
+    fn threshold(&self, b: &crate::machine::BenchLook) -> f64 {
+        let palest = b
+            .colors
+            .iter()
+            .filter(|(n, _)| n.as_str() != "clear")
+            .map(|(_, c)| self.colourfulness(c.hue, c.chroma))
+            .fold(f64::INFINITY, f64::min);
+        COLOR_CHROMA.min(0.8 * palest)
+    }
+
+    /// The colour whose hue lies nearest `hue`, and how far `hue` is from the boundary
+    /// halfway to the next nearest (degrees).
+    fn nearest(&self, hue: f64) -> (&'static str, f64) {
+        let dist = |h: f64| {
+            let d = (hue - h).rem_euclid(360.0);
+            d.min(360.0 - d)
+        };
+        let mut by: Vec<(f64, &'static str)> =
+            self.hues.iter().map(|&(n, h)| (dist(h), n)).collect();
+        by.sort_by(|a, b| a.0.total_cmp(&b.0));
+        match by.as_slice() {
+            [] => ("clear", 0.0),
+            [(_, n)] => (n, 180.0),
+            [(d0, n), (d1, _), ..] => (n, (d1 - d0) / 2.0),
+        }
+    }
+}
+
+fn without_bench(m: &Machine) -> Machine {
+    let mut m = m.clone();
+    m.vision.bench = None;
+    m
 }
 
 impl<'m> Detector<'m> {
     pub fn new(m: &'m Machine, preset: Preset) -> Self {
+        let cam = PlaneCamera::at_capture(m);
         Detector {
             m,
-            cam: PlaneCamera::at_capture(m),
+            priors: Priors::of(m, &cam),
+            cam,
             preset,
+        }
+    }
+
+    /// The default preset, searching wider for the rotor and the holes' size and using
+    /// nothing a calibration learned: the detector that `calibrate vision` learns with.
+    pub fn searching(m: &'m Machine) -> Self {
+        let cam = PlaneCamera::at_capture(m);
+        Detector {
+            m,
+            priors: Priors::searching(m, &cam),
+            cam,
+            preset: Preset::Default,
         }
     }
 
@@ -104,23 +252,35 @@ impl<'m> Detector<'m> {
             cam: PlaneCamera::at_capture(self.m)
                 .displaced(nalgebra::Vector2::new(offset_mm[0], offset_mm[1]), 0.0),
             preset: self.preset,
+            priors: self.priors.clone(),
         }
     }
 
     /// Analyses one BGR frame (already checked with [`check_frame`]).
     pub fn detect(&self, img: &Mat, name: &str) -> Result<Detection, VisionError> {
+        Ok(self.measure(img, name)?.0)
+    }
+
+    /// [`Detector::detect`], with what the default preset's own model measured of each
+    /// bucket it located by its edge (none for the `paper` preset or its fallback).
+    pub fn measure(
+        &self,
+        img: &Mat,
+        name: &str,
+    ) -> Result<(Detection, Vec<Option<Measured>>), VisionError> {
         let start = Instant::now();
-        let (rotor, buckets, method) = match self.preset {
-            Preset::Paper => self.paper(img)?,
+        let ((rotor, buckets, method), measured) = match self.preset {
+            Preset::Paper => (self.paper(img)?, Vec::new()),
             Preset::Default => self.default(img)?,
         };
-        Ok(Detection {
+        let d = Detection {
             image: name.to_owned(),
             rotor_center_px: rotor.map(|c| [c.x, c.y]),
             buckets,
             elapsed_ms: start.elapsed().as_secs_f64() * 1000.0,
             method,
-        })
+        };
+        Ok((d, measured))
     }
 
     fn bucket_radius_px(&self) -> f64 {
@@ -279,26 +439,28 @@ impl<'m> Detector<'m> {
 
     // ---- labrun's pipeline -----------------------------------------------------------
 
-    fn default(&self, img: &Mat) -> Result<Answer, VisionError> {
+    fn default(&self, img: &Mat) -> Result<(Answer, Vec<Option<Measured>>), VisionError> {
+        let none = |a: Answer| (a, Vec::new());
         let mut gray = Mat::default();
         imgproc::cvt_color(img, &mut gray, imgproc::COLOR_BGR2GRAY, 0)
             .during("converting to gray")?;
         let g = Plane::new(&gray)?;
         let bgr = Plane::new(img)?;
         let n = self.m.centrifuge.buckets as usize;
-        let rh = self.hole_radius_px();
+        let pri = &self.priors;
+        let rh = pri.rh;
         let rb = self.bucket_radius_px();
         let nominal = self.cam.to_px(Point2::new(
             self.m.centrifuge.center[0],
             self.m.centrifuge.center[1],
-        ));
+        )) + pri.shift;
         if n == 0 {
-            return Ok((Some(nominal), Vec::new(), Method::Holes));
+            return Ok(none((Some(nominal), Vec::new(), Method::Holes)));
         }
-        // What the machine file leaves open: where the camera really was (the rotor centre
-        // within `tol`), its height (the scale within ±6 %), and the look of everything.
-        let tol = 0.15 * rb;
-        let radius = [0.72 * rh, 1.25 * rh];
+        // What the priors leave open: where the camera really was (the rotor centre within
+        // `tol`), its height (the scale), and the look of everything.
+        let tol = pri.tol * rb;
+        let radius = [pri.band[0] * rh, pri.band[1] * rh];
         let band = tol + 0.06 * rb;
         let reach = rb + band + 1.3 * radius[1];
         let region = core::Rect::new(
@@ -365,10 +527,10 @@ impl<'m> Detector<'m> {
             hyps.into_iter().map(|h| (support(&h), h)).collect();
         scored.sort_by(|a, b| b.0.total_cmp(&a.0));
         let Some(&(best_support, best)) = scored.first() else {
-            return self.fallback(img);
+            return self.fallback(img).map(none);
         };
         if best_support < MIN_VOTES {
-            return self.fallback(img);
+            return self.fallback(img).map(none);
         }
         // The best rival: a rotor that puts every one of its buckets elsewhere. One that
         // shares a hole with the best (pivoted about a plainly seen hole, its other holes
@@ -441,7 +603,7 @@ impl<'m> Detector<'m> {
         // A rotor is seen only where its holes are: at least half of them located by their
         // own edges.
         if 2 * fits.iter().flatten().count() < n {
-            return self.fallback(img);
+            return self.fallback(img).map(none);
         }
 
         // 4. Occupancy and colour of each bucket.
@@ -462,6 +624,7 @@ impl<'m> Detector<'m> {
             v.get(v.len() * 3 / 4).copied().unwrap_or(f64::INFINITY)
         };
         let mut buckets = Vec::with_capacity(n);
+        let mut measured = Vec::with_capacity(n);
         for (i, fit) in fits.iter().enumerate() {
             let want = model.position(i, n);
             let vote = votes.max_near(want, 0.15 * rh).0;
@@ -479,8 +642,15 @@ impl<'m> Detector<'m> {
                 }
                 None => (want, 0.2),
             };
-            let cues = occupancy(&bgr, &g, at, rh, white);
+            let cues = occupancy(&bgr, &g, at, rh, white, pri);
             let confidence = geo_conf.min(cues.confidence).min(margin);
+            measured.push(fit.as_ref().map(|f| Measured {
+                radius_px: f.radius,
+                quality: f.quality,
+                occupied: cues.occupied,
+                hue: cues.hue,
+                chroma: cues.chroma,
+            }));
             buckets.push(BucketSeen {
                 center_px: [at.x, at.y],
                 radius_px: rh,
@@ -490,7 +660,7 @@ impl<'m> Detector<'m> {
                 gantry_mm: angle_radius_to_gantry(self.m, model.center, at),
             });
         }
-        Ok((Some(model.center), buckets, Method::Holes))
+        Ok(((Some(model.center), buckets, Method::Holes), measured))
     }
 
     /// The prototype's hole finding, for a frame where the default model found no rotor it
@@ -672,6 +842,23 @@ struct Cues {
     occupied: bool,
     color: Option<&'static str>,
     confidence: f64,
+    /// Hue (degrees) and chroma of the hole's most chromatic third.
+    hue: f64,
+    chroma: f64,
+}
+
+/// What the default preset measured of one bucket it located by its edge.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measured {
+    /// The fitted hole's radius (px) and the share of rays on its edge (0..1).
+    pub radius_px: f64,
+    pub quality: f64,
+    /// Whether it read the bucket as holding a tube.
+    pub occupied: bool,
+    /// Hue (degrees) and chroma (8-bit units at a bright level of 200) of the most
+    /// chromatic third of the hole: a cap's colour under this frame's light.
+    pub hue: f64,
+    pub chroma: f64,
 }
 
 /// Chroma (8-bit units, at a bright level of 200) above which a cap counts as coloured.
@@ -692,7 +879,14 @@ const HUES: &[(&str, f64, f64)] = &[
 /// than the scene's light surfaces, grey and flat. A tube's cap, coloured or clear, lifts
 /// it towards the light, adds colour, texture or a highlight. Every cue is a ratio to this
 /// frame's own levels, so exposure cancels; clipped pixels are left out of colour.
-fn occupancy(bgr: &Plane<'_>, g: &Plane<'_>, c: Point2<f64>, rh: f64, white: f64) -> Cues {
+fn occupancy(
+    bgr: &Plane<'_>,
+    g: &Plane<'_>,
+    c: Point2<f64>,
+    rh: f64,
+    white: f64,
+    pri: &Priors,
+) -> Cues {
     let around = ring_median(g, c, 1.45 * rh)
         .or_else(|| ring_median(g, c, 1.25 * rh))
         .unwrap_or(white);
@@ -738,6 +932,8 @@ fn occupancy(bgr: &Plane<'_>, g: &Plane<'_>, c: Point2<f64>, rh: f64, white: f64
             occupied: false,
             color: None,
             confidence: 0.0,
+            hue: 0.0,
+            chroma: 0.0,
         };
     }
     grays.sort_by(f64::total_cmp);
@@ -765,7 +961,18 @@ fn occupancy(bgr: &Plane<'_>, g: &Plane<'_>, c: Point2<f64>, rh: f64, white: f64
     // surfaces, and the hole is darker than its surround. A cap, clear or coloured, sits at
     // the top in the light, often with a highlight. Colour counts only where the hole is
     // lit enough for its colour to be more than noise or a tinted wall.
-    let colored = (chroma / COLOR_CHROMA).ln() / 0.5;
+    // Circular mean of the most chromatic third's hues.
+    let (s, co) = top.iter().fold((0.0, 0.0), |(s, co), (_, h)| {
+        let r = h.to_radians();
+        (s + r.sin(), co + r.cos())
+    });
+    let hue = s.atan2(co).to_degrees().rem_euclid(360.0);
+    // How far from a clear cap's colour: no colour, or this bench's tint where taught.
+    let colourful = pri
+        .palette
+        .as_ref()
+        .map_or(chroma, |p| p.colourfulness(hue, chroma));
+    let colored = (colourful / pri.clear_chroma).ln() / 0.5;
     let light = ((floor - 0.3) / 0.08).min((lift_local - 0.45) / 0.1)
         + 2.0 * (texture - 0.05).max(0.0)
         + 2.0 * specular.min(0.3);
@@ -775,23 +982,22 @@ fn occupancy(bgr: &Plane<'_>, g: &Plane<'_>, c: Point2<f64>, rh: f64, white: f64
     let color = occupied.then(|| {
         // Near the line between clear and coloured, be less sure.
         confidence = confidence.min(colored.abs().clamp(0.0, 1.0));
-        if chroma < COLOR_CHROMA {
+        if colourful < pri.clear_chroma {
             return "clear";
         }
-        // Circular mean of the most chromatic third's hues.
-        let (s, co) = top.iter().fold((0.0, 0.0), |(s, co), (_, h)| {
-            let r = h.to_radians();
-            (s + r.sin(), co + r.cos())
-        });
-        let hue = s.atan2(co).to_degrees().rem_euclid(360.0);
-        let h = if hue >= 340.0 { hue - 360.0 } else { hue };
-        let (name, lo, hi) = HUES
-            .iter()
-            .find(|(_, lo, hi)| h >= *lo && h < *hi)
-            .copied()
-            .unwrap_or(("red", -20.0, 15.0));
+        let (name, edge) = match &pri.palette {
+            Some(palette) => palette.nearest(hue),
+            None => {
+                let h = if hue >= 340.0 { hue - 360.0 } else { hue };
+                let (name, lo, hi) = HUES
+                    .iter()
+                    .find(|(_, lo, hi)| h >= *lo && h < *hi)
+                    .copied()
+                    .unwrap_or(("red", -20.0, 15.0));
+                (name, (h - lo).min(hi - h))
+            }
+        };
         // Near a boundary between two colours, be less sure.
-        let edge = (h - lo).min(hi - h);
         confidence = confidence.min((edge / 6.0).clamp(0.0, 1.0));
         name
     });
@@ -799,6 +1005,8 @@ fn occupancy(bgr: &Plane<'_>, g: &Plane<'_>, c: Point2<f64>, rh: f64, white: f64
         occupied,
         color,
         confidence,
+        hue,
+        chroma,
     }
 }
 

@@ -81,12 +81,37 @@ pub enum VisionError {
     )]
     RotorFit { why: String },
 
+    #[error("cannot learn this bench's look: {why}{}", frame_list(frames))]
+    #[diagnostic(
+        code(labrun::vision::learn),
+        help("give sharp frames taken at the capture pose, with the whole rotor in view, at least one of them of the empty rotor (`--empty FRAME`)")
+    )]
+    Learn {
+        why: String,
+        frames: Vec<(String, String)>,
+    },
+
+    #[error("the labels contradict each other or their frame: {why}")]
+    #[diagnostic(
+        code(labrun::vision::labels),
+        help("`--teach COLOUR=FRAME:BUCKET` names a bucket by its number in `labrun detect FRAME` or by a pixel `U,V` inside its hole; `--empty FRAME` says every bucket of FRAME is empty")
+    )]
+    Labels { why: String },
+
     #[error("cannot write {path}: {why}")]
     #[diagnostic(
         code(labrun::vision::write),
         help("check that the folder exists and is writable")
     )]
     Write { path: String, why: String },
+}
+
+/// The frames set aside and why, one a line.
+fn frame_list(frames: &[(String, String)]) -> String {
+    frames
+        .iter()
+        .map(|(f, why)| format!("\n  {f}: {why}"))
+        .collect()
 }
 
 /// Adds what was being done to an OpenCV error.

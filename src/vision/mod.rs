@@ -10,6 +10,7 @@ pub mod detect;
 mod error;
 pub mod eval;
 pub mod holes;
+pub mod learn;
 pub mod render;
 
 pub use error::{Context, VisionError};
