@@ -347,3 +347,40 @@ fn the_text_output_has_the_papers_tables_and_bad_input_is_refused() {
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("labrun::machine::unknown"));
 }
+
+#[test]
+fn the_simulated_camera_can_draw_with_the_second_renderer() {
+    let t = trials(None, 5).with_family(labrun::sim::Family::Varied);
+    let r = t
+        .run(
+            Counts {
+                detect: 6,
+                insert: 3,
+                remove: 3,
+            },
+            |_, _, _| {},
+        )
+        .unwrap();
+    assert_eq!(r.family, labrun::sim::Family::Varied);
+    assert!(r.render_text().contains("camera frames drawn by `varied`"));
+    assert!(r.insert.trials == 3 && r.remove.trials == 3);
+}
+
+#[test]
+fn a_simulated_bench_draws_its_frames_with_the_family_it_is_given() {
+    use labrun::vision::render::Conditions;
+    use opencv::prelude::*;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let c = labrun::driver::compile_file(&root.join("protocols/minimal.proto"), None)
+        .unwrap_or_else(|_| panic!("minimal.proto compiles"));
+    for (family, name) in [
+        (labrun::sim::Family::Labrun, "labrun"),
+        (labrun::sim::Family::Varied, "varied"),
+    ] {
+        let bench = labrun::backend::SimBench::for_plan(&c.machine, &c.plan, Conditions::Hard, 3);
+        bench.0.borrow_mut().family = family;
+        let (img, truth) = bench.capture_with_truth().unwrap();
+        assert_eq!(truth.family.as_deref(), Some(name));
+        assert_eq!((img.cols(), img.rows()), (1280, 720));
+    }
+}

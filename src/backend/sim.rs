@@ -12,8 +12,10 @@ use super::{classify, BackendError, Camera, ErrorKind, Gantry};
 use crate::machine::Machine;
 use crate::plan::{Plan, StepAction};
 use crate::sim::Reply;
+use crate::sim::{varied, Family};
 use crate::sim::{Config, Firmware, World, WorldConfig};
-use crate::vision::render::{random_conditions, render, Conditions, Truth};
+use crate::vision::eval::FrameTruth;
+use crate::vision::render::{random_conditions, render, Conditions};
 
 /// The simulated bench: the board, the world it moves, and the camera's conditions.
 pub struct Bench {
@@ -21,6 +23,8 @@ pub struct Bench {
     pub firmware: Firmware,
     pub world: World,
     pub conditions: Conditions,
+    /// The renderer that draws the camera's frames.
+    pub family: Family,
     rng: StdRng,
 }
 
@@ -123,6 +127,7 @@ impl Bench {
             firmware,
             world,
             conditions,
+            family: Family::default(),
             rng: StdRng::seed_from_u64(seed),
         }
     }
@@ -151,30 +156,57 @@ impl Bench {
     /// the loop; the executor only ever sees the frame). The capture takes machine time;
     /// the world catches up with the board first, so the frame shows the bench as it is
     /// when the shutter opens, seen from where the arm really is.
-    pub fn capture_with_truth(&mut self) -> Result<(Mat, Truth), BackendError> {
+    pub fn capture_with_truth(&mut self) -> Result<(Mat, FrameTruth), BackendError> {
         self.world.apply(&self.firmware);
         self.firmware.advance(crate::sim::CAPTURE_S);
         let actual = self.firmware.actual_position();
         let clean = self.world.scene();
-        let mut scene = random_conditions(
-            &self.machine,
-            &mut self.rng,
-            self.conditions,
-            clean.rotor_deg,
-            clean.tubes.clone(),
-        );
-        scene.distractors.extend(clean.distractors);
         // The camera rides on the gantry.
         let pose = self.machine.capture_pose();
-        scene.camera_offset_mm[0] += actual[0] - pose[0];
-        scene.camera_offset_mm[1] += actual[1] - pose[1];
-        scene.height_error_mm += actual[2] - pose[2];
-        render(&self.machine, &scene).map_err(|e| {
+        let off = [
+            actual[0] - pose[0],
+            actual[1] - pose[1],
+            actual[2] - pose[2],
+        ];
+        let failed = |e: crate::vision::VisionError| {
             BackendError::new(
                 ErrorKind::Fault,
                 format!("the simulated camera failed: {e}"),
             )
-        })
+        };
+        match self.family {
+            Family::Labrun => {
+                let mut scene = random_conditions(
+                    &self.machine,
+                    &mut self.rng,
+                    self.conditions,
+                    clean.rotor_deg,
+                    clean.tubes.clone(),
+                );
+                scene.distractors.extend(clean.distractors);
+                scene.camera_offset_mm[0] += off[0];
+                scene.camera_offset_mm[1] += off[1];
+                scene.height_error_mm += off[2];
+                let (img, truth) = render(&self.machine, &scene).map_err(failed)?;
+                Ok((img, FrameTruth::from(&truth)))
+            }
+            // A bench of its own look in every frame. The world's distractors (a planted
+            // spurious recess) are the first renderer's and are not drawn here.
+            Family::Varied => {
+                let mut scene = varied::random_scene(
+                    &self.machine,
+                    &mut self.rng,
+                    self.conditions == Conditions::Hard,
+                    clean.rotor_deg,
+                    clean.tubes.clone(),
+                );
+                scene.camera_offset_mm[0] += off[0];
+                scene.camera_offset_mm[1] += off[1];
+                scene.height_error_mm += off[2];
+                let (img, truth) = varied::render(&self.machine, &scene).map_err(failed)?;
+                Ok((img, FrameTruth::from(&truth)))
+            }
+        }
     }
 
     /// Injects a fault into the bench.
@@ -263,7 +295,7 @@ impl std::str::FromStr for Injection {
 
 impl SimBench {
     /// A frame with its ground truth; see [`Bench::capture_with_truth`].
-    pub fn capture_with_truth(&self) -> Result<(Mat, Truth), BackendError> {
+    pub fn capture_with_truth(&self) -> Result<(Mat, FrameTruth), BackendError> {
         self.0.borrow_mut().capture_with_truth()
     }
 

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use clap::Args;
 
-use super::vision::PresetArg;
+use super::vision::{FamilyArg, PresetArg};
 use super::{emit, report, MachineArg, EXIT_INPUT};
 use crate::diag::Source;
 use crate::driver::resolve_machine;
@@ -25,6 +25,9 @@ pub(crate) struct TrialsArgs {
     /// The vision pipeline; the machine file's preset when not given.
     #[arg(long, value_enum)]
     preset: Option<PresetArg>,
+    /// Which renderer draws the simulated camera's frames.
+    #[arg(long, value_enum, default_value_t = FamilyArg::Labrun)]
+    family: FamilyArg,
     /// Seed of the trials: the same seed, the same trials.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -58,7 +61,7 @@ pub(crate) fn run(a: TrialsArgs) -> u8 {
         remove: a.remove,
     };
     let trials = match Trials::new(&machine, a.preset.map(Into::into), a.seed) {
-        Ok(t) => t,
+        Ok(t) => t.with_family(a.family.into()),
         Err(e) => {
             eprintln!("{:?}", miette::Report::new(e));
             return EXIT_INPUT;

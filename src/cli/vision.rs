@@ -38,6 +38,15 @@ pub(crate) enum FamilyArg {
     Varied,
 }
 
+impl From<FamilyArg> for crate::sim::Family {
+    fn from(f: FamilyArg) -> Self {
+        match f {
+            FamilyArg::Labrun => crate::sim::Family::Labrun,
+            FamilyArg::Varied => crate::sim::Family::Varied,
+        }
+    }
+}
+
 #[derive(Subcommand, Debug)]
 pub(crate) enum VisionCommand {
     /// Render bench-camera frames with their ground truth (PNG + JSON pairs).

@@ -15,6 +15,19 @@
 /// its buffer after a move, as `backend::DeviceCamera` does) at the C270's 30 frames/s.
 pub const CAPTURE_S: f64 = 3.0 / 30.0;
 
+/// Which renderer draws the simulated camera's frames: two scene families that share no
+/// drawing code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Family {
+    /// labrun's first renderer (`vision::render`): one bench's look, every sensor effect.
+    #[default]
+    Labrun,
+    /// The second ([`varied`]): bucket bodies, rotors, housings, caps and light drawn
+    /// afresh for every frame.
+    Varied,
+}
+
 pub mod estimate;
 pub mod firmware;
 pub mod link;

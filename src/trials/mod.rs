@@ -53,11 +53,12 @@ use crate::diag::{Diagnostics, Source, Style};
 use crate::exec::{ExecError, Executor, RunReport};
 use crate::machine::{Machine, Preset};
 use crate::plan::{lower, Place, Plan, SlotRef, StepAction, COLORS};
+use crate::sim::Family;
 use crate::sim::{Config, Fault, FaultKind, Firmware, Location, Tolerances, World, WorldConfig};
 use crate::syntax::{self, Format};
 use crate::vision::detect::{check_frame, Detector};
 use crate::vision::eval::{match_buckets, score, FrameTruth};
-use crate::vision::render::{frame_rng, Conditions, Truth};
+use crate::vision::render::{frame_rng, Conditions};
 use crate::vision::Detection;
 
 /// The most trials of one kind a run takes.
@@ -274,8 +275,7 @@ pub struct Reading {
 }
 
 impl Reading {
-    pub fn new(d: &Detection, t: &Truth, hole_px: f64) -> Self {
-        let t = &FrameTruth::from(t);
+    pub fn new(d: &Detection, t: &FrameTruth, hole_px: f64) -> Self {
         let r = score(d, t, hole_px);
         let identified = if r.no_rotor {
             0
@@ -566,6 +566,8 @@ pub struct Trials {
     detect_lines: Vec<String>,
     /// Hole radius in pixels at the nominal capture pose, for matching buckets.
     hole_px: f64,
+    /// The renderer that draws the simulated camera's frames.
+    family: Family,
 }
 
 impl Trials {
@@ -614,7 +616,14 @@ impl Trials {
             start_lines,
             detect_lines,
             hole_px,
+            family: Family::default(),
         })
+    }
+
+    /// Draws the simulated camera's frames with this scene family's renderer.
+    pub fn with_family(mut self, family: Family) -> Self {
+        self.family = family;
+        self
     }
 
     /// Plants these faults in every trial.
@@ -661,6 +670,7 @@ impl Trials {
         Ok(Results {
             machine: self.machine.name.clone(),
             preset: self.machine.vision.preset,
+            family: self.family,
             seed: self.seed,
             buckets: n,
             detect: detect.finish(),
@@ -704,13 +714,15 @@ impl Trials {
     }
 
     fn bench(&self, s: &Setup) -> Result<SimBench, TrialsError> {
-        Ok(SimBench::new(
+        let bench = SimBench::new(
             self.machine.clone(),
             self.firmware(s),
             self.world(s)?,
             Conditions::Hard,
             s.camera_seed,
-        ))
+        );
+        bench.0.borrow_mut().family = self.family;
+        Ok(bench)
     }
 
     /// Detection trial `index` (Experiment 1).

@@ -155,6 +155,8 @@ pub struct MoveSummary {
 pub struct Results {
     pub machine: String,
     pub preset: Preset,
+    /// The renderer that drew the simulated camera's frames.
+    pub family: crate::sim::Family,
     pub seed: u64,
     pub buckets: usize,
     pub detect: DetectSummary,
@@ -697,9 +699,13 @@ impl Results {
             Preset::Default => "default",
             Preset::Paper => "paper",
         };
+        let family = match self.family {
+            crate::sim::Family::Labrun => "labrun",
+            crate::sim::Family::Varied => "varied",
+        };
         let _ = writeln!(
             out,
-            "labrun trials on the simulated bench `{}` ({} buckets), vision preset `{preset}`, seed {}\n",
+            "labrun trials on the simulated bench `{}` ({} buckets), vision preset `{preset}`, camera frames drawn by `{family}`, seed {}\n",
             self.machine, self.buckets, self.seed
         );
 

@@ -52,6 +52,18 @@ impl From<&Truth> for FrameTruth {
     }
 }
 
+impl From<&crate::sim::varied::FrameTruth> for FrameTruth {
+    fn from(t: &crate::sim::varied::FrameTruth) -> Self {
+        FrameTruth {
+            family: Some(t.family.clone()),
+            rotor_center_px: t.rotor_center_px,
+            buckets: t.buckets.clone(),
+            rotor_deg: Some(t.rotor_deg),
+            scene: None,
+        }
+    }
+}
+
 /// Confidence bins of the reliability table: [0, 0.1), [0.1, 0.2), …, [0.9, 1].
 pub const RELIABILITY_BINS: usize = 10;
 
