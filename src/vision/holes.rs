@@ -13,6 +13,7 @@
 //!   with the rays that met something else (a hinge tab, glare, a label) trimmed away.
 
 use std::f64::consts::TAU;
+use std::sync::OnceLock;
 
 use nalgebra::{Point2, Vector2};
 use opencv::core::{self, Mat, Rect, Size};
@@ -63,15 +64,23 @@ impl<'a> Plane<'a> {
     }
 
     /// Bilinear sample of channel `ch`; `None` outside the image.
+    ///
+    /// This is the refinement's inner loop (tens of thousands of samples per frame), so it
+    /// truncates instead of calling `floor` (the same for the non-negative coordinates that
+    /// [`Plane::inside`] lets through) and reads the four neighbours from one slice.
+    #[inline]
     pub(crate) fn at(&self, p: Point2<f64>, ch: usize) -> Option<f64> {
         if !self.inside(p) {
             return None;
         }
-        let (x0, y0) = (p.x.floor() as usize, p.y.floor() as usize);
+        let (x0, y0) = (p.x as usize, p.y as usize);
         let (fx, fy) = (p.x - x0 as f64, p.y - y0 as f64);
-        let idx = |x: usize, y: usize| self.data[(y * self.width + x) * self.channels + ch] as f64;
-        let top = idx(x0, y0) * (1.0 - fx) + idx(x0 + 1, y0) * fx;
-        let bottom = idx(x0, y0 + 1) * (1.0 - fx) + idx(x0 + 1, y0 + 1) * fx;
+        let (c, row) = (self.channels, self.width * self.channels);
+        let i = (y0 * self.width + x0) * c + ch;
+        let q = &self.data[i..=i + row + c];
+        let (tl, tr, bl, br) = (q[0] as f64, q[c] as f64, q[row] as f64, q[row + c] as f64);
+        let top = tl * (1.0 - fx) + tr * fx;
+        let bottom = bl * (1.0 - fx) + br * fx;
         Some(top * (1.0 - fy) + bottom * fy)
     }
 
@@ -409,65 +418,118 @@ pub(crate) struct Refined {
 
 const RAYS: usize = 48;
 
-/// One ray's edges: sub-pixel radius and strength of each local peak of the outward
-/// derivative, for each polarity (0: rising, dark inside; 1: falling, bright inside).
-type RayEdges = [Vec<(f64, f64)>; 2];
-
-/// The edges along `RAYS` rays from `c` between radii `lo` and `hi`; `None` for a ray that
-/// leaves the image.
-fn ray_edges(g: &Plane<'_>, c: Point2<f64>, lo: f64, hi: f64) -> Vec<Option<RayEdges>> {
-    let n = ((hi - lo) * 2.0).ceil().max(2.0) as usize;
-    let step = (hi - lo) / n as f64;
-    let mut prof = vec![0.0; n + 3];
-    (0..RAYS)
-        .map(|k| {
+/// The rays' unit directions: ray `k` at angle τ (k + ¼) / `RAYS`.
+fn ray_dirs() -> &'static [Vector2<f64>; RAYS] {
+    static DIRS: OnceLock<[Vector2<f64>; RAYS]> = OnceLock::new();
+    DIRS.get_or_init(|| {
+        std::array::from_fn(|k| {
             let a = TAU * (k as f64 + 0.25) / RAYS as f64;
-            let dir = Vector2::new(a.cos(), a.sin());
-            let tan = Vector2::new(-dir.y, dir.x);
-            for (j, slot) in prof.iter_mut().enumerate() {
-                let p = c + dir * (lo + (j as f64 - 1.0) * step);
-                // Three samples across the ray, against noise.
-                *slot = 0.25 * g.at(p - tan, 0)? + 0.5 * g.at(p, 0)? + 0.25 * g.at(p + tan, 0)?;
-            }
-            let d: Vec<f64> = (1..=n + 1)
-                .map(|j| (prof[j + 1] - prof[j - 1]) / (2.0 * step))
-                .collect();
-            let mut out: RayEdges = [Vec::new(), Vec::new()];
-            for (pol, sign) in [(0usize, 1.0), (1, -1.0)] {
-                for j in 0..d.len() {
-                    let v = sign * d[j];
-                    let l = if j > 0 { sign * d[j - 1] } else { f64::MIN };
-                    let r = if j + 1 < d.len() {
-                        sign * d[j + 1]
-                    } else {
-                        f64::MIN
-                    };
-                    if v <= 1.0 || v < l || v <= r {
-                        continue;
-                    }
-                    let off = if j > 0 && j + 1 < d.len() {
-                        let den = l - 2.0 * v + r;
-                        if den.abs() > 1e-9 {
-                            (0.5 * (l - r) / den).clamp(-0.5, 0.5)
-                        } else {
-                            0.0
-                        }
-                    } else {
-                        0.0
-                    };
-                    out[pol].push((lo + (j as f64 + off) * step, v));
-                }
-            }
+            Vector2::new(a.cos(), a.sin())
+        })
+    })
+}
+
+/// The edges along `RAYS` rays from one centre: each ray's edges of each polarity (0:
+/// rising, dark inside; 1: falling, bright inside), as the sub-pixel radius and strength of
+/// each local peak of the outward derivative, nearest first. Kept flat in one buffer, and
+/// reused from pass to pass, because [`refine`] runs many times per frame.
+#[derive(Default)]
+struct Rays {
+    /// Per ray: `None` when it leaves the image, else the ends of its polarity-0 edges and
+    /// of its polarity-1 edges in `edges` (polarity 0 starts where the previous ray ends).
+    spans: Vec<Option<(usize, usize)>>,
+    edges: Vec<(f64, f64)>,
+    /// Scratch: the profile along a ray and its derivative.
+    prof: Vec<f64>,
+    deriv: Vec<f64>,
+}
+
+impl Rays {
+    /// Every ray's edges of each polarity, in ray order; `None` for a ray that left the
+    /// image.
+    fn all(&self) -> impl Iterator<Item = Option<[&[(f64, f64)]; 2]>> + '_ {
+        let mut start = 0;
+        self.spans.iter().map(move |s| {
+            let (mid, end) = (*s)?;
+            let out = [&self.edges[start..mid], &self.edges[mid..end]];
+            start = end;
             Some(out)
         })
-        .collect()
+    }
+
+    /// Finds the edges along the rays from `c` between radii `lo` and `hi`.
+    fn cast(&mut self, g: &Plane<'_>, c: Point2<f64>, lo: f64, hi: f64) {
+        let n = ((hi - lo) * 2.0).ceil().max(2.0) as usize;
+        let step = (hi - lo) / n as f64;
+        self.spans.clear();
+        self.edges.clear();
+        self.prof.clear();
+        self.prof.resize(n + 3, 0.0);
+        for dir in ray_dirs() {
+            let span = self.cast_one(g, c, *dir, lo, step);
+            self.spans.push(span);
+        }
+    }
+
+    /// One ray: appends its edges and returns their span, or `None` (appending nothing)
+    /// when the ray leaves the image.
+    fn cast_one(
+        &mut self,
+        g: &Plane<'_>,
+        c: Point2<f64>,
+        dir: Vector2<f64>,
+        lo: f64,
+        step: f64,
+    ) -> Option<(usize, usize)> {
+        let tan = Vector2::new(-dir.y, dir.x);
+        for (j, slot) in self.prof.iter_mut().enumerate() {
+            let p = c + dir * (lo + (j as f64 - 1.0) * step);
+            // Three samples across the ray, against noise.
+            *slot = 0.25 * g.at(p - tan, 0)? + 0.5 * g.at(p, 0)? + 0.25 * g.at(p + tan, 0)?;
+        }
+        let prof = &self.prof;
+        self.deriv.clear();
+        self.deriv
+            .extend(prof.windows(3).map(|w| (w[2] - w[0]) / (2.0 * step)));
+        let d = &self.deriv;
+        let mut mid = self.edges.len();
+        for (pol, sign) in [(0usize, 1.0), (1, -1.0)] {
+            for j in 0..d.len() {
+                let v = sign * d[j];
+                let l = if j > 0 { sign * d[j - 1] } else { f64::MIN };
+                let r = if j + 1 < d.len() {
+                    sign * d[j + 1]
+                } else {
+                    f64::MIN
+                };
+                if v <= 1.0 || v < l || v <= r {
+                    continue;
+                }
+                let off = if j > 0 && j + 1 < d.len() {
+                    let den = l - 2.0 * v + r;
+                    if den.abs() > 1e-9 {
+                        (0.5 * (l - r) / den).clamp(-0.5, 0.5)
+                    } else {
+                        0.0
+                    }
+                } else {
+                    0.0
+                };
+                self.edges.push((lo + (j as f64 + off) * step, v));
+            }
+            if pol == 0 {
+                mid = self.edges.len();
+            }
+        }
+        Some((mid, self.edges.len()))
+    }
 }
 
 /// The edges that most rays agree on: up to `k` (polarity, radius px, weight) piles of the
 /// rays' edges, weighted by strength and by `prior` (a radius to expect), best first, each
 /// at least 2 px from a better one of its polarity.
 fn consensus(
-    rays: &[Option<RayEdges>],
+    rays: &Rays,
     lo: f64,
     hi: f64,
     prior: Option<f64>,
@@ -475,12 +537,13 @@ fn consensus(
 ) -> Vec<(usize, f64, f64)> {
     let bins = ((hi - lo) / 0.5).ceil() as usize + 1;
     let mut piles: Vec<(usize, f64, f64)> = Vec::new();
+    let mut own = vec![0.0f64; bins];
     for pol in 0..2 {
         let mut h = vec![0.0; bins];
-        for r in rays.iter().flatten() {
+        for r in rays.all().flatten() {
             // Each ray counts once per bin: its strongest edge there.
-            let mut own = vec![0.0f64; bins];
-            for &(rad, v) in &r[pol] {
+            own.fill(0.0);
+            for &(rad, v) in r[pol] {
                 let b = (((rad - lo) / 0.5).round().max(0.0) as usize).min(bins - 1);
                 own[b] = own[b].max(v.sqrt());
             }
@@ -522,17 +585,15 @@ fn consensus(
 /// The circle through the rays' edges of polarity `pol` nearest radius `want` (within
 /// `window` px) from `c`: fitted, with the outliers trimmed; the kept share of rays.
 fn fit_edges(
-    rays: &[Option<RayEdges>],
+    rays: &Rays,
     c: Point2<f64>,
     pol: usize,
     want: f64,
     window: f64,
 ) -> Option<(Point2<f64>, f64, f64)> {
     let mut pts: Vec<(Point2<f64>, f64)> = Vec::with_capacity(RAYS);
-    for (k, r) in rays.iter().enumerate() {
+    for (r, dir) in rays.all().zip(ray_dirs()) {
         let Some(r) = r else { continue };
-        let a = TAU * (k as f64 + 0.25) / RAYS as f64;
-        let dir = Vector2::new(a.cos(), a.sin());
         if let Some(&(rad, v)) = r[pol]
             .iter()
             .filter(|(rad, _)| (rad - want).abs() <= window)
@@ -588,8 +649,9 @@ pub(crate) fn refine(
     let window = (0.05 * hi).max(1.5);
     let mut c = guess;
     let (mut pol, mut r) = (0, 0.0);
+    let mut rays = Rays::default();
     for _ in 0..2 {
-        let rays = ray_edges(g, c, lo, hi);
+        rays.cast(g, c, lo, hi);
         let (p, want, _) = *consensus(&rays, lo, hi, prior, 1).first()?;
         let (fc, fr, _) = fit_edges(&rays, c, p, want, window)?;
         if fr < lo || fr > hi || (fc - guess).norm() > hi {
@@ -598,7 +660,7 @@ pub(crate) fn refine(
         (pol, c, r) = (p, fc, fr);
     }
     // Then once more on the same edge, tightly.
-    let rays = ray_edges(g, c, lo, hi);
+    rays.cast(g, c, lo, hi);
     let (c, r, q) = fit_edges(&rays, c, pol, r, 1.0)?;
     if r < lo || r > hi || (c - guess).norm() > hi {
         return None;
