@@ -64,24 +64,29 @@ impl<'a> Plane<'a> {
     }
 
     /// Bilinear sample of channel `ch`; `None` outside the image.
-    ///
-    /// This is the refinement's inner loop (tens of thousands of samples per frame), so it
-    /// truncates instead of calling `floor` (the same for the non-negative coordinates that
-    /// [`Plane::inside`] lets through) and reads the four neighbours from one slice.
     #[inline]
     pub(crate) fn at(&self, p: Point2<f64>, ch: usize) -> Option<f64> {
-        if !self.inside(p) {
-            return None;
-        }
-        let (x0, y0) = (p.x as usize, p.y as usize);
+        self.inside(p).then(|| self.bilinear(p, ch))
+    }
+
+    /// Bilinear sample of channel `ch` at a point [`Plane::inside`] the image (elsewhere a
+    /// meaningless value, or a panic: callers check first).
+    ///
+    /// This is the refinement's inner loop (a hundred thousand samples and more per frame).
+    /// Inside the image the coordinates are non-negative and below `i32::MAX` (OpenCV's
+    /// sizes are `i32`), so truncating to `i32` is `floor`, exactly, and much cheaper than
+    /// calling `floor` or converting to and from `usize`.
+    #[inline]
+    fn bilinear(&self, p: Point2<f64>, ch: usize) -> f64 {
+        let (x0, y0) = (p.x as i32, p.y as i32);
         let (fx, fy) = (p.x - x0 as f64, p.y - y0 as f64);
         let (c, row) = (self.channels, self.width * self.channels);
-        let i = (y0 * self.width + x0) * c + ch;
+        let i = (y0 as usize * self.width + x0 as usize) * c + ch;
         let q = &self.data[i..=i + row + c];
         let (tl, tr, bl, br) = (q[0] as f64, q[c] as f64, q[row] as f64, q[row + c] as f64);
         let top = tl * (1.0 - fx) + tr * fx;
         let bottom = bl * (1.0 - fx) + br * fx;
-        Some(top * (1.0 - fy) + bottom * fy)
+        top * (1.0 - fy) + bottom * fy
     }
 
     /// Nearest sample of the first three channels (BGR).
@@ -439,7 +444,8 @@ struct Rays {
     /// of its polarity-1 edges in `edges` (polarity 0 starts where the previous ray ends).
     spans: Vec<Option<(usize, usize)>>,
     edges: Vec<(f64, f64)>,
-    /// Scratch: the profile along a ray and its derivative.
+    /// Scratch: the radii of a ray's samples, its profile and the profile's derivative.
+    radii: Vec<f64>,
     prof: Vec<f64>,
     deriv: Vec<f64>,
 }
@@ -457,47 +463,102 @@ impl Rays {
         })
     }
 
-    /// Finds the edges along the rays from `c` between radii `lo` and `hi`.
-    fn cast(&mut self, g: &Plane<'_>, c: Point2<f64>, lo: f64, hi: f64) {
+    /// Finds the edges along the rays from `c` between radii `lo` and `hi`. With `focus`
+    /// (polarity, radius, window) it finds only what [`fit_edges`] with those arguments
+    /// looks at, the edges of that polarity within `window` of that radius, and samples
+    /// only that stretch of each ray (a ray that leaves the image elsewhere still counts as
+    /// leaving it).
+    fn cast(
+        &mut self,
+        g: &Plane<'_>,
+        c: Point2<f64>,
+        lo: f64,
+        hi: f64,
+        focus: Option<(usize, f64, f64)>,
+    ) {
         let n = ((hi - lo) * 2.0).ceil().max(2.0) as usize;
         let step = (hi - lo) / n as f64;
-        self.spans.clear();
-        self.edges.clear();
+        // The profile's samples: one step before `lo` and one after `hi`, for the
+        // derivative at the ends. The derivative has n + 1 values, d[t] at radius
+        // lo + t·step; an edge at t lies within half a step of that radius.
+        self.radii.clear();
+        self.radii
+            .extend((0..n + 3).map(|j| lo + (j as f64 - 1.0) * step));
+        let bound = |x: f64| (x.max(0.0) as usize).min(n + 1);
+        let (pols, t0, t1) = match focus {
+            None => (0..2, 0, n + 1),
+            Some((pol, want, window)) => (
+                pol..pol + 1,
+                bound(((want - window - lo) / step - 0.5).floor() - 1.0),
+                bound(((want + window - lo) / step + 0.5).ceil() + 2.0),
+            ),
+        };
         self.prof.clear();
         self.prof.resize(n + 3, 0.0);
+        self.deriv.clear();
+        self.deriv.resize(n + 1, 0.0);
+        self.spans.clear();
+        self.edges.clear();
+        // Every sample lies within hi + step of `c` along its ray and 1 px across it: when
+        // a square a px wider than that is inside the image, so is every sample.
+        let reach = Vector2::new(1.0, 1.0) * (hi + step + 2.0);
+        let inside = g.inside(c - reach) && g.inside(c + reach);
         for dir in ray_dirs() {
-            let span = self.cast_one(g, c, *dir, lo, step);
+            let span = self.cast_one(g, c, *dir, step, inside, pols.clone(), [t0, t1]);
             self.spans.push(span);
         }
     }
 
-    /// One ray: appends its edges and returns their span, or `None` (appending nothing)
-    /// when the ray leaves the image.
+    /// One ray: appends its edges of polarities `pols` at derivative indices within
+    /// `t`, and returns their span; `None` (appending nothing) when the ray leaves the
+    /// image. `inside`: every sample of the ray is known to be inside.
+    #[allow(clippy::too_many_arguments)]
     fn cast_one(
         &mut self,
         g: &Plane<'_>,
         c: Point2<f64>,
         dir: Vector2<f64>,
-        lo: f64,
         step: f64,
+        inside: bool,
+        pols: std::ops::Range<usize>,
+        t: [usize; 2],
     ) -> Option<(usize, usize)> {
         let tan = Vector2::new(-dir.y, dir.x);
-        for (j, slot) in self.prof.iter_mut().enumerate() {
-            let p = c + dir * (lo + (j as f64 - 1.0) * step);
-            // Three samples across the ray, against noise.
-            *slot = 0.25 * g.at(p - tan, 0)? + 0.5 * g.at(p, 0)? + 0.25 * g.at(p + tan, 0)?;
+        let len = self.deriv.len();
+        // The derivative at t[0] - 1 ..= t[1] (for the neighbours of each peak), from the
+        // profile at t[0] - 1 ..= t[1] + 2.
+        let (d0, d1) = (t[0].saturating_sub(1), (t[1] + 1).min(len));
+        let (s0, s1) = (d0, d1 + 2);
+        if !inside {
+            // Off the image anywhere, even where nothing is measured: the whole ray is
+            // out, as it is without a focus.
+            let out = |r: &f64| {
+                let p = c + dir * *r;
+                !(g.inside(p - tan) && g.inside(p) && g.inside(p + tan))
+            };
+            if self.radii.iter().any(out) {
+                return None;
+            }
         }
-        let prof = &self.prof;
-        self.deriv.clear();
-        self.deriv
-            .extend(prof.windows(3).map(|w| (w[2] - w[0]) / (2.0 * step)));
+        for j in s0..s1 {
+            let p = c + dir * self.radii[j];
+            // Three samples across the ray, against noise.
+            self.prof[j] = 0.25 * g.bilinear(p - tan, 0)
+                + 0.5 * g.bilinear(p, 0)
+                + 0.25 * g.bilinear(p + tan, 0);
+        }
+        for i in d0..d1 {
+            self.deriv[i] = (self.prof[i + 2] - self.prof[i]) / (2.0 * step);
+        }
         let d = &self.deriv;
+        let lo = self.radii[1];
         let mut mid = self.edges.len();
-        for (pol, sign) in [(0usize, 1.0), (1, -1.0)] {
-            for j in 0..d.len() {
+        for pol in pols {
+            let sign = if pol == 0 { 1.0 } else { -1.0 };
+            for j in t[0]..t[1] {
                 let v = sign * d[j];
                 let l = if j > 0 { sign * d[j - 1] } else { f64::MIN };
-                let r = if j + 1 < d.len() {
+                let r = if j + 1 < len {
                     sign * d[j + 1]
                 } else {
                     f64::MIN
@@ -505,7 +566,7 @@ impl Rays {
                 if v <= 1.0 || v < l || v <= r {
                     continue;
                 }
-                let off = if j > 0 && j + 1 < d.len() {
+                let off = if j > 0 && j + 1 < len {
                     let den = l - 2.0 * v + r;
                     if den.abs() > 1e-9 {
                         (0.5 * (l - r) / den).clamp(-0.5, 0.5)
@@ -651,7 +712,7 @@ pub(crate) fn refine(
     let (mut pol, mut r) = (0, 0.0);
     let mut rays = Rays::default();
     for _ in 0..2 {
-        rays.cast(g, c, lo, hi);
+        rays.cast(g, c, lo, hi, None);
         let (p, want, _) = *consensus(&rays, lo, hi, prior, 1).first()?;
         let (fc, fr, _) = fit_edges(&rays, c, p, want, window)?;
         if fr < lo || fr > hi || (fc - guess).norm() > hi {
@@ -660,7 +721,7 @@ pub(crate) fn refine(
         (pol, c, r) = (p, fc, fr);
     }
     // Then once more on the same edge, tightly.
-    rays.cast(g, c, lo, hi);
+    rays.cast(g, c, lo, hi, Some((pol, r, 1.0)));
     let (c, r, q) = fit_edges(&rays, c, pol, r, 1.0)?;
     if r < lo || r > hi || (c - guess).norm() > hi {
         return None;
