@@ -12,6 +12,7 @@
 //!   the hole's edge and a cap's edge inside it are never mixed), and a circle is fitted
 //!   with the rays that met something else (a hinge tab, glare, a label) trimmed away.
 
+use std::cell::RefCell;
 use std::f64::consts::TAU;
 use std::sync::OnceLock;
 
@@ -287,14 +288,66 @@ pub(crate) fn votes(
     }
     let radius = [radius[0].max(1.0), radius[1].min(diagonal)];
     let sub = Mat::roi(gray, region).during("cutting the region")?;
-    let mut smooth = Mat::default();
+    // Buffers reused from call to call (see [`VoteScratch`]); a `keep` that itself casts
+    // votes gets fresh ones.
+    VOTE_SCRATCH.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut scratch) => votes_with(&mut scratch, &sub, region, scale, radius, &keep),
+        Err(_) => votes_with(
+            &mut VoteScratch::default(),
+            &sub,
+            region,
+            scale,
+            radius,
+            &keep,
+        ),
+    })
+}
+
+/// Buffers that [`votes`] reuses from one call (one frame) to the next on a thread. Buffers
+/// of this size (a few hundred KB each) come fresh from the kernel on every call otherwise,
+/// and faulting their pages in cost about as much as the arithmetic on them.
+#[derive(Default)]
+struct VoteScratch {
+    smooth: Mat,
+    gx: Mat,
+    gy: Mat,
+    blurred: Mat,
+    /// Raw votes, before smoothing.
+    raw: Vec<f32>,
+    /// Candidate voters (index, gradient magnitude) and their magnitudes for the ranks.
+    mags: Vec<(usize, f32)>,
+    sorted: Vec<f32>,
+}
+
+thread_local! {
+    static VOTE_SCRATCH: RefCell<VoteScratch> = RefCell::new(VoteScratch::default());
+}
+
+/// [`votes`] on the region `sub` (at `region` in the image), with its buffers in `s`.
+fn votes_with(
+    s: &mut VoteScratch,
+    sub: &impl core::ToInputArray,
+    region: Rect,
+    scale: f64,
+    radius: [f64; 2],
+    keep: impl Fn(f64, f64) -> bool,
+) -> Result<Votes, VisionError> {
+    let VoteScratch {
+        smooth,
+        gx,
+        gy,
+        blurred,
+        raw: acc,
+        mags,
+        sorted,
+    } = s;
     if scale > 1.0 {
-        imgproc::pyr_down(&sub, &mut smooth, Size::new(0, 0), core::BORDER_REPLICATE)
+        imgproc::pyr_down(sub, smooth, Size::new(0, 0), core::BORDER_REPLICATE)
             .during("halving the region")?;
     } else {
         imgproc::gaussian_blur(
-            &sub,
-            &mut smooth,
+            sub,
+            smooth,
             Size::new(0, 0),
             1.2,
             1.2,
@@ -303,11 +356,9 @@ pub(crate) fn votes(
         .during("smoothing")?;
     }
     let (w, h) = (smooth.cols() as usize, smooth.rows() as usize);
-    let mut gx = Mat::default();
-    let mut gy = Mat::default();
-    for (out, dx, dy) in [(&mut gx, 1, 0), (&mut gy, 0, 1)] {
+    for (out, dx, dy) in [(&mut *gx, 1, 0), (&mut *gy, 0, 1)] {
         imgproc::sobel(
-            &smooth,
+            &*smooth,
             out,
             core::CV_32F,
             dx,
@@ -330,7 +381,7 @@ pub(crate) fn votes(
             region.y as f64 + scale * y as f64,
         )
     };
-    let mut mags: Vec<(usize, f32)> = Vec::with_capacity(w * h / 4);
+    mags.clear();
     for y in 1..h - 1 {
         for x in 1..w - 1 {
             let i = y * w + x;
@@ -343,9 +394,11 @@ pub(crate) fn votes(
             }
         }
     }
-    let mut acc = vec![0f32; w * h];
+    acc.clear();
+    acc.resize(w * h, 0.0);
     if !mags.is_empty() {
-        let mut sorted: Vec<f32> = mags.iter().map(|m| m.1).collect();
+        sorted.clear();
+        sorted.extend(mags.iter().map(|m| m.1));
         let k80 = (sorted.len() * 4) / 5;
         let k98 = (sorted.len() * 49) / 50;
         let (_, &mut t80, _) = sorted.select_nth_unstable_by(k80, f32::total_cmp);
@@ -355,7 +408,10 @@ pub(crate) fn votes(
         let (r0, r1) = (radius[0].max(1.0) / scale, radius[1] / scale);
         // One vote per cell of radius, at most 64 (a window wider than that votes coarser).
         let steps = ((r1 - r0).ceil() as usize).clamp(1, 64);
-        for &(i, m) in &mags {
+        let radii: Vec<f32> = (0..=steps)
+            .map(|s| (r0 + (r1 - r0) * s as f64 / steps as f64) as f32)
+            .collect();
+        for &(i, m) in mags.iter() {
             if m < floor {
                 continue;
             }
@@ -363,15 +419,17 @@ pub(crate) fn votes(
             let wgt = (m.min(cap) - floor * 0.5) / (cap - floor * 0.5);
             let (ux, uy) = (gx[i] / m, gy[i] / m);
             let (x, y) = ((i % w) as f32, (i / w) as f32);
-            for s in 0..=steps {
-                let r = (r0 + (r1 - r0) * s as f64 / steps as f64) as f32;
+            for &r in &radii {
                 for sign in [-1f32, 1.0] {
                     let cx = x + sign * r * ux;
                     let cy = y + sign * r * uy;
                     if cx < 0.0 || cy < 0.0 {
                         continue;
                     }
-                    let (ix, iy) = ((cx + 0.5) as usize, (cy + 0.5) as usize);
+                    // Rounding the non-negative cell position (through i32, which is
+                    // cheaper than straight to usize and the same below 2^31; beyond, both
+                    // land outside the region).
+                    let (ix, iy) = ((cx + 0.5) as i32 as usize, (cy + 0.5) as i32 as usize);
                     if ix < w && iy < h {
                         acc[iy * w + ix] += wgt;
                     }
@@ -381,15 +439,12 @@ pub(crate) fn votes(
     }
     // Smooth (an edge's votes spread over a cell or two) and normalise: a sharp circle of
     // radius r has about 2πr/scale voting cells on each of two rows of an edge.
-    let m = Mat::new_rows_cols_with_data(h as i32, w as i32, &acc)
-        .during("the vote accumulator")?
-        .try_clone()
+    let m = Mat::new_rows_cols_with_data(h as i32, w as i32, acc.as_slice())
         .during("the vote accumulator")?;
-    let mut blurred = Mat::default();
     let sigma = 1.5 / scale;
     imgproc::gaussian_blur(
         &m,
-        &mut blurred,
+        blurred,
         Size::new(0, 0),
         sigma,
         sigma,
