@@ -375,17 +375,24 @@ fn votes_with(
 
     // Which pixels vote: gradients well above the region's typical texture and noise (8-bit
     // gray units per image px).
+    // (Cell indices fit in i32, OpenCV's size type; converting through it is exact and
+    // much cheaper than from usize.)
     let to_image = |x: usize, y: usize| {
         (
-            region.x as f64 + scale * x as f64,
-            region.y as f64 + scale * y as f64,
+            region.x as f64 + scale * x as i32 as f64,
+            region.y as f64 + scale * y as i32 as f64,
         )
     };
     mags.clear();
     for y in 1..h - 1 {
         for x in 1..w - 1 {
             let i = y * w + x;
-            let m = (gx[i] * gx[i] + gy[i] * gy[i]).sqrt();
+            let m2 = gx[i] * gx[i] + gy[i] * gy[i];
+            // sqrt is monotonic: at most 4 means a magnitude of at most 2.
+            if m2 <= 4.0 {
+                continue;
+            }
+            let m = m2.sqrt();
             if m > 2.0 {
                 let (ix, iy) = to_image(x, y);
                 if keep(ix, iy) {
