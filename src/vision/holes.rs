@@ -12,7 +12,9 @@
 //!   the hole's edge and a cap's edge inside it are never mixed), and a circle is fitted
 //!   with the rays that met something else (a hinge tab, glare, a label) trimmed away.
 
+use std::cell::RefCell;
 use std::f64::consts::TAU;
+use std::sync::OnceLock;
 
 use nalgebra::{Point2, Vector2};
 use opencv::core::{self, Mat, Rect, Size};
@@ -63,16 +65,29 @@ impl<'a> Plane<'a> {
     }
 
     /// Bilinear sample of channel `ch`; `None` outside the image.
+    #[inline]
     pub(crate) fn at(&self, p: Point2<f64>, ch: usize) -> Option<f64> {
-        if !self.inside(p) {
-            return None;
-        }
-        let (x0, y0) = (p.x.floor() as usize, p.y.floor() as usize);
+        self.inside(p).then(|| self.bilinear(p, ch))
+    }
+
+    /// Bilinear sample of channel `ch` at a point [`Plane::inside`] the image (elsewhere a
+    /// meaningless value, or a panic: callers check first).
+    ///
+    /// This is the refinement's inner loop (a hundred thousand samples and more per frame).
+    /// Inside the image the coordinates are non-negative and below `i32::MAX` (OpenCV's
+    /// sizes are `i32`), so truncating to `i32` is `floor`, exactly, and much cheaper than
+    /// calling `floor` or converting to and from `usize`.
+    #[inline]
+    fn bilinear(&self, p: Point2<f64>, ch: usize) -> f64 {
+        let (x0, y0) = (p.x as i32, p.y as i32);
         let (fx, fy) = (p.x - x0 as f64, p.y - y0 as f64);
-        let idx = |x: usize, y: usize| self.data[(y * self.width + x) * self.channels + ch] as f64;
-        let top = idx(x0, y0) * (1.0 - fx) + idx(x0 + 1, y0) * fx;
-        let bottom = idx(x0, y0 + 1) * (1.0 - fx) + idx(x0 + 1, y0 + 1) * fx;
-        Some(top * (1.0 - fy) + bottom * fy)
+        let (c, row) = (self.channels, self.width * self.channels);
+        let i = (y0 as usize * self.width + x0 as usize) * c + ch;
+        let q = &self.data[i..=i + row + c];
+        let (tl, tr, bl, br) = (q[0] as f64, q[c] as f64, q[row] as f64, q[row + c] as f64);
+        let top = tl * (1.0 - fx) + tr * fx;
+        let bottom = bl * (1.0 - fx) + br * fx;
+        top * (1.0 - fy) + bottom * fy
     }
 
     /// Nearest sample of the first three channels (BGR).
@@ -273,14 +288,66 @@ pub(crate) fn votes(
     }
     let radius = [radius[0].max(1.0), radius[1].min(diagonal)];
     let sub = Mat::roi(gray, region).during("cutting the region")?;
-    let mut smooth = Mat::default();
+    // Buffers reused from call to call (see [`VoteScratch`]); a `keep` that itself casts
+    // votes gets fresh ones.
+    VOTE_SCRATCH.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut scratch) => votes_with(&mut scratch, &sub, region, scale, radius, &keep),
+        Err(_) => votes_with(
+            &mut VoteScratch::default(),
+            &sub,
+            region,
+            scale,
+            radius,
+            &keep,
+        ),
+    })
+}
+
+/// Buffers that [`votes`] reuses from one call (one frame) to the next on a thread. Buffers
+/// of this size (a few hundred KB each) come fresh from the kernel on every call otherwise,
+/// and faulting their pages in cost about as much as the arithmetic on them.
+#[derive(Default)]
+struct VoteScratch {
+    smooth: Mat,
+    gx: Mat,
+    gy: Mat,
+    blurred: Mat,
+    /// Raw votes, before smoothing.
+    raw: Vec<f32>,
+    /// Candidate voters (index, gradient magnitude) and their magnitudes for the ranks.
+    mags: Vec<(usize, f32)>,
+    sorted: Vec<f32>,
+}
+
+thread_local! {
+    static VOTE_SCRATCH: RefCell<VoteScratch> = RefCell::new(VoteScratch::default());
+}
+
+/// [`votes`] on the region `sub` (at `region` in the image), with its buffers in `s`.
+fn votes_with(
+    s: &mut VoteScratch,
+    sub: &impl core::ToInputArray,
+    region: Rect,
+    scale: f64,
+    radius: [f64; 2],
+    keep: impl Fn(f64, f64) -> bool,
+) -> Result<Votes, VisionError> {
+    let VoteScratch {
+        smooth,
+        gx,
+        gy,
+        blurred,
+        raw: acc,
+        mags,
+        sorted,
+    } = s;
     if scale > 1.0 {
-        imgproc::pyr_down(&sub, &mut smooth, Size::new(0, 0), core::BORDER_REPLICATE)
+        imgproc::pyr_down(sub, smooth, Size::new(0, 0), core::BORDER_REPLICATE)
             .during("halving the region")?;
     } else {
         imgproc::gaussian_blur(
-            &sub,
-            &mut smooth,
+            sub,
+            smooth,
             Size::new(0, 0),
             1.2,
             1.2,
@@ -289,11 +356,9 @@ pub(crate) fn votes(
         .during("smoothing")?;
     }
     let (w, h) = (smooth.cols() as usize, smooth.rows() as usize);
-    let mut gx = Mat::default();
-    let mut gy = Mat::default();
-    for (out, dx, dy) in [(&mut gx, 1, 0), (&mut gy, 0, 1)] {
+    for (out, dx, dy) in [(&mut *gx, 1, 0), (&mut *gy, 0, 1)] {
         imgproc::sobel(
-            &smooth,
+            &*smooth,
             out,
             core::CV_32F,
             dx,
@@ -310,17 +375,24 @@ pub(crate) fn votes(
 
     // Which pixels vote: gradients well above the region's typical texture and noise (8-bit
     // gray units per image px).
+    // (Cell indices fit in i32, OpenCV's size type; converting through it is exact and
+    // much cheaper than from usize.)
     let to_image = |x: usize, y: usize| {
         (
-            region.x as f64 + scale * x as f64,
-            region.y as f64 + scale * y as f64,
+            region.x as f64 + scale * x as i32 as f64,
+            region.y as f64 + scale * y as i32 as f64,
         )
     };
-    let mut mags: Vec<(usize, f32)> = Vec::with_capacity(w * h / 4);
+    mags.clear();
     for y in 1..h - 1 {
         for x in 1..w - 1 {
             let i = y * w + x;
-            let m = (gx[i] * gx[i] + gy[i] * gy[i]).sqrt();
+            let m2 = gx[i] * gx[i] + gy[i] * gy[i];
+            // sqrt is monotonic: at most 4 means a magnitude of at most 2.
+            if m2 <= 4.0 {
+                continue;
+            }
+            let m = m2.sqrt();
             if m > 2.0 {
                 let (ix, iy) = to_image(x, y);
                 if keep(ix, iy) {
@@ -329,9 +401,11 @@ pub(crate) fn votes(
             }
         }
     }
-    let mut acc = vec![0f32; w * h];
+    acc.clear();
+    acc.resize(w * h, 0.0);
     if !mags.is_empty() {
-        let mut sorted: Vec<f32> = mags.iter().map(|m| m.1).collect();
+        sorted.clear();
+        sorted.extend(mags.iter().map(|m| m.1));
         let k80 = (sorted.len() * 4) / 5;
         let k98 = (sorted.len() * 49) / 50;
         let (_, &mut t80, _) = sorted.select_nth_unstable_by(k80, f32::total_cmp);
@@ -341,7 +415,10 @@ pub(crate) fn votes(
         let (r0, r1) = (radius[0].max(1.0) / scale, radius[1] / scale);
         // One vote per cell of radius, at most 64 (a window wider than that votes coarser).
         let steps = ((r1 - r0).ceil() as usize).clamp(1, 64);
-        for &(i, m) in &mags {
+        let radii: Vec<f32> = (0..=steps)
+            .map(|s| (r0 + (r1 - r0) * s as f64 / steps as f64) as f32)
+            .collect();
+        for &(i, m) in mags.iter() {
             if m < floor {
                 continue;
             }
@@ -349,15 +426,17 @@ pub(crate) fn votes(
             let wgt = (m.min(cap) - floor * 0.5) / (cap - floor * 0.5);
             let (ux, uy) = (gx[i] / m, gy[i] / m);
             let (x, y) = ((i % w) as f32, (i / w) as f32);
-            for s in 0..=steps {
-                let r = (r0 + (r1 - r0) * s as f64 / steps as f64) as f32;
+            for &r in &radii {
                 for sign in [-1f32, 1.0] {
                     let cx = x + sign * r * ux;
                     let cy = y + sign * r * uy;
                     if cx < 0.0 || cy < 0.0 {
                         continue;
                     }
-                    let (ix, iy) = ((cx + 0.5) as usize, (cy + 0.5) as usize);
+                    // Rounding the non-negative cell position (through i32, which is
+                    // cheaper than straight to usize and the same below 2^31; beyond, both
+                    // land outside the region).
+                    let (ix, iy) = ((cx + 0.5) as i32 as usize, (cy + 0.5) as i32 as usize);
                     if ix < w && iy < h {
                         acc[iy * w + ix] += wgt;
                     }
@@ -367,15 +446,12 @@ pub(crate) fn votes(
     }
     // Smooth (an edge's votes spread over a cell or two) and normalise: a sharp circle of
     // radius r has about 2πr/scale voting cells on each of two rows of an edge.
-    let m = Mat::new_rows_cols_with_data(h as i32, w as i32, &acc)
-        .during("the vote accumulator")?
-        .try_clone()
+    let m = Mat::new_rows_cols_with_data(h as i32, w as i32, acc.as_slice())
         .during("the vote accumulator")?;
-    let mut blurred = Mat::default();
     let sigma = 1.5 / scale;
     imgproc::gaussian_blur(
         &m,
-        &mut blurred,
+        blurred,
         Size::new(0, 0),
         sigma,
         sigma,
@@ -409,65 +485,174 @@ pub(crate) struct Refined {
 
 const RAYS: usize = 48;
 
-/// One ray's edges: sub-pixel radius and strength of each local peak of the outward
-/// derivative, for each polarity (0: rising, dark inside; 1: falling, bright inside).
-type RayEdges = [Vec<(f64, f64)>; 2];
-
-/// The edges along `RAYS` rays from `c` between radii `lo` and `hi`; `None` for a ray that
-/// leaves the image.
-fn ray_edges(g: &Plane<'_>, c: Point2<f64>, lo: f64, hi: f64) -> Vec<Option<RayEdges>> {
-    let n = ((hi - lo) * 2.0).ceil().max(2.0) as usize;
-    let step = (hi - lo) / n as f64;
-    let mut prof = vec![0.0; n + 3];
-    (0..RAYS)
-        .map(|k| {
+/// The rays' unit directions: ray `k` at angle τ (k + ¼) / `RAYS`.
+fn ray_dirs() -> &'static [Vector2<f64>; RAYS] {
+    static DIRS: OnceLock<[Vector2<f64>; RAYS]> = OnceLock::new();
+    DIRS.get_or_init(|| {
+        std::array::from_fn(|k| {
             let a = TAU * (k as f64 + 0.25) / RAYS as f64;
-            let dir = Vector2::new(a.cos(), a.sin());
-            let tan = Vector2::new(-dir.y, dir.x);
-            for (j, slot) in prof.iter_mut().enumerate() {
-                let p = c + dir * (lo + (j as f64 - 1.0) * step);
-                // Three samples across the ray, against noise.
-                *slot = 0.25 * g.at(p - tan, 0)? + 0.5 * g.at(p, 0)? + 0.25 * g.at(p + tan, 0)?;
-            }
-            let d: Vec<f64> = (1..=n + 1)
-                .map(|j| (prof[j + 1] - prof[j - 1]) / (2.0 * step))
-                .collect();
-            let mut out: RayEdges = [Vec::new(), Vec::new()];
-            for (pol, sign) in [(0usize, 1.0), (1, -1.0)] {
-                for j in 0..d.len() {
-                    let v = sign * d[j];
-                    let l = if j > 0 { sign * d[j - 1] } else { f64::MIN };
-                    let r = if j + 1 < d.len() {
-                        sign * d[j + 1]
-                    } else {
-                        f64::MIN
-                    };
-                    if v <= 1.0 || v < l || v <= r {
-                        continue;
-                    }
-                    let off = if j > 0 && j + 1 < d.len() {
-                        let den = l - 2.0 * v + r;
-                        if den.abs() > 1e-9 {
-                            (0.5 * (l - r) / den).clamp(-0.5, 0.5)
-                        } else {
-                            0.0
-                        }
-                    } else {
-                        0.0
-                    };
-                    out[pol].push((lo + (j as f64 + off) * step, v));
-                }
-            }
+            Vector2::new(a.cos(), a.sin())
+        })
+    })
+}
+
+/// The edges along `RAYS` rays from one centre: each ray's edges of each polarity (0:
+/// rising, dark inside; 1: falling, bright inside), as the sub-pixel radius and strength of
+/// each local peak of the outward derivative, nearest first. Kept flat in one buffer, and
+/// reused from pass to pass, because [`refine`] runs many times per frame.
+#[derive(Default)]
+struct Rays {
+    /// Per ray: `None` when it leaves the image, else the ends of its polarity-0 edges and
+    /// of its polarity-1 edges in `edges` (polarity 0 starts where the previous ray ends).
+    spans: Vec<Option<(usize, usize)>>,
+    edges: Vec<(f64, f64)>,
+    /// Scratch: the radii of a ray's samples, its profile and the profile's derivative.
+    radii: Vec<f64>,
+    prof: Vec<f64>,
+    deriv: Vec<f64>,
+}
+
+impl Rays {
+    /// Every ray's edges of each polarity, in ray order; `None` for a ray that left the
+    /// image.
+    fn all(&self) -> impl Iterator<Item = Option<[&[(f64, f64)]; 2]>> + '_ {
+        let mut start = 0;
+        self.spans.iter().map(move |s| {
+            let (mid, end) = (*s)?;
+            let out = [&self.edges[start..mid], &self.edges[mid..end]];
+            start = end;
             Some(out)
         })
-        .collect()
+    }
+
+    /// Finds the edges along the rays from `c` between radii `lo` and `hi`. With `focus`
+    /// (polarity, radius, window) it finds only what [`fit_edges`] with those arguments
+    /// looks at, the edges of that polarity within `window` of that radius, and samples
+    /// only that stretch of each ray (a ray that leaves the image elsewhere still counts as
+    /// leaving it).
+    fn cast(
+        &mut self,
+        g: &Plane<'_>,
+        c: Point2<f64>,
+        lo: f64,
+        hi: f64,
+        focus: Option<(usize, f64, f64)>,
+    ) {
+        let n = ((hi - lo) * 2.0).ceil().max(2.0) as usize;
+        let step = (hi - lo) / n as f64;
+        // The profile's samples: one step before `lo` and one after `hi`, for the
+        // derivative at the ends. The derivative has n + 1 values, d[t] at radius
+        // lo + t·step; an edge at t lies within half a step of that radius.
+        self.radii.clear();
+        self.radii
+            .extend((0..n + 3).map(|j| lo + (j as f64 - 1.0) * step));
+        let bound = |x: f64| (x.max(0.0) as usize).min(n + 1);
+        let (pols, t0, t1) = match focus {
+            None => (0..2, 0, n + 1),
+            Some((pol, want, window)) => (
+                pol..pol + 1,
+                bound(((want - window - lo) / step - 0.5).floor() - 1.0),
+                bound(((want + window - lo) / step + 0.5).ceil() + 2.0),
+            ),
+        };
+        self.prof.clear();
+        self.prof.resize(n + 3, 0.0);
+        self.deriv.clear();
+        self.deriv.resize(n + 1, 0.0);
+        self.spans.clear();
+        self.edges.clear();
+        // Every sample lies within hi + step of `c` along its ray and 1 px across it: when
+        // a square a px wider than that is inside the image, so is every sample.
+        let reach = Vector2::new(1.0, 1.0) * (hi + step + 2.0);
+        let inside = g.inside(c - reach) && g.inside(c + reach);
+        for dir in ray_dirs() {
+            let span = self.cast_one(g, c, *dir, step, inside, pols.clone(), [t0, t1]);
+            self.spans.push(span);
+        }
+    }
+
+    /// One ray: appends its edges of polarities `pols` at derivative indices within
+    /// `t`, and returns their span; `None` (appending nothing) when the ray leaves the
+    /// image. `inside`: every sample of the ray is known to be inside.
+    #[allow(clippy::too_many_arguments)]
+    fn cast_one(
+        &mut self,
+        g: &Plane<'_>,
+        c: Point2<f64>,
+        dir: Vector2<f64>,
+        step: f64,
+        inside: bool,
+        pols: std::ops::Range<usize>,
+        t: [usize; 2],
+    ) -> Option<(usize, usize)> {
+        let tan = Vector2::new(-dir.y, dir.x);
+        let len = self.deriv.len();
+        // The derivative at t[0] - 1 ..= t[1] (for the neighbours of each peak), from the
+        // profile at t[0] - 1 ..= t[1] + 2.
+        let (d0, d1) = (t[0].saturating_sub(1), (t[1] + 1).min(len));
+        let (s0, s1) = (d0, d1 + 2);
+        if !inside {
+            // Off the image anywhere, even where nothing is measured: the whole ray is
+            // out, as it is without a focus.
+            let out = |r: &f64| {
+                let p = c + dir * *r;
+                !(g.inside(p - tan) && g.inside(p) && g.inside(p + tan))
+            };
+            if self.radii.iter().any(out) {
+                return None;
+            }
+        }
+        for j in s0..s1 {
+            let p = c + dir * self.radii[j];
+            // Three samples across the ray, against noise.
+            self.prof[j] = 0.25 * g.bilinear(p - tan, 0)
+                + 0.5 * g.bilinear(p, 0)
+                + 0.25 * g.bilinear(p + tan, 0);
+        }
+        for i in d0..d1 {
+            self.deriv[i] = (self.prof[i + 2] - self.prof[i]) / (2.0 * step);
+        }
+        let d = &self.deriv;
+        let lo = self.radii[1];
+        let mut mid = self.edges.len();
+        for pol in pols {
+            let sign = if pol == 0 { 1.0 } else { -1.0 };
+            for j in t[0]..t[1] {
+                let v = sign * d[j];
+                let l = if j > 0 { sign * d[j - 1] } else { f64::MIN };
+                let r = if j + 1 < len {
+                    sign * d[j + 1]
+                } else {
+                    f64::MIN
+                };
+                if v <= 1.0 || v < l || v <= r {
+                    continue;
+                }
+                let off = if j > 0 && j + 1 < len {
+                    let den = l - 2.0 * v + r;
+                    if den.abs() > 1e-9 {
+                        (0.5 * (l - r) / den).clamp(-0.5, 0.5)
+                    } else {
+                        0.0
+                    }
+                } else {
+                    0.0
+                };
+                self.edges.push((lo + (j as f64 + off) * step, v));
+            }
+            if pol == 0 {
+                mid = self.edges.len();
+            }
+        }
+        Some((mid, self.edges.len()))
+    }
 }
 
 /// The edges that most rays agree on: up to `k` (polarity, radius px, weight) piles of the
 /// rays' edges, weighted by strength and by `prior` (a radius to expect), best first, each
 /// at least 2 px from a better one of its polarity.
 fn consensus(
-    rays: &[Option<RayEdges>],
+    rays: &Rays,
     lo: f64,
     hi: f64,
     prior: Option<f64>,
@@ -475,12 +660,13 @@ fn consensus(
 ) -> Vec<(usize, f64, f64)> {
     let bins = ((hi - lo) / 0.5).ceil() as usize + 1;
     let mut piles: Vec<(usize, f64, f64)> = Vec::new();
+    let mut own = vec![0.0f64; bins];
     for pol in 0..2 {
         let mut h = vec![0.0; bins];
-        for r in rays.iter().flatten() {
+        for r in rays.all().flatten() {
             // Each ray counts once per bin: its strongest edge there.
-            let mut own = vec![0.0f64; bins];
-            for &(rad, v) in &r[pol] {
+            own.fill(0.0);
+            for &(rad, v) in r[pol] {
                 let b = (((rad - lo) / 0.5).round().max(0.0) as usize).min(bins - 1);
                 own[b] = own[b].max(v.sqrt());
             }
@@ -522,17 +708,15 @@ fn consensus(
 /// The circle through the rays' edges of polarity `pol` nearest radius `want` (within
 /// `window` px) from `c`: fitted, with the outliers trimmed; the kept share of rays.
 fn fit_edges(
-    rays: &[Option<RayEdges>],
+    rays: &Rays,
     c: Point2<f64>,
     pol: usize,
     want: f64,
     window: f64,
 ) -> Option<(Point2<f64>, f64, f64)> {
     let mut pts: Vec<(Point2<f64>, f64)> = Vec::with_capacity(RAYS);
-    for (k, r) in rays.iter().enumerate() {
+    for (r, dir) in rays.all().zip(ray_dirs()) {
         let Some(r) = r else { continue };
-        let a = TAU * (k as f64 + 0.25) / RAYS as f64;
-        let dir = Vector2::new(a.cos(), a.sin());
         if let Some(&(rad, v)) = r[pol]
             .iter()
             .filter(|(rad, _)| (rad - want).abs() <= window)
@@ -588,8 +772,9 @@ pub(crate) fn refine(
     let window = (0.05 * hi).max(1.5);
     let mut c = guess;
     let (mut pol, mut r) = (0, 0.0);
+    let mut rays = Rays::default();
     for _ in 0..2 {
-        let rays = ray_edges(g, c, lo, hi);
+        rays.cast(g, c, lo, hi, None);
         let (p, want, _) = *consensus(&rays, lo, hi, prior, 1).first()?;
         let (fc, fr, _) = fit_edges(&rays, c, p, want, window)?;
         if fr < lo || fr > hi || (fc - guess).norm() > hi {
@@ -598,7 +783,7 @@ pub(crate) fn refine(
         (pol, c, r) = (p, fc, fr);
     }
     // Then once more on the same edge, tightly.
-    let rays = ray_edges(g, c, lo, hi);
+    rays.cast(g, c, lo, hi, Some((pol, r, 1.0)));
     let (c, r, q) = fit_edges(&rays, c, pol, r, 1.0)?;
     if r < lo || r > hi || (c - guess).norm() > hi {
         return None;
