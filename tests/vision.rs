@@ -57,12 +57,19 @@ fn the_default_preset_reads_every_golden_frame_right() {
             r.center_errors_px
         );
         for b in &det.buckets {
-            // Known regression of the hole-finding preset, kept visible: under the glare spot
-            // on the clear tube it reads the bucket right but gives it 0.46 (issue 11).
-            let flagged_ok =
-                name.ends_with("glare_clear.png") && b.color.as_deref() == Some("clear");
+            // Known regression of the hole-finding preset, kept visible (issue 11): under the
+            // glare spot on the clear tube the fit that places the hole 2.8 px off passes
+            // through too few of its rays to be acted on, so the reading is flagged and a
+            // run looks again from another viewpoint.
+            if name.ends_with("glare_clear.png") && b.color.as_deref() == Some("clear") {
+                assert!(
+                    b.confidence < 0.5,
+                    "{name}: a hole placed 2.8 px off should not be confident: {b:?}"
+                );
+                continue;
+            }
             assert!(
-                b.confidence >= 0.5 || (flagged_ok && b.confidence >= 0.4),
+                b.confidence >= 0.5,
                 "{name}: a right reading should be confident: {b:?}"
             );
             // The gantry position is on the bucket circle around the rotor axis.

@@ -631,7 +631,8 @@ impl<'m> Detector<'m> {
             let (at, geo_conf) = match fit {
                 Some(f) => {
                     let off = (f.center - want).norm();
-                    let q = ((f.quality - 0.4) / 0.3).clamp(0.0, 1.0);
+                    let q =
+                        ((f.quality - FIT_SURE[0]) / (FIT_SURE[1] - FIT_SURE[0])).clamp(0.0, 1.0);
                     let v = ((vote - VOTE_SCALE) / VOTE_SCALE)
                         .max((vote / background.max(0.02) - 3.0) / 3.0)
                         .clamp(0.0, 1.0);
@@ -693,6 +694,13 @@ type Answer = (Option<Point2<f64>>, Vec<BucketSeen>, Method);
 /// even grey bench with sensor noise (σ 12) reaches about 0.27; holes on the frames of every
 /// family reach 0.7 to 2 and more.
 const MIN_VOTES: f64 = 0.35;
+
+/// A hole's fit (the share of its rays whose edges it passes through) counts towards its
+/// confidence from the first of these up, fully from the second. Of the fits on 500 frames
+/// of the `labrun` and `varied` families, those below 0.6 lay more than 3 px off the hole in
+/// 23 cases of 24, those from 0.6 to 0.75 in 9 of 22, and those above in none of 903; the
+/// path-traced family was held out.
+const FIT_SURE: [f64; 2] = [0.6, 0.75];
 
 /// A hole's votes count towards its confidence from this level up, fully at twice it.
 const VOTE_SCALE: f64 = 0.25;
