@@ -568,7 +568,15 @@ impl<'m> Detector<'m> {
                     let want = model.position(i, n);
                     let peak = votes.max_near(want, 0.35 * rh).1;
                     let try_from = |starts: &mut dyn Iterator<Item = Point2<f64>>| {
+                        // The votes' peak is often the prediction itself: refine from each
+                        // start once (the same start gives the same fit).
+                        let mut tried: Vec<Point2<f64>> = Vec::with_capacity(16);
                         starts
+                            .filter(|s| {
+                                let new = !tried.contains(s);
+                                tried.push(*s);
+                                new
+                            })
                             .filter_map(|start| holes::refine(&g, start, radius, Some(rh)))
                             .filter(|f| f.quality >= 0.4 && (f.center - want).norm() <= 0.35 * rh)
                             .max_by(|a, b| fit_score(a).total_cmp(&fit_score(b)))
