@@ -610,7 +610,7 @@ fn locate(
 }
 
 /// `s` up to a `#` that starts a comment (one at the start or after white space), trimmed.
-fn strip_comment(s: &str) -> &str {
+pub(super) fn strip_comment(s: &str) -> &str {
     let mut prev_space = true;
     for (i, ch) in s.char_indices() {
         if ch == '#' && prev_space {

@@ -113,27 +113,31 @@ impl Priors {
     /// within 15 % of the bucket circle's radius; or, where calibration learned this bench,
     /// its hole radius, its rotor axis, and its caps' colours.
     fn of(m: &Machine, cam: &PlaneCamera) -> Priors {
-        let uncalibrated = Priors {
+        let nominal = Priors::nominal(m, cam);
+        let Some(b) = &m.vision.bench else {
+            return nominal;
+        };
+        let axis = Point2::new(m.centrifuge.center[0], m.centrifuge.center[1]);
+        let learned = Point2::new(b.rotor_center_px[0], b.rotor_center_px[1]);
+        let palette = (!b.colors.is_empty()).then(|| Palette::of(b));
+        Priors {
+            shift: learned - cam.to_px(axis),
+            rh: b.hole_radius_px,
+            clear_chroma: palette.as_ref().map_or(COLOR_CHROMA, |p| p.threshold(b)),
+            palette,
+            ..nominal
+        }
+    }
+
+    /// From the machine file's geometry alone.
+    fn nominal(m: &Machine, cam: &PlaneCamera) -> Priors {
+        Priors {
             shift: Vector2::zeros(),
             rh: m.centrifuge.hole_radius * cam.scale(),
             band: [0.72, 1.25],
             tol: 0.15,
             palette: None,
             clear_chroma: COLOR_CHROMA,
-        };
-        let Some(b) = &m.vision.bench else {
-            return uncalibrated;
-        };
-        let at_capture = PlaneCamera::at_capture(m);
-        let axis = Point2::new(m.centrifuge.center[0], m.centrifuge.center[1]);
-        let learned = Point2::new(b.rotor_center_px[0], b.rotor_center_px[1]);
-        let palette = (!b.colors.is_empty()).then(|| Palette::of(b));
-        Priors {
-            shift: learned - at_capture.to_px(axis),
-            rh: b.hole_radius_px,
-            clear_chroma: palette.as_ref().map_or(COLOR_CHROMA, |p| p.threshold(b)),
-            palette,
-            ..uncalibrated
         }
     }
 
@@ -143,13 +147,13 @@ impl Priors {
         Priors {
             band: [0.6, 1.5],
             tol: 0.35,
-            ..Priors::of(&without_bench(m), cam)
+            ..Priors::nominal(m, cam)
         }
     }
 }
 
 /// A colour's point in the chroma plane (hue as the angle, chroma as the radius).
-fn chroma_point(hue_deg: f64, chroma: f64) -> Vector2<f64> {
+pub(crate) fn chroma_point(hue_deg: f64, chroma: f64) -> Vector2<f64> {
     let h = hue_deg.to_radians();
     Vector2::new(h.cos(), h.sin()) * chroma
 }
@@ -200,12 +204,11 @@ impl Palette {
     /// The colour whose hue lies nearest `hue`, and how far `hue` is from the boundary
     /// halfway to the next nearest (degrees).
     fn nearest(&self, hue: f64) -> (&'static str, f64) {
-        let dist = |h: f64| {
-            let d = (hue - h).rem_euclid(360.0);
-            d.min(360.0 - d)
-        };
-        let mut by: Vec<(f64, &'static str)> =
-            self.hues.iter().map(|&(n, h)| (dist(h), n)).collect();
+        let mut by: Vec<(f64, &'static str)> = self
+            .hues
+            .iter()
+            .map(|&(n, h)| (hue_distance(hue, h), n))
+            .collect();
         by.sort_by(|a, b| a.0.total_cmp(&b.0));
         match by.as_slice() {
             [] => ("clear", 0.0),
@@ -215,10 +218,10 @@ impl Palette {
     }
 }
 
-fn without_bench(m: &Machine) -> Machine {
-    let mut m = m.clone();
-    m.vision.bench = None;
-    m
+/// How far apart two hues are on the colour wheel (degrees, 0 to 180).
+pub(crate) fn hue_distance(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(360.0);
+    d.min(360.0 - d)
 }
 
 impl<'m> Detector<'m> {

@@ -31,7 +31,7 @@ use opencv::core::{self, Mat};
 use opencv::imgproc;
 use opencv::prelude::*;
 
-use super::detect::{Detector, Measured, LOW_CONFIDENCE};
+use super::detect::{chroma_point, hue_distance, Detector, Measured, LOW_CONFIDENCE};
 use super::{Context, Method, VisionError};
 use crate::machine::{BenchLook, Machine, TaughtColor};
 use crate::yamlspan::{Seg, YamlIndex};
@@ -269,15 +269,11 @@ pub fn learn_bench(
                 .push((r.name.clone(), r.measured[k]));
         }
     }
-    let point = |hue: f64, chroma: f64| {
-        let h = hue.to_radians();
-        Vector2::new(h.cos(), h.sin()) * chroma
-    };
     let mut colors = BTreeMap::new();
     for (name, samples) in &taught {
         let mean = samples
             .iter()
-            .map(|(_, s)| point(s.hue, s.chroma))
+            .map(|(_, s)| chroma_point(s.hue, s.chroma))
             .sum::<Vector2<f64>>()
             / samples.len() as f64;
         let (hue, chroma) = (
@@ -311,7 +307,7 @@ pub fn learn_bench(
     let names: Vec<(&String, &TaughtColor)> = colors.iter().collect();
     for (i, (a, ca)) in names.iter().enumerate() {
         for (b, cb) in &names[i + 1..] {
-            let gap = (point(ca.hue, ca.chroma) - point(cb.hue, cb.chroma)).norm();
+            let gap = (chroma_point(ca.hue, ca.chroma) - chroma_point(cb.hue, cb.chroma)).norm();
             let need = (0.25 * ca.chroma.max(cb.chroma)).max(MIN_COLOR_GAP);
             if gap < need {
                 return Err(bad_label(format!(
@@ -439,11 +435,6 @@ fn median_point(points: impl Iterator<Item = Point2<f64>>) -> Point2<f64> {
     Point2::new(median(&mut xs), median(&mut ys))
 }
 
-fn hue_distance(a: f64, b: f64) -> f64 {
-    let d = (a - b).rem_euclid(360.0);
-    d.min(360.0 - d)
-}
-
 // ---------------------------------------------------------------------------------------
 // Writing into a machine file
 // ---------------------------------------------------------------------------------------
@@ -479,7 +470,7 @@ pub fn write_bench(machine_yaml: &str, look: &BenchLook) -> Result<String, Visio
         let after_key = line_text(machine_yaml, &lines, vl)
             .split_once(':')
             .map_or("", |(_, rest)| rest);
-        if !strip_comment_tail(after_key).trim().is_empty() {
+        if !super::calibrate::strip_comment(after_key).is_empty() {
             return Err(bad(
                 "`vision` is written in flow style; write it as a block",
             ));
@@ -577,13 +568,6 @@ fn offset_of(text: &str, lines: &[usize], l: usize) -> usize {
 
 fn indent(line: &str) -> usize {
     line.len() - line.trim_start_matches(' ').len()
-}
-
-fn strip_comment_tail(s: &str) -> &str {
-    match s.find(" #").or_else(|| s.starts_with('#').then_some(0)) {
-        Some(i) => &s[..i],
-        None => s,
-    }
 }
 
 /// The line after the block that the key on line `l` (indented `at`) opens: the first
