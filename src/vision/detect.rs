@@ -31,6 +31,9 @@ use crate::machine::{Machine, Preset};
 /// Below this confidence a bucket's reading should not be acted on: capture again.
 pub const LOW_CONFIDENCE: f64 = 0.5;
 
+/// The confidence of a reading one cue cannot settle: just below [`LOW_CONFIDENCE`].
+const UNSURE: f64 = LOW_CONFIDENCE * 0.9;
+
 /// The paper preset's mask beyond the rotor: the bucket circle plus this many hole radii.
 const PAPER_ROTOR_MARGIN: f64 = 2.5;
 
@@ -692,7 +695,7 @@ impl<'m> Detector<'m> {
             return Ok((None, Vec::new(), Method::PaperFallback));
         }
         for b in &mut buckets {
-            b.confidence = LOW_CONFIDENCE * 0.9;
+            b.confidence = UNSURE;
         }
         Ok((center, buckets, Method::PaperFallback))
     }
@@ -883,16 +886,40 @@ pub struct Measured {
 /// Chroma (8-bit units, at a bright level of 200) above which a cap counts as coloured.
 const COLOR_CHROMA: f64 = 26.0;
 
-/// Hue ranges (degrees) of the colours; anything without enough chroma is `clear`.
+/// Hue ranges (degrees) of the colours where no palette was learned; anything without
+/// enough chroma is `clear`. The purple/pink edge lies midway between the hues two
+/// independent renderers give those caps (purple up to 293°, pink from 317°). Pink is red
+/// with white in it: a cap in red's range is pink when it is pale (below).
 const HUES: &[(&str, f64, f64)] = &[
     ("red", -20.0, 15.0),
     ("orange", 15.0, 40.0),
     ("yellow", 40.0, 70.0),
     ("green", 70.0, 170.0),
     ("blue", 170.0, 255.0),
-    ("purple", 255.0, 295.0),
-    ("pink", 295.0, 340.0),
+    ("purple", 255.0, 305.0),
+    ("pink", 305.0, 340.0),
 ];
+
+/// Without a palette, a hue this many degrees inside its range is read with full
+/// confidence: the same cap's hue moves by some 10–25° between renderers and cameras.
+const HUE_MARGIN: f64 = 12.0;
+
+/// Saturation (chroma over the brightest channel) of a cap's most chromatic third that
+/// tells pink (0.34–0.60 on both renderers) from red (0.65–0.93), and the distance from it
+/// at which the reading is sure. Glare whitens a red cap too, so a pale cap in red's range
+/// that shows a highlight stays red, and is not read with confidence.
+const PINK_SATURATION: f64 = 0.625;
+const PINK_BAND: f64 = 0.1;
+
+/// A coloured reading whose centre is this unsaturated took its colour from the hole's
+/// wall or the bucket around it, not from a cap: an empty hole in a green bucket.
+const CAP_SATURATION: f64 = 0.12;
+
+/// Share of a hole's centre brighter than its surround (a highlight), and the texture,
+/// either of which a clear cap must show to be read with confidence: without them a lit,
+/// grey recess and a clear cap look the same.
+const CLEAR_HIGHLIGHT: f64 = 0.03;
+const CLEAR_TEXTURE: f64 = 0.1;
 
 /// Reads a hole found at `c`. A hole is a recess: darker than whatever surrounds it and
 /// than the scene's light surfaces, grey and flat. A tube's cap, coloured or clear, lifts
@@ -910,7 +937,8 @@ fn occupancy(
         .or_else(|| ring_median(g, c, 1.25 * rh))
         .unwrap_or(white);
     let mut grays = Vec::with_capacity(160);
-    let mut chroma_hue: Vec<(f64, f64)> = Vec::with_capacity(240);
+    let mut saturation = Vec::with_capacity(160);
+    let mut chroma_hue: Vec<(f64, f64, f64)> = Vec::with_capacity(240);
     let step = (rh / 8.0).max(1.0);
     let (inner, reach) = (rh * 0.6, rh * 0.9);
     let mut y = -reach;
@@ -929,6 +957,9 @@ fn occupancy(
                         let max = b.max(gr).max(r);
                         let min = b.min(gr).min(r);
                         let chroma = max - min;
+                        if d2 <= inner * inner && max > 20.0 {
+                            saturation.push(chroma / max);
+                        }
                         let hue = if chroma < 1e-9 {
                             0.0
                         } else if max == r {
@@ -938,7 +969,7 @@ fn occupancy(
                         } else {
                             60.0 * ((r - gr) / chroma + 4.0)
                         };
-                        chroma_hue.push((chroma, hue));
+                        chroma_hue.push((chroma, hue, if max > 0.0 { chroma / max } else { 0.0 }));
                     }
                 }
             }
@@ -975,13 +1006,13 @@ fn occupancy(
         / grays.len() as f64;
     chroma_hue.sort_by(|a, b| b.0.total_cmp(&a.0));
     let top = &chroma_hue[..chroma_hue.len().div_ceil(3)];
-    let chroma = top.iter().map(|(c, _)| c).sum::<f64>() / top.len() as f64 * 200.0 / white;
+    let chroma = top.iter().map(|(c, _, _)| c).sum::<f64>() / top.len() as f64 * 200.0 / white;
     // An empty hole is a recess: its floor lies in shadow, well below the scene's light
     // surfaces, and the hole is darker than its surround. A cap, clear or coloured, sits at
     // the top in the light, often with a highlight. Colour counts only where the hole is
     // lit enough for its colour to be more than noise or a tinted wall.
     // Circular mean of the most chromatic third's hues.
-    let (s, co) = top.iter().fold((0.0, 0.0), |(s, co), (_, h)| {
+    let (s, co) = top.iter().fold((0.0, 0.0), |(s, co), (_, h, _)| {
         let r = h.to_radians();
         (s + r.sin(), co + r.cos())
     });
@@ -996,28 +1027,37 @@ fn occupancy(
         + 2.0 * (texture - 0.05).max(0.0)
         + 2.0 * specular.min(0.3);
     let evidence = light.max((colored - 0.8).min((floor - 0.12) / 0.06));
+    // The saturation of the centre's more saturated third; `None` where too little of it is
+    // unclipped and lit to tell.
+    let centre_saturation = (saturation.len() >= 20).then(|| {
+        let k = saturation.len() * 2 / 3;
+        *saturation.select_nth_unstable_by(k, f64::total_cmp).1
+    });
+    // The saturation of the same third: how pale the cap is.
+    let top_sat = top.iter().map(|t| t.2).sum::<f64>() / top.len() as f64;
     let occupied = evidence > 0.0;
     let mut confidence = evidence.abs().clamp(0.0, 1.0);
     let color = occupied.then(|| {
         // Near the line between clear and coloured, be less sure.
         confidence = confidence.min(colored.abs().clamp(0.0, 1.0));
         if colourful < pri.clear_chroma {
+            if specular < CLEAR_HIGHLIGHT && texture < CLEAR_TEXTURE {
+                confidence = confidence.min(UNSURE);
+            }
             return "clear";
         }
-        let (name, edge) = match &pri.palette {
-            Some(palette) => palette.nearest(hue),
-            None => {
-                let h = if hue >= 340.0 { hue - 360.0 } else { hue };
-                let (name, lo, hi) = HUES
-                    .iter()
-                    .find(|(_, lo, hi)| h >= *lo && h < *hi)
-                    .copied()
-                    .unwrap_or(("red", -20.0, 15.0));
-                (name, (h - lo).min(hi - h))
+        if centre_saturation.is_some_and(|s| s < CAP_SATURATION) {
+            confidence = confidence.min(UNSURE);
+        }
+        let (name, sure) = match &pri.palette {
+            Some(palette) => {
+                let (name, edge) = palette.nearest(hue);
+                (name, edge / 6.0)
             }
+            None => name_hue(hue, top_sat, specular > 0.3),
         };
         // Near a boundary between two colours, be less sure.
-        confidence = confidence.min((edge / 6.0).clamp(0.0, 1.0));
+        confidence = confidence.min(sure.clamp(0.0, 1.0));
         name
     });
     Cues {
@@ -1026,6 +1066,29 @@ fn occupancy(
         confidence,
         hue,
         chroma,
+    }
+}
+
+/// Names a cap's hue (degrees) where no palette was learned, from [`HUES`]; in red's range,
+/// a saturation below [`PINK_SATURATION`] makes it pink. Also returns how sure the name
+/// is: 1 from [`HUE_MARGIN`] inside its range and [`PINK_BAND`] from the pink line.
+fn name_hue(hue: f64, saturation: f64, highlight: bool) -> (&'static str, f64) {
+    let h = if hue >= 340.0 { hue - 360.0 } else { hue };
+    let (name, lo, hi) = HUES
+        .iter()
+        .find(|(_, lo, hi)| h >= *lo && h < *hi)
+        .copied()
+        .unwrap_or(HUES[0]);
+    let sure = (h - lo).min(hi - h) / HUE_MARGIN;
+    if name != "red" {
+        return (name, sure);
+    }
+    let pale = (PINK_SATURATION - saturation) / PINK_BAND;
+    match (pale > 0.0, highlight) {
+        (false, _) => ("red", sure.min(-pale)),
+        (true, false) => ("pink", pale),
+        // Pale, but with a highlight that whitens a red cap as much: unsure either way.
+        (true, true) => ("red", sure.min(UNSURE)),
     }
 }
 
@@ -1124,4 +1187,101 @@ pub fn annotate(img: &Mat, d: &Detection) -> Result<Mat, VisionError> {
         .during("annotating")?;
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn priors() -> Priors {
+        Priors {
+            shift: Vector2::zeros(),
+            rh: 31.0,
+            band: [0.72, 1.25],
+            tol: 0.15,
+            palette: None,
+            clear_chroma: COLOR_CHROMA,
+        }
+    }
+
+    /// Reads a 200×200 frame of a flat surround of `around` (gray) with `paint` drawn on it
+    /// around the centre, as the default preset reads a hole found there.
+    fn read(around: f64, paint: impl Fn(&mut Mat)) -> Cues {
+        let mut img =
+            Mat::new_rows_cols_with_default(200, 200, core::CV_8UC3, Scalar::all(around)).unwrap();
+        paint(&mut img);
+        let mut gray = Mat::default();
+        imgproc::cvt_color(&img, &mut gray, imgproc::COLOR_BGR2GRAY, 0).unwrap();
+        let (g, bgr) = (Plane::new(&gray).unwrap(), Plane::new(&img).unwrap());
+        occupancy(&bgr, &g, Point2::new(100.0, 100.0), 31.0, 200.0, &priors())
+    }
+
+    fn disc(img: &mut Mat, r: i32, bgr: [f64; 3]) {
+        let c = Scalar::new(bgr[0], bgr[1], bgr[2], 0.0);
+        imgproc::circle(img, Point::new(100, 100), r, c, -1, imgproc::LINE_8, 0).unwrap();
+    }
+
+    #[test]
+    fn a_lit_grey_disc_is_a_clear_cap_only_with_a_highlight_to_show_it() {
+        // Flat and grey, as bright as a lit recess can be: clear, but not to act on.
+        let flat = read(150.0, |img| disc(img, 31, [140.0; 3]));
+        assert!(
+            flat.occupied && flat.color == Some("clear"),
+            "{:?}",
+            flat.color
+        );
+        assert!(flat.confidence < LOW_CONFIDENCE, "{}", flat.confidence);
+        // The same disc with a cap's highlight on it.
+        let glossy = read(150.0, |img| {
+            disc(img, 31, [140.0; 3]);
+            disc(img, 8, [235.0; 3]);
+        });
+        assert!(glossy.occupied && glossy.color == Some("clear"));
+        assert!(glossy.confidence >= LOW_CONFIDENCE, "{}", glossy.confidence);
+    }
+
+    #[test]
+    fn colour_on_a_holes_wall_around_a_grey_centre_is_not_a_cap() {
+        let green = [40.0, 170.0, 60.0];
+        // A green wall (an empty hole in a green bucket) around a grey, lit centre.
+        let wall = read(110.0, |img| {
+            disc(img, 28, green);
+            disc(img, 18, [120.0; 3]);
+        });
+        assert!(
+            wall.confidence < LOW_CONFIDENCE,
+            "{:?} {}",
+            wall.color,
+            wall.confidence
+        );
+        // A green cap, colour to its centre.
+        let cap = read(110.0, |img| disc(img, 28, green));
+        assert_eq!(cap.color, Some("green"));
+        assert!(cap.confidence >= LOW_CONFIDENCE, "{}", cap.confidence);
+    }
+
+    #[test]
+    fn pink_is_told_from_red_by_paleness_and_a_highlight_leaves_it_unsure() {
+        // Saturated, well inside red's hues: red, sure.
+        let (name, sure) = name_hue(2.0, 0.85, false);
+        assert_eq!(name, "red");
+        assert!(sure >= 1.0);
+        // The same hue, pale: pink, sure (a renderer's tone curve turns pink's hue to red's).
+        let (name, sure) = name_hue(2.0, 0.4, false);
+        assert_eq!(name, "pink");
+        assert!(sure >= 1.0);
+        // Pale with a highlight: glare whitens red as much; unsure.
+        let (name, sure) = name_hue(2.0, 0.4, true);
+        assert_eq!(name, "red");
+        assert!(sure < LOW_CONFIDENCE);
+        // Near the line between the two, unsure.
+        assert!(name_hue(2.0, 0.6, false).1 < LOW_CONFIDENCE);
+        // Pink's own hues are pink however saturated.
+        assert_eq!(name_hue(330.0, 0.9, false).0, "pink");
+        // Purple's edge with pink lies at 305 degrees, unsure close to it.
+        assert_eq!(name_hue(290.0, 0.6, false), ("purple", 15.0 / HUE_MARGIN));
+        let (name, sure) = name_hue(308.0, 0.6, false);
+        assert_eq!(name, "pink");
+        assert!(sure < LOW_CONFIDENCE);
+    }
 }
