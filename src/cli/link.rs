@@ -1,7 +1,7 @@
 //! The links to a board: `labrun sim serve` (the simulated bench on a pty), `labrun FILE
 //! --port PATH` (a protocol over USB serial), and `labrun send FILE.gcode --port PATH`.
 
-use std::io::{IsTerminal, Read};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
@@ -9,17 +9,15 @@ use std::time::{Duration, Instant};
 
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use serde_json::json;
 
-use super::simulate::{execute, finish, run_folder, Progress};
+use super::simulate::{answerer, execute, finish, run_folder, Progress};
 use super::{
     compile, stop_flag, MachineArg, EXIT_ABORTED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE,
 };
 use crate::backend::serial::{SerialGantry, SerialOptions};
-use crate::backend::{
-    side_door_operator, Bench, Camera, DeviceCamera, Gantry, Injection, SideDoorCamera,
-};
-use crate::exec::Start;
+use crate::backend::{side_door_operator, Bench, DeviceCamera, Gantry, Injection, SideDoorCamera};
+use crate::exec::journal::Backend;
+use crate::exec::{Answerer, Start};
 use crate::plan::StepAction;
 use crate::server::pty::{self, PtyOptions};
 use crate::sim::link::LinkFaults;
@@ -196,24 +194,30 @@ pub(crate) fn run_on_board(
     board: Board<'_>,
     camera: Option<&str>,
     runs: &Path,
+    operator: Option<super::OperatorArg>,
 ) -> u8 {
     let c = match compile(file, machine) {
         Ok(c) => c,
         Err(code) => return code,
     };
     let camera = camera.unwrap_or("sim");
-    let mut record = match board {
-        Board::Port(port) => json!({"backend": "serial", "port": port, "camera": camera}),
-        Board::Duet(url) => json!({"backend": "http", "duet": url, "camera": camera}),
+    let backend = match board {
+        Board::Port(port) => Backend::Serial {
+            port: port.into(),
+            camera: camera.into(),
+        },
+        Board::Duet(url) => Backend::Http {
+            duet: url.into(),
+            camera: camera.into(),
+        },
     };
-    record["machine_arg"] = machine.into();
-    let journal = match run_folder(runs, file, &c, record) {
+    let journal = match run_folder(runs, file, &c, machine, backend) {
         Ok(j) => j,
         Err(code) => return code,
     };
     let dir = journal.dir().to_path_buf();
     eprintln!("labrun: running {}", file.display());
-    let code = on_board(&c, board, camera, journal, Start::Fresh);
+    let code = on_board(&c, board, camera, journal, Start::Fresh, operator);
     println!("run folder: {}", dir.display());
     code
 }
@@ -225,6 +229,7 @@ pub(crate) fn on_board(
     camera: &str,
     journal: crate::exec::Journal,
     start: Start<'_>,
+    operator: Option<super::OperatorArg>,
 ) -> u8 {
     let running = |on: String| {
         eprintln!("labrun: on {on}; run folder {}", journal.dir().display());
@@ -240,6 +245,7 @@ pub(crate) fn on_board(
                     SimDoor::Pty(pty::side_door(Path::new(port))),
                     journal,
                     start,
+                    operator,
                 )
             }
             Err(e) => aborted(e),
@@ -247,7 +253,7 @@ pub(crate) fn on_board(
         Board::Duet(url) => match crate::backend::HttpGantry::connect(url, "") {
             Ok(g) => {
                 running(url.to_owned());
-                drive(c, g, camera, SimDoor::Http(url), journal, start)
+                drive(c, g, camera, SimDoor::Http(url), journal, start, operator)
             }
             Err(e) => aborted(e),
         },
@@ -269,22 +275,41 @@ fn drive<G: Gantry>(
     door: SimDoor<'_>,
     journal: crate::exec::Journal,
     start: Start<'_>,
+    operator: Option<super::OperatorArg>,
 ) -> u8 {
     let progress = Progress::new(c.plan.steps.len());
     let stop = stop_flag();
     if camera != "sim" {
+        // A real bench: a person answers, never the simulated operator.
+        let by = answerer(operator, true);
+        if by == Answerer::Auto {
+            eprintln!(
+                "labrun: --operator auto answers operator steps by itself, which only a simulated bench can do; with --camera {camera} a person must answer (--operator terminal, stdin a terminal)"
+            );
+            return EXIT_USAGE;
+        }
         let [w, h] = c.machine.camera.resolution;
         return match DeviceCamera::open(camera, w, h) {
-            Ok(cam) => run_with_person(c, gantry, cam, journal, progress, stop, start),
+            Ok(cam) => {
+                let op = super::simulate::operator(by, &progress, |_: &StepAction| Ok(()));
+                finish(
+                    c,
+                    execute(c, gantry, cam, (op, by), journal, progress, stop, start),
+                )
+            }
             Err(e) => aborted(e),
         };
     }
+    let by = answerer(operator, false);
     let outcome = match door {
         SimDoor::Pty(door) => execute(
             c,
             gantry,
             SideDoorCamera::new(&door),
-            side_door_operator(&door),
+            (
+                super::simulate::operator(by, &progress, side_door_operator(&door)),
+                by,
+            ),
             journal,
             progress,
             stop,
@@ -298,40 +323,21 @@ fn drive<G: Gantry>(
                 Ok(x) => x,
                 Err(e) => return aborted(e),
             };
-            let operator = move |a: &StepAction| op.step(a);
-            execute(c, gantry, cam, operator, journal, progress, stop, start)
+            let hands = move |a: &StepAction| op.step(a);
+            let operator = super::simulate::operator(by, &progress, hands);
+            execute(
+                c,
+                gantry,
+                cam,
+                (operator, by),
+                journal,
+                progress,
+                stop,
+                start,
+            )
         }
     };
     finish(c, outcome)
-}
-
-fn run_with_person<G: Gantry, C: Camera>(
-    c: &crate::driver::Compiled,
-    gantry: G,
-    camera: C,
-    journal: crate::exec::Journal,
-    progress: Progress,
-    stop: Arc<std::sync::atomic::AtomicBool>,
-    start: Start<'_>,
-) -> u8 {
-    let operator = |a: &StepAction| -> Result<(), String> {
-        if let StepAction::Pause { message } = a {
-            super::say!("operator: {message}");
-            if !std::io::stdin().is_terminal() {
-                return Err("no one at the terminal to answer the pause".into());
-            }
-            super::say!("operator: press Enter when done");
-            let mut line = String::new();
-            std::io::stdin()
-                .read_line(&mut line)
-                .map_err(|e| e.to_string())?;
-        }
-        Ok(())
-    };
-    finish(
-        c,
-        execute(c, gantry, camera, operator, journal, progress, stop, start),
-    )
 }
 
 #[derive(Args, Debug)]

@@ -71,6 +71,13 @@ struct RunArgs {
     /// Run on the wall clock (a spin takes as long as it says) instead of fast-forward.
     #[arg(long)]
     realtime: bool,
+    /// Who answers the operator steps (pause, fill, place). `terminal`: a person, who
+    /// presses Enter on stdin once the step is done (the end of stdin stops the run safely).
+    /// `auto`: the simulated operator answers at once, and says so (a simulated bench only).
+    /// Default: `terminal` when stdin is a terminal and the run is on real hardware
+    /// (`--camera DEVICE`) or `--realtime`; `auto` otherwise.
+    #[arg(long, value_enum, value_name = "WHO")]
+    operator: Option<OperatorArg>,
     /// The vision pipeline; the machine file's preset when not given.
     #[arg(long, value_enum, value_name = "P")]
     preset: Option<vision::PresetArg>,
@@ -101,6 +108,15 @@ pub(crate) struct BoardArgs {
     /// device.
     #[arg(long, value_name = "sim|DEVICE")]
     pub(crate) camera: Option<String>,
+}
+
+/// `--operator`: who answers the operator steps.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum OperatorArg {
+    /// The simulated operator answers by itself, at once, and says so.
+    Auto,
+    /// A person at the keyboard presses Enter once the step is done.
+    Terminal,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -261,6 +277,7 @@ fn run(cli: Cli) -> u8 {
                     board,
                     cli.run.board.camera.as_deref(),
                     &cli.run.runs,
+                    cli.run.operator,
                 )
             } else if cli.run.board.camera.is_some() {
                 link::usage_camera_without_port()
@@ -274,6 +291,7 @@ fn run(cli: Cli) -> u8 {
                         runs: &cli.run.runs,
                         faults: &cli.run.fault,
                         preset: cli.run.preset.map(Into::into),
+                        operator: cli.run.operator,
                     },
                 )
             }

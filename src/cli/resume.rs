@@ -7,8 +7,9 @@ use clap::Args;
 use serde_json::{json, Value};
 
 use super::link::{on_board, Board};
-use super::{compile, EXIT_ABORTED, EXIT_INPUT, EXIT_OK};
+use super::{compile, EXIT_INPUT, EXIT_OK};
 use crate::driver::Compiled;
+use crate::exec::journal::{Backend, JournalCode};
 use crate::exec::resume::{Centrifuge, Ending};
 use crate::exec::{journal, Journal, Replay, ResumeError, Start, Where};
 
@@ -19,6 +20,9 @@ pub(crate) struct ResumeArgs {
     /// The board and camera the run used, when not given.
     #[command(flatten)]
     board: super::BoardArgs,
+    /// Who answers the operator steps (see `labrun --help`).
+    #[arg(long, value_enum, value_name = "WHO")]
+    operator: Option<super::OperatorArg>,
 }
 
 #[derive(Args, Debug)]
@@ -35,38 +39,55 @@ pub(crate) struct StatusArgs {
 struct Loaded {
     c: Compiled,
     replay: Replay,
+    journal: journal::Read,
 }
 
 fn refuse(e: ResumeError) -> u8 {
-    eprintln!("{:?}", miette::Report::new(e));
+    match e {
+        ResumeError::Record(j) => eprint!("{}", j.render(super::style())),
+        e => eprintln!("{:?}", miette::Report::new(e)),
+    }
     EXIT_INPUT
 }
 
 fn load(dir: &Path) -> Result<Loaded, u8> {
-    let records = journal::read(&dir.join("journal.jsonl")).map_err(|e| {
-        refuse(ResumeError::Journal {
-            why: format!("{}: {e}", dir.join("journal.jsonl").display()),
-        })
-    })?;
-    let run = records.first().cloned().unwrap_or_default();
+    let read = journal::read(&dir.join("journal.jsonl")).map_err(|e| refuse(e.into()))?;
+    let run = &read.run;
+    // The run folder's plan, as the run started it.
+    let recorded: Option<Value> = std::fs::read(dir.join("plan.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok());
+    if let Some(protocol) = recorded
+        .as_ref()
+        .and_then(|p| p["protocol"].as_str())
+        .filter(|p| *p != run.protocol)
+    {
+        let line = &read.lines[0];
+        return Err(refuse(
+            read.problem(
+                JournalCode::OtherProtocol,
+                read.key_span(line, "protocol"),
+                format!(
+                    "the journal is of the protocol `{}`, but the run folder's plan.json is of `{protocol}`",
+                    run.protocol
+                ),
+                format!("`{}`", run.protocol),
+                "a journal resumes only in its own run folder, beside the plan.json its run wrote; put it back where it came from",
+            )
+            .into(),
+        ));
+    }
     // The protocol as it was named, or where it was, if the run started elsewhere.
-    let file = [&run["file"], &run["file_abs"]]
-        .into_iter()
-        .filter_map(Value::as_str)
+    let file = std::iter::once(&run.file)
+        .chain(run.file_abs.as_ref())
         .map(PathBuf::from)
         .find(|p| p.is_file())
         .ok_or_else(|| {
             refuse(ResumeError::Journal {
-                why: format!(
-                    "its protocol {} is not there any more",
-                    run["file"].as_str().unwrap_or("(none recorded)")
-                ),
+                why: format!("its protocol {} is not there any more", run.file),
             })
         })?;
-    let c = compile(&file, run["machine_arg"].as_str())?;
-    let recorded: Option<Value> = std::fs::read(dir.join("plan.json"))
-        .ok()
-        .and_then(|b| serde_json::from_slice(&b).ok());
+    let c = compile(&file, run.machine_arg.as_deref())?;
     let now = serde_json::to_value(&c.plan).ok();
     if recorded.is_none() || recorded != now {
         return Err(refuse(ResumeError::PlanChanged {
@@ -76,12 +97,31 @@ fn load(dir: &Path) -> Result<Loaded, u8> {
             ),
         }));
     }
-    let replay = Replay::from_records(&c.plan, &c.machine, &records).map_err(refuse)?;
-    Ok(Loaded { c, replay })
+    let replay = Replay::from_journal(&c.plan, &c.machine, &read).map_err(refuse)?;
+    Ok(Loaded {
+        c,
+        replay,
+        journal: read,
+    })
+}
+
+/// What `status` and `resume` say of a last line a crash cut short.
+fn torn_note(j: &journal::Read) -> Option<String> {
+    j.torn.map(|s| {
+        format!(
+            "the journal's last line (line {}, {} bytes) was cut short by the crash: it was never finished, so what it announced never happened; it is left out",
+            j.lines.len() + 1,
+            s.len()
+        )
+    })
 }
 
 pub(crate) fn resume(a: ResumeArgs) -> u8 {
-    let Loaded { c, replay } = match load(&a.dir) {
+    let Loaded {
+        c,
+        replay,
+        journal: read,
+    } = match load(&a.dir) {
         Ok(l) => l,
         Err(code) => return code,
     };
@@ -90,24 +130,32 @@ pub(crate) fn resume(a: ResumeArgs) -> u8 {
         print_tubes(&replay);
         return EXIT_OK;
     }
-    let journal = match Journal::open(&a.dir) {
+    // Nothing is sent, and nothing in the folder changes, unless the resume can be
+    // journalled.
+    if let Err(e) = journal::writable(&a.dir) {
+        return refuse_folder(e);
+    }
+    if let Some(n) = torn_note(&read) {
+        eprintln!("labrun: {n}; it is cut off before the resume appends");
+    }
+    let journal = match Journal::open(&a.dir, read.whole_len()) {
         Ok(j) => j,
-        Err(e) => {
-            eprintln!(
-                "labrun: cannot append to the journal in {}: {e}",
-                a.dir.display()
-            );
-            return EXIT_ABORTED;
-        }
+        Err(e) => return refuse_folder(e),
     };
     let run = &replay.run;
-    let recorded = |k: &str| run[k].as_str().map(str::to_owned);
+    let (recorded_camera, operator) = match &run.backend {
+        Backend::Serial { camera, .. } | Backend::Http { camera, .. } => {
+            (Some(camera.clone()), a.operator)
+        }
+        Backend::Sim { .. } => (None, a.operator),
+    };
     let (port, duet) = match (&a.board.port, &a.board.duet) {
-        (None, None) => match run["backend"].as_str() {
-            Some("serial") => (recorded("port"), None),
-            Some("http") => (None, recorded("duet")),
-            Some("sim") => return super::simulate::resume_here(&c, &replay, journal),
-            _ => return refuse(ResumeError::NoBench),
+        (None, None) => match &run.backend {
+            Backend::Serial { port, .. } => (Some(port.clone()), None),
+            Backend::Http { duet, .. } => (None, Some(duet.clone())),
+            Backend::Sim { .. } => {
+                return super::simulate::resume_here(&c, &replay, journal, operator)
+            }
         },
         _ => (a.board.port.clone(), a.board.duet.clone()),
     };
@@ -120,17 +168,35 @@ pub(crate) fn resume(a: ResumeArgs) -> u8 {
         .board
         .camera
         .clone()
-        .or_else(|| recorded("camera"))
+        .or(recorded_camera)
         .unwrap_or_else(|| "sim".into());
     eprintln!("labrun: resuming {}", a.dir.display());
-    on_board(&c, board, &camera, journal, Start::Resume(&replay))
+    on_board(
+        &c,
+        board,
+        &camera,
+        journal,
+        Start::Resume(&replay),
+        operator,
+    )
+}
+
+fn refuse_folder(e: std::io::Error) -> u8 {
+    let e = journal::JournalError::ReadOnly { why: e.to_string() };
+    eprint!("{}", e.render(super::style()));
+    EXIT_INPUT
 }
 
 pub(crate) fn status(a: StatusArgs) -> u8 {
-    let Loaded { c, replay: r } = match load(&a.dir) {
+    let Loaded {
+        c,
+        replay: r,
+        journal: read,
+    } = match load(&a.dir) {
         Ok(l) => l,
         Err(code) => return code,
     };
+    let steps = c.plan.steps.len();
     let step = c.plan.steps.get(r.next);
     let state = match &r.ending {
         Ending::Finished => "finished".to_owned(),
@@ -140,24 +206,27 @@ pub(crate) fn status(a: StatusArgs) -> u8 {
         ),
         Ending::CutOff => "cut off (the process was killed, or the power went)".to_owned(),
     };
+    let torn = torn_note(&read);
     // What a resume would do, if the board kept its state.
     let plan = crate::exec::Resume::decide(&r, &c.plan, &c.machine, true);
     if a.json {
+        // Steps and lines count from 1, as in the text and in the journal.
         let v = json!({
             "protocol": c.plan.protocol,
-            "steps": c.plan.steps.len(),
+            "steps": steps,
             "ending": r.ending,
-            "next_step": (r.next < c.plan.steps.len()).then_some(r.next + 1),
+            "next_step": (r.next < steps).then_some(r.next + 1),
             "started": r.started,
             "lines_acknowledged": r.acked,
             "in_flight": r.in_flight,
             "centrifuge": r.centrifuge,
             "rotor_deg": r.rotor_deg,
             "resumes": r.resumes,
+            "torn_last_line": torn,
             "tubes": tubes_json(&r),
             "resume": match &plan {
                 Ok(p) => json!(p),
-                Err(e) => json!({"refused": e.to_string()}),
+                Err(e) => json!({"refused": e.to_string(), "code": miette::Diagnostic::code(e).map(|c| c.to_string())}),
             },
         });
         println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
@@ -165,12 +234,14 @@ pub(crate) fn status(a: StatusArgs) -> u8 {
     }
     println!("run: {} ({})", a.dir.display(), c.plan.protocol);
     println!("state: {state}");
+    if let Some(t) = &torn {
+        println!("journal: {t}");
+    }
     if r.ending != Ending::Finished {
         match step {
             Some(s) if r.started => println!(
-                "at: step {}/{}, {} (line {}): {} of its lines acknowledged{}",
+                "at: step {} of {steps}, {} (protocol line {}): {} of its G-code lines acknowledged{}",
                 r.next + 1,
-                c.plan.steps.len(),
                 s.action,
                 s.line,
                 r.acked,
@@ -179,9 +250,8 @@ pub(crate) fn status(a: StatusArgs) -> u8 {
                 ))
             ),
             Some(s) => println!(
-                "next: step {}/{}, {} (line {})",
+                "next: step {} of {steps}, {} (protocol line {})",
                 r.next + 1,
-                c.plan.steps.len(),
                 s.action,
                 s.line
             ),
@@ -202,23 +272,25 @@ pub(crate) fn status(a: StatusArgs) -> u8 {
     print_tubes(&r);
     if r.ending != Ending::Finished {
         match plan {
+            Ok(p) if p.step >= steps => println!(
+                "resume: `labrun resume {}` sends the footer and closes the run",
+                a.dir.display()
+            ),
             Ok(p) => {
                 println!(
-                    "`labrun resume {}` carries on at step {}, line {} (steps and lines count from 1){}",
+                    "resume: `labrun resume {}` carries on at step {} of {steps}, from its G-code line {}, if the board is still homed (if not, it homes first)",
                     a.dir.display(),
                     p.step + 1,
                     p.line + 1,
-                    if p.notes.is_empty() {
-                        "."
-                    } else {
-                        "; first:"
-                    }
                 );
-                for n in &p.notes {
-                    println!("  - {n}");
+                if !p.notes.is_empty() {
+                    println!("resume does first:");
+                    for n in &p.notes {
+                        println!("  - {n}");
+                    }
                 }
             }
-            Err(e) => println!("`labrun resume` would refuse: {e}"),
+            Err(e) => println!("resume: `labrun resume` would refuse: {e}"),
         }
     }
     EXIT_OK

@@ -2,16 +2,16 @@
 //! bar per step, and a run folder with the journal and the annotated frames.
 
 use std::collections::BTreeMap;
-use std::io;
+use std::io::{self, BufRead, IsTerminal};
 use std::path::Path;
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
-use serde_json::json;
 
-use super::{compile, EXIT_ABORTED, EXIT_INPUT, EXIT_OK};
+use super::{compile, OperatorArg, EXIT_ABORTED, EXIT_INPUT, EXIT_OK};
 use crate::backend::{Gantry, Injection, Paced, SimBench};
-use crate::exec::{Executor, Journal, Ledger, Observer, Part, RunReport, Start};
-use crate::plan::PlanStep;
+use crate::exec::journal::{operator_message, Backend, RunRecord};
+use crate::exec::{Answerer, Executor, Journal, Ledger, Observer, Part, RunReport, Start};
+use crate::plan::{PlanStep, StepAction};
 use crate::units::Duration;
 use crate::vision::render::Conditions;
 
@@ -27,6 +27,62 @@ pub(crate) struct SimOptions<'a> {
     pub faults: &'a [Injection],
     /// Overrides the machine file's vision preset.
     pub preset: Option<crate::machine::Preset>,
+    /// `--operator`, if given.
+    pub operator: Option<OperatorArg>,
+}
+
+/// Who answers the operator steps: `--operator`, or by default a person at the terminal
+/// only when one can answer (stdin is a terminal) and one is needed (`needs_person`: the
+/// run is on real hardware, or on the wall clock); otherwise the simulated operator.
+pub(crate) fn answerer(arg: Option<OperatorArg>, needs_person: bool) -> Answerer {
+    match arg {
+        Some(OperatorArg::Auto) => Answerer::Auto,
+        Some(OperatorArg::Terminal) => Answerer::Terminal,
+        None if needs_person && io::stdin().is_terminal() => Answerer::Terminal,
+        None => Answerer::Auto,
+    }
+}
+
+/// The operator the executor calls at a pause, fill or place: `by` answers (the simulated
+/// operator at once, saying so; or a person, who presses Enter on stdin once it is done),
+/// then `hands` carries the step out (the simulated world does what it says; nothing on a
+/// real bench, where the person did it). Every line is printed above the progress bars.
+pub(crate) fn operator<'a>(
+    by: Answerer,
+    progress: &Progress,
+    mut hands: impl FnMut(&StepAction) -> Result<(), String> + 'a,
+) -> impl FnMut(&StepAction) -> Result<(), String> + 'a {
+    let multi = progress.multi.clone();
+    move |a: &StepAction| {
+        let message = operator_message(a);
+        match by {
+            Answerer::Auto => multi.suspend(|| {
+                super::say!(
+                    "operator: {message} (answered by the simulated operator, --operator auto)"
+                );
+            }),
+            Answerer::Terminal => multi.suspend(|| {
+                super::say!("operator: {message}");
+                super::say!("operator: press Enter when it is done");
+                confirm(&mut io::stdin().lock())
+            })?,
+        }
+        hands(a)
+    }
+}
+
+/// Waits for a line on `input`: Enter. The end of the input (EOF) is an error, never a
+/// hang, since nobody is left to answer.
+fn confirm(input: &mut impl BufRead) -> Result<(), String> {
+    let mut line = String::new();
+    match input.read_line(&mut line) {
+        Ok(0) => Err(
+            "standard input ended (EOF) before anyone pressed Enter, so the step was not confirmed; with nobody at the keyboard, run with --operator auto on a simulated bench"
+                .into(),
+        ),
+        Ok(_) => Ok(()),
+        Err(e) => Err(format!("cannot read the answer from standard input: {e}")),
+    }
 }
 
 pub(crate) fn run(file: &Path, o: &SimOptions<'_>) -> u8 {
@@ -37,20 +93,14 @@ pub(crate) fn run(file: &Path, o: &SimOptions<'_>) -> u8 {
     if let Some(p) = o.preset {
         c.machine.vision.preset = p;
     }
-    let journal = match run_folder(
-        o.runs,
-        file,
-        &c,
-        json!({
-            "seed": o.seed,
-            "backend": "sim",
-            "conditions": "hard",
-            "preset": format!("{:?}", c.machine.vision.preset).to_lowercase(),
-            "realtime": o.realtime,
-            "faults": o.faults.iter().map(|f| format!("{f:?}")).collect::<Vec<_>>(),
-            "machine_arg": o.machine,
-        }),
-    ) {
+    let backend = Backend::Sim {
+        seed: o.seed,
+        conditions: "hard".into(),
+        preset: format!("{:?}", c.machine.vision.preset).to_lowercase(),
+        realtime: o.realtime,
+        faults: o.faults.iter().map(|f| format!("{f:?}")).collect(),
+    };
+    let journal = match run_folder(o.runs, file, &c, o.machine, backend) {
         Ok(j) => j,
         Err(code) => return code,
     };
@@ -67,7 +117,8 @@ pub(crate) fn run(file: &Path, o: &SimOptions<'_>) -> u8 {
         if o.realtime { ", real time" } else { "" }
     );
     eprintln!("labrun: run folder {}", dir.display());
-    let code = on_bench(&c, &bench, journal, o.realtime, Start::Fresh);
+    let by = answerer(o.operator, o.realtime);
+    let code = on_bench(&c, &bench, journal, o.realtime, by, Start::Fresh);
     println!("run folder: {}", dir.display());
     code
 }
@@ -79,10 +130,11 @@ fn on_bench(
     bench: &SimBench,
     journal: Journal,
     realtime: bool,
+    by: Answerer,
     start: Start<'_>,
 ) -> u8 {
-    let operator = bench.operator(|message| super::say!("operator: {message}"));
     let progress = Progress::new(c.plan.steps.len());
+    let operator = operator(by, &progress, bench.operator(|_| {}));
     let stop = super::stop_flag();
     let gantry: Box<dyn Gantry> = if realtime {
         Box::new(Paced::new(bench.clone()).until(stop.clone()))
@@ -93,7 +145,7 @@ fn on_bench(
         c,
         gantry,
         bench.clone(),
-        operator,
+        (operator, by),
         journal,
         progress,
         stop,
@@ -115,6 +167,7 @@ pub(crate) fn resume_here(
     c: &crate::driver::Compiled,
     replay: &crate::exec::Replay,
     journal: Journal,
+    operator: Option<OperatorArg>,
 ) -> u8 {
     use crate::exec::{ResumeError, Where};
     use crate::plan::StepAction;
@@ -151,7 +204,11 @@ pub(crate) fn resume_here(
             }
         }
     }
-    let seed = replay.run["seed"].as_u64().unwrap_or(1) + 1 + replay.resumes as u64;
+    let Backend::Sim { seed, .. } = replay.run.backend else {
+        eprintln!("{:?}", miette::Report::new(ResumeError::NoBench));
+        return EXIT_INPUT;
+    };
+    let seed = seed + 1 + replay.resumes as u64;
     let bench = match SimBench::rebuilt(&c.machine, &c.plan, &tubes, Conditions::Hard, seed) {
         Ok(b) => b,
         Err(e) => {
@@ -162,7 +219,14 @@ pub(crate) fn resume_here(
     eprintln!(
         "labrun: the in-process simulator ended with the run; resuming on a simulated bench rebuilt as the journal left it (seed {seed})"
     );
-    on_bench(c, &bench, journal, false, Start::Resume(replay))
+    on_bench(
+        c,
+        &bench,
+        journal,
+        false,
+        answerer(operator, false),
+        Start::Resume(replay),
+    )
 }
 
 /// Prints how a run ended and where every tube is; the exit code.
@@ -183,9 +247,11 @@ pub(crate) fn finish(c: &crate::driver::Compiled, outcome: Outcome) -> u8 {
             } else {
                 EXIT_ABORTED
             };
+            let interrupted = code == super::EXIT_INTERRUPTED;
             eprintln!("{:?}", miette::Report::new(e));
             eprintln!(
-                "labrun: to carry on from where it stopped, check the bench, then: labrun resume {}",
+                "labrun: {}to carry on from where it stopped, check the bench, then: labrun resume {}",
+                if interrupted { "stopped safely; " } else { "" },
                 dir.display()
             );
             code
@@ -206,22 +272,10 @@ pub(crate) fn run_folder(
     runs: &Path,
     file: &Path,
     c: &crate::driver::Compiled,
-    run: serde_json::Value,
+    machine_arg: Option<&str>,
+    backend: Backend,
 ) -> Result<Journal, u8> {
-    let mut record = json!({
-        "protocol": c.plan.protocol,
-        "file": file.display().to_string(),
-        // For `labrun resume` from another directory.
-        "file_abs": std::fs::canonicalize(file).ok().map(|p| p.display().to_string()),
-        "machine": c.machine.name,
-        "steps": c.plan.steps.len(),
-        "tubes": c.plan.tubes.iter().map(|t| json!({
-            "tube": t.name, "start": t.start.as_ref().map(|s| s.to_string()),
-        })).collect::<Vec<_>>(),
-    });
-    if let (Some(o), serde_json::Value::Object(extra)) = (record.as_object_mut(), run) {
-        o.extend(extra);
-    }
+    let record = RunRecord::new(file, &c.plan, machine_arg, backend);
     Journal::create(runs, &file.to_string_lossy(), record)
         .and_then(|j| {
             let plan = serde_json::to_vec_pretty(&c.plan).map_err(io::Error::other)?;
@@ -252,7 +306,7 @@ pub(crate) fn execute<G: Gantry, C: crate::backend::Camera>(
     c: &crate::driver::Compiled,
     gantry: G,
     camera: C,
-    operator: impl FnMut(&crate::plan::StepAction) -> Result<(), String>,
+    (operator, by): (impl FnMut(&StepAction) -> Result<(), String>, Answerer),
     journal: Journal,
     progress: Progress,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
@@ -260,6 +314,7 @@ pub(crate) fn execute<G: Gantry, C: crate::backend::Camera>(
 ) -> Outcome {
     let dir = journal.dir().to_path_buf();
     let mut ex = Executor::new(&c.plan, &c.machine, gantry, camera, operator)
+        .answered_by(by)
         .observe(journal)
         .observe(progress)
         .interrupt_on(stop);
@@ -311,7 +366,8 @@ fn summary(steps: &[PlanStep], report: &RunReport) {
 pub(crate) struct Progress {
     steps: ProgressBar,
     step: ProgressBar,
-    _multi: MultiProgress,
+    /// For lines printed above the bars (`suspend`).
+    multi: MultiProgress,
 }
 
 impl Progress {
@@ -332,7 +388,7 @@ impl Progress {
         Progress {
             steps: all,
             step,
-            _multi: multi,
+            multi,
         }
     }
 }
@@ -349,7 +405,7 @@ impl Observer for Progress {
 
     fn resumed(&mut self, how: &crate::exec::Resume, _t: f64) -> io::Result<()> {
         self.steps.set_position(how.step as u64);
-        self.steps.suspend(|| {
+        self.multi.suspend(|| {
             super::say!(
                 "labrun: resuming at step {} from its line {}",
                 how.step + 1,

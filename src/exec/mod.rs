@@ -26,7 +26,7 @@ use std::io;
 use miette::Diagnostic;
 use nalgebra::Point2;
 use opencv::core::Mat;
-use serde::{Serialize, Serializer};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use thiserror::Error;
 
 use crate::backend::{BackendError, Camera, ErrorKind, Gantry};
@@ -77,6 +77,56 @@ impl Serialize for Part {
     }
 }
 
+impl<'de> Deserialize<'de> for Part {
+    /// As [`Part`] serialises: a step's number (from 1), or `header`, `footer`, `safe_stop`
+    /// or `resume` (which resume it was is not recorded: `Resume(0)`).
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = Part;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a step number from 1, or header, footer, safe_stop or resume")
+            }
+            fn visit_u64<E: serde::de::Error>(self, n: u64) -> Result<Part, E> {
+                match usize::try_from(n) {
+                    Ok(n) if n >= 1 => Ok(Part::Step(n)),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Unsigned(n), &self)),
+                }
+            }
+            fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<Part, E> {
+                match s {
+                    "header" => Ok(Part::Header),
+                    "footer" => Ok(Part::Footer),
+                    "safe_stop" => Ok(Part::SafeStop),
+                    "resume" => Ok(Part::Resume(0)),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Str(s), &self)),
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// Who answers the operator steps (`pause`, `fill`, `place`): `--operator`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Answerer {
+    /// The simulated operator: it answers by itself at once (a simulation, or no person
+    /// who could answer).
+    Auto,
+    /// A person at the keyboard, who presses Enter once the step is done.
+    Terminal,
+}
+
+impl std::fmt::Display for Answerer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Answerer::Auto => "auto",
+            Answerer::Terminal => "terminal",
+        })
+    }
+}
+
 impl Part {
     fn step(self) -> usize {
         match self {
@@ -109,8 +159,8 @@ pub trait Observer {
     fn resumed(&mut self, how: &resume::Resume, t: f64) -> io::Result<()> {
         Ok(())
     }
-    /// The operator carried out step `n`.
-    fn operator_done(&mut self, n: usize, t: f64) -> io::Result<()> {
+    /// The operator (`by`) carried out step `n`, an operator step.
+    fn operator_done(&mut self, n: usize, step: &PlanStep, by: Answerer, t: f64) -> io::Result<()> {
         Ok(())
     }
     fn sent(&mut self, part: Part, line: &str, t: f64) -> io::Result<()> {
@@ -299,6 +349,8 @@ pub struct Executor<'a, G: Gantry, C: Camera> {
     interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     /// Every line goes through it before it is sent: soft limits, the keep-out.
     guard: Guard,
+    /// Who `operator` is, for the journal.
+    answerer: Answerer,
 }
 
 impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
@@ -324,7 +376,15 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             spun_from: None,
             interrupt: None,
             guard: Guard::new(m),
+            answerer: Answerer::Auto,
         }
+    }
+
+    /// Says who the operator is (the journal records it with every operator step); the
+    /// simulated operator, `Auto`, unless told.
+    pub fn answered_by(mut self, by: Answerer) -> Self {
+        self.answerer = by;
+        self
     }
 
     /// Stops the run safely before the next line once `flag` is set (SIGINT, SIGTERM): the
@@ -745,8 +805,8 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                     line,
                     why,
                 })?;
-                let t = self.gantry.clock();
-                notify(&mut self.observers, |o| o.operator_done(n, t))?;
+                let (t, by) = (self.gantry.clock(), self.answerer);
+                notify(&mut self.observers, |o| o.operator_done(n, step, by, t))?;
             }
             _ => {}
         }

@@ -22,19 +22,31 @@
 
 use miette::Diagnostic;
 use serde::Serialize;
-use serde_json::Value;
 use thiserror::Error;
 
+use super::journal::{self, JournalCode, JournalError, Record, RunRecord};
 use super::ledger::Transfer;
-use super::{Ledger, Where};
+use super::{Ledger, Part, Where};
 use crate::backend::gcode;
 use crate::codegen::{self, Options};
 use crate::machine::Machine;
 use crate::plan::{Plan, StepAction};
+use crate::span::Span;
+
+impl From<JournalError> for ResumeError {
+    fn from(e: JournalError) -> Self {
+        ResumeError::Record(Box::new(e))
+    }
+}
 
 /// Why a run cannot be resumed (or need not be).
 #[derive(Debug, Error, Diagnostic)]
 pub enum ResumeError {
+    /// The journal cannot be read or trusted.
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Record(#[from] Box<JournalError>),
+
     #[error("the run journal cannot be read: {why}")]
     #[diagnostic(
         code(labrun::resume::journal),
@@ -132,7 +144,7 @@ pub struct Replay {
     /// How many times the run was resumed before.
     pub resumes: usize,
     /// The record of the run: what ran where.
-    pub run: Value,
+    pub run: RunRecord,
 }
 
 /// Lines whose meaning the replay must recognise.
@@ -181,23 +193,52 @@ fn moves(line: &str) -> bool {
 }
 
 impl Replay {
-    /// Replays `records` (as `journal::read` gives them) against the plan they ran.
-    pub fn from_records(plan: &Plan, m: &Machine, records: &[Value]) -> Result<Self, ResumeError> {
-        let run = records
-            .first()
-            .filter(|r| r["ev"] == "run")
-            .cloned()
-            .ok_or_else(|| ResumeError::Journal {
-                why: "it does not start with a `run` record".into(),
-            })?;
-        if run["steps"].as_u64() != Some(plan.steps.len() as u64) {
+    /// Replays a journal read back ([`journal::read`]) against the plan it ran. A journal of
+    /// another protocol, or whose records do not follow each other as a run writes them, is
+    /// refused with a diagnostic at its line.
+    pub fn from_journal(plan: &Plan, m: &Machine, j: &journal::Read) -> Result<Self, ResumeError> {
+        let run = &j.run;
+        let first = j.lines.first().map_or(Span::new(0, 0), |l| l.span);
+        let key = |k: &str| j.lines.first().map_or(first, |l| j.key_span(l, k));
+        if run.protocol != plan.protocol {
+            return Err(j
+                .problem(
+                    JournalCode::OtherProtocol,
+                    key("protocol"),
+                    format!(
+                        "the journal is of the protocol `{}`, but the run's plan is of `{}`",
+                        run.protocol, plan.protocol
+                    ),
+                    format!("`{}`", run.protocol),
+                    "a journal resumes only with the plan.json and protocol of its own run folder; put it back in its folder",
+                )
+                .into());
+        }
+        if run.steps != plan.steps.len() {
             return Err(ResumeError::PlanChanged {
                 why: format!(
                     "the run had {} steps, the plan now has {}",
-                    run["steps"],
+                    run.steps,
                     plan.steps.len()
                 ),
             });
+        }
+        let tubes: Vec<&str> = plan.tubes.iter().map(|t| t.name.as_str()).collect();
+        let journalled: Vec<&str> = run.tubes.iter().map(|t| t.tube.as_str()).collect();
+        if tubes != journalled {
+            return Err(j
+                .problem(
+                    JournalCode::OtherProtocol,
+                    key("tubes"),
+                    format!(
+                        "the journal's tubes ({}) are not the plan's ({})",
+                        journalled.join(", "),
+                        tubes.join(", ")
+                    ),
+                    "these tubes",
+                    "a journal resumes only with the plan.json and protocol of its own run folder",
+                )
+                .into());
         }
         let lines = Lines::new(m);
         let mut r = Replay {
@@ -217,24 +258,52 @@ impl Replay {
             ending: Ending::CutOff,
             doubts: Vec::new(),
             resumes: 0,
-            run,
+            run: run.clone(),
         };
         // The step under way (1-based), if one is.
         let mut cur: Option<usize> = None;
-        let step_of = |v: &Value| v["step"].as_u64().map(|n| n as usize);
-        for (i, rec) in records.iter().enumerate().skip(1) {
-            let bad = |why: &str| ResumeError::Journal {
-                why: format!("record {}: {why}", i + 1),
+        for line in j.lines.iter().skip(1) {
+            let bad = |key: &str, why: String| -> ResumeError {
+                j.problem(
+                    JournalCode::Order,
+                    j.key_span(line, key),
+                    format!("line {} of the journal: {why}", line.no),
+                    why.clone(),
+                    "the journal was changed, or belongs with another plan; labrun will not guess",
+                )
+                .into()
             };
-            let gcode = rec["gcode"].as_str().unwrap_or("");
-            match rec["ev"].as_str().unwrap_or("") {
-                "step" => {
-                    let n = step_of(rec)
-                        .filter(|n| (1..=plan.steps.len()).contains(n))
-                        .ok_or_else(|| bad("a step record without a step of the plan"))?;
-                    let from = rec["from"].as_u64().unwrap_or(0) as usize;
+            match &line.record {
+                Record::Step(s) => {
+                    let n = s.step;
+                    let Some(step) = n.checked_sub(1).and_then(|i| plan.steps.get(i)) else {
+                        return Err(bad(
+                            "step",
+                            format!(
+                                "a step record for step {n}, and the plan has {} steps",
+                                plan.steps.len()
+                            ),
+                        ));
+                    };
+                    if journal::action_tag(&step.action) != s.action {
+                        return Err(bad(
+                            "action",
+                            format!(
+                                "step {n} is a `{}` in the journal and a `{}` in the plan",
+                                s.action,
+                                journal::action_tag(&step.action)
+                            ),
+                        ));
+                    }
+                    let from = match s.from_line {
+                        None => 0,
+                        Some(0) => {
+                            return Err(bad("from_line", "`from_line` counts from 1".into()))
+                        }
+                        Some(f) => f - 1,
+                    };
                     if from == 0 {
-                        r.ledger.step_started(&plan.steps[n - 1].action);
+                        r.ledger.step_started(&step.action);
                     }
                     cur = Some(n);
                     r.next = n - 1;
@@ -246,19 +315,19 @@ impl Replay {
                     r.header_done = true;
                     r.ending = Ending::CutOff;
                 }
-                "sent" => {
+                Record::Sent { step, gcode, .. } => {
                     if lines.centrifuge(gcode) == Some(true) {
                         r.centrifuge = Centrifuge::MaybeOn;
-                        // A spin starts: the next detect checks that the rotor turned.
+                        // A spin starts: the next detect checks that it turned.
                         r.spun_from = r.rotor_deg;
                     }
-                    if cur.is_some() && step_of(rec) == cur {
-                        r.in_flight = Some(gcode.to_owned());
+                    if cur.is_some() && step_of(*step) == cur {
+                        r.in_flight = Some(gcode.clone());
                     } else if moves(gcode) {
                         r.disturbed = true;
                     }
                 }
-                "ack" => {
+                Record::Ack { step, gcode, .. } => {
                     match lines.centrifuge(gcode) {
                         Some(false) if r.centrifuge == Centrifuge::MaybeOn => {
                             r.centrifuge = Centrifuge::Coasting;
@@ -268,32 +337,41 @@ impl Replay {
                         }
                         _ => {}
                     }
-                    if cur.is_some() && step_of(rec) == cur {
-                        if r.in_flight.as_deref() == Some(gcode) {
+                    if cur.is_some() && step_of(*step) == cur {
+                        if r.in_flight.as_deref() == Some(gcode.as_str()) {
                             r.acked += 1;
                             r.in_flight = None;
                         }
-                        if gcode == lines.grip_close {
+                        if *gcode == lines.grip_close {
                             r.ledger.gripper(false);
-                        } else if gcode == lines.grip_open {
+                        } else if *gcode == lines.grip_open {
                             r.ledger.gripper(true);
                         }
                     }
-                    if rec["step"] == "header" {
+                    if *step == Part::Header {
                         r.header_done = true;
                     }
                 }
-                "detect" => {
-                    if let Some(a) = rec["rotor_deg"].as_f64() {
+                Record::Detect(d) => {
+                    if let Some(a) = d.rotor_deg {
                         r.rotor_deg = Some(a);
                         r.spun_from = None;
                     }
                 }
-                "operator" if step_of(rec) == cur => r.operator_done = true,
-                "done" => {
-                    let n = step_of(rec)
-                        .filter(|n| Some(*n) == cur)
-                        .ok_or_else(|| bad("a `done` record for a step that had not started"))?;
+                Record::Operator { step, .. } if Some(*step) == cur => r.operator_done = true,
+                Record::Operator { step, .. } => {
+                    return Err(bad(
+                        "step",
+                        format!("an `operator` record for step {step}, which is not under way"),
+                    ))
+                }
+                Record::Done { step: n, .. } => {
+                    if Some(*n) != cur {
+                        return Err(bad(
+                            "step",
+                            format!("a `done` record for step {n}, which had not started"),
+                        ));
+                    }
                     let action = &plan.steps[n - 1].action;
                     r.ledger.step_finished(action);
                     match action {
@@ -305,45 +383,50 @@ impl Replay {
                         r.respin = false;
                     }
                     cur = None;
-                    r.next = n;
+                    r.next = *n;
                     r.started = false;
                     r.acked = 0;
                     r.in_flight = None;
                     r.operator_done = false;
                 }
-                "stop" => {
-                    let code = rec["code"].as_str().map(str::to_owned);
+                Record::Stop {
+                    code,
+                    error,
+                    ledger,
+                    ..
+                } => {
                     if code.as_deref() == Some("labrun::exec::rotor_still") {
                         r.respin = true;
                     }
-                    r.doubts = rec["ledger"]
-                        .as_array()
-                        .into_iter()
-                        .flatten()
-                        .filter_map(|e| {
-                            Some((
-                                e["tube"].as_str()?.to_owned(),
-                                e["doubt"].as_str()?.to_owned(),
-                            ))
-                        })
+                    r.doubts = ledger
+                        .iter()
+                        .filter_map(|e| Some((e.tube.clone(), e.doubt.clone()?)))
                         .collect();
                     r.ending = Ending::Stopped {
-                        code,
-                        error: rec["error"].as_str().unwrap_or("").to_owned(),
+                        code: code.clone(),
+                        error: error.clone(),
                     };
                     // The safe stop raised the arm.
                     r.disturbed = true;
                 }
-                "resume" => {
+                Record::Resume(_) => {
                     r.resumes += 1;
                     r.ending = Ending::CutOff;
                     r.doubts.clear();
                 }
-                "end" => r.ending = Ending::Finished,
-                _ => {}
+                Record::End { .. } => r.ending = Ending::Finished,
+                Record::Nak { .. } | Record::Run(_) => {}
             }
         }
         Ok(r)
+    }
+}
+
+/// The plan step (1-based) a line belongs to, if it is a step's.
+fn step_of(p: Part) -> Option<usize> {
+    match p {
+        Part::Step(n) => Some(n),
+        _ => None,
     }
 }
 
@@ -588,7 +671,7 @@ impl Resume {
 mod tests {
     use super::*;
     use crate::driver::compile_bytes;
-    use serde_json::json;
+    use crate::exec::journal::{Backend, DetectRecord, StepRecord};
 
     fn minimal() -> crate::driver::Compiled {
         let text = std::fs::read(concat!(
@@ -613,36 +696,88 @@ mod tests {
         upto: usize,
         acked: usize,
         in_flight: bool,
-    ) -> Vec<Value> {
+    ) -> Vec<Record> {
         let (plan, m) = (&c.plan, &c.machine);
-        let mut out = vec![json!({"ev": "run", "steps": plan.steps.len()})];
+        let backend = Backend::Sim {
+            seed: 1,
+            conditions: "hard".into(),
+            preset: "default".into(),
+            realtime: false,
+            faults: Vec::new(),
+        };
+        let run = RunRecord::new(std::path::Path::new("minimal.proto"), plan, None, backend);
+        let mut out = vec![Record::Run(run)];
+        let sent = |step, l: &String| Record::Sent {
+            step,
+            gcode: l.clone(),
+            t: 0.0,
+        };
+        let ack = |step, l: &String| Record::Ack {
+            step,
+            gcode: l.clone(),
+            reply: None,
+            t: 0.0,
+        };
         for l in codegen::header_commands(plan, m).unwrap() {
-            out.push(json!({"ev": "sent", "step": "header", "gcode": l}));
-            out.push(json!({"ev": "ack", "step": "header", "gcode": l}));
+            out.push(sent(Part::Header, &l));
+            out.push(ack(Part::Header, &l));
         }
         for i in 0..=upto.min(plan.steps.len() - 1) {
-            out.push(json!({"ev": "step", "step": i + 1}));
             let code = codegen::step_commands(plan, m, Options::default(), i).unwrap();
+            out.push(Record::Step(StepRecord {
+                step: i + 1,
+                action: journal::action_tag(&plan.steps[i].action),
+                line: plan.steps[i].line,
+                lines: code.len(),
+                from_line: None,
+                t: 0.0,
+                detail: Default::default(),
+            }));
             let (n, fly) = if i < upto {
                 (code.len(), false)
             } else {
                 (acked, in_flight)
             };
             for l in &code[..n] {
-                out.push(json!({"ev": "sent", "step": i + 1, "gcode": l}));
-                out.push(json!({"ev": "ack", "step": i + 1, "gcode": l}));
+                out.push(sent(Part::Step(i + 1), l));
+                out.push(ack(Part::Step(i + 1), l));
             }
             if fly {
-                out.push(json!({"ev": "sent", "step": i + 1, "gcode": code[n]}));
+                out.push(sent(Part::Step(i + 1), &code[n]));
             }
             if matches!(plan.steps[i].action, StepAction::Detect { .. }) && i < upto {
-                out.push(json!({"ev": "detect", "step": i + 1, "rotor_deg": 30.0}));
+                out.push(Record::Detect(DetectRecord {
+                    step: Part::Step(i + 1),
+                    capture: 0,
+                    frame: None,
+                    rotor_center_px: None,
+                    buckets: None,
+                    elapsed_ms: None,
+                    rotor_deg: Some(30.0),
+                    rejected: None,
+                    t: 0.0,
+                }));
             }
             if i < upto {
-                out.push(json!({"ev": "done", "step": i + 1}));
+                out.push(Record::Done {
+                    step: i + 1,
+                    ledger: Vec::new(),
+                    t: 0.0,
+                });
             }
         }
         out
+    }
+
+    /// The records written as a journal and read back, strictly, as `resume` reads them.
+    fn replay(c: &crate::driver::Compiled, records: &[Record]) -> Result<Replay, ResumeError> {
+        let mut text = String::new();
+        for r in records {
+            text.push_str(&serde_json::to_string(r).unwrap());
+            text.push('\n');
+        }
+        let read = journal::parse("journal.jsonl", text.as_bytes()).unwrap();
+        Replay::from_journal(&c.plan, &c.machine, &read)
     }
 
     fn step_of(c: &crate::driver::Compiled, kind: &str, nth: usize) -> usize {
@@ -661,7 +796,7 @@ mod tests {
         let c = minimal();
         let k = step_of(&c, "load", 0);
         // Lines: safe Z, over the slot, open, down, close, grip dwell, lift, …
-        let r = Replay::from_records(&c.plan, &c.machine, &journal(&c, k, 5, false)).unwrap();
+        let r = replay(&c, &journal(&c, k, 5, false)).unwrap();
         assert_eq!((r.next, r.acked, r.in_flight.as_deref()), (k, 5, None));
         assert!(matches!(
             r.ledger.get("sample").unwrap().at,
@@ -682,17 +817,24 @@ mod tests {
         let c = minimal();
         let k = step_of(&c, "load", 0);
         let mut j = journal(&c, k, 4, true);
-        let r = Replay::from_records(&c.plan, &c.machine, &j).unwrap();
+        let r = replay(&c, &j).unwrap();
         assert_eq!(r.in_flight.as_deref(), Some("M280 P0 S20"));
         let d = Resume::decide(&r, &c.plan, &c.machine, true).unwrap();
         assert_eq!(d.resend.as_deref(), Some("M280 P0 S20"));
         assert_eq!(d.line, 5, "carries on after the grip");
         // After a safe stop moved the arm, nobody knows whether it gripped.
-        j.push(json!({"ev": "sent", "step": "safe_stop", "gcode": "G1 Z160 F3000"}));
-        j.push(
-            json!({"ev": "stop", "code": "labrun::exec::interrupted", "error": "", "ledger": []}),
-        );
-        let r = Replay::from_records(&c.plan, &c.machine, &j).unwrap();
+        j.push(Record::Sent {
+            step: Part::SafeStop,
+            gcode: "G1 Z160 F3000".into(),
+            t: 0.0,
+        });
+        j.push(Record::Stop {
+            code: Some("labrun::exec::interrupted".into()),
+            error: String::new(),
+            ledger: Vec::new(),
+            t: 0.0,
+        });
+        let r = replay(&c, &j).unwrap();
         assert!(matches!(
             Resume::decide(&r, &c.plan, &c.machine, true),
             Err(ResumeError::InDoubt { .. })
@@ -704,7 +846,7 @@ mod tests {
         let c = minimal();
         let k = step_of(&c, "unload", 0);
         // …, into the slot, open (index 9) acknowledged.
-        let r = Replay::from_records(&c.plan, &c.machine, &journal(&c, k, 10, false)).unwrap();
+        let r = replay(&c, &journal(&c, k, 10, false)).unwrap();
         let d = Resume::decide(&r, &c.plan, &c.machine, true).unwrap();
         assert_eq!((d.step, d.line), (k, 10));
         assert_eq!(d.ledger.get("sample").unwrap().at.to_string(), "rack.A1");
@@ -715,14 +857,14 @@ mod tests {
         let c = minimal();
         let k = step_of(&c, "spin", 0);
         // M400, on acknowledged, the spin's dwell in flight.
-        let r = Replay::from_records(&c.plan, &c.machine, &journal(&c, k, 2, true)).unwrap();
+        let r = replay(&c, &journal(&c, k, 2, true)).unwrap();
         assert_eq!(r.centrifuge, Centrifuge::MaybeOn);
         let d = Resume::decide(&r, &c.plan, &c.machine, true).unwrap();
         assert!(d.spin_down && d.resend.is_none());
         assert_eq!((d.step, d.line), (k - 1, 0));
         assert_eq!(c.plan.steps[k - 1].action.kind(), "park");
         // Switched off and coasting: the spin is done; the detect checks that it turned.
-        let r = Replay::from_records(&c.plan, &c.machine, &journal(&c, k, 4, true)).unwrap();
+        let r = replay(&c, &journal(&c, k, 4, true)).unwrap();
         assert_eq!(r.centrifuge, Centrifuge::Coasting);
         let d = Resume::decide(&r, &c.plan, &c.machine, true).unwrap();
         assert!(d.spin_down && d.detect);
@@ -734,17 +876,24 @@ mod tests {
     fn a_finished_run_is_not_resumed_and_a_changed_plan_is_refused() {
         let c = minimal();
         let mut j = journal(&c, c.plan.steps.len(), 0, false);
-        let r = Replay::from_records(&c.plan, &c.machine, &j).unwrap();
+        let r = replay(&c, &j).unwrap();
         assert_eq!(r.next, c.plan.steps.len());
-        j.push(json!({"ev": "end"}));
-        let r = Replay::from_records(&c.plan, &c.machine, &j).unwrap();
+        j.push(Record::End {
+            steps: 0,
+            captures: 0,
+            ledger: Vec::new(),
+            t: 0.0,
+        });
+        let r = replay(&c, &j).unwrap();
         assert!(matches!(
             Resume::decide(&r, &c.plan, &c.machine, true),
             Err(ResumeError::Finished)
         ));
-        j[0]["steps"] = 3.into();
+        if let Record::Run(run) = &mut j[0] {
+            run.steps = 3;
+        }
         assert!(matches!(
-            Replay::from_records(&c.plan, &c.machine, &j),
+            replay(&c, &j),
             Err(ResumeError::PlanChanged { .. })
         ));
     }
