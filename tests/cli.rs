@@ -205,7 +205,9 @@ fn the_main_job_runs_on_the_simulated_bench() {
     assert_eq!(dirs.len(), 1, "{dirs:?}");
     let name = dirs[0].file_name().unwrap().to_string_lossy().into_owned();
     assert!(name.ends_with("Z-minimal"), "{name}");
-    let journal = labrun::exec::journal::read(&dirs[0].join("journal.jsonl")).unwrap();
+    let journal = labrun::exec::journal::read(&dirs[0].join("journal.jsonl"))
+        .unwrap()
+        .values();
     assert_eq!(journal[0]["ev"], "run");
     let end = journal.last().unwrap();
     assert_eq!(end["ev"], "end", "{end}");
@@ -292,4 +294,138 @@ fn send_refuses_a_file_the_motion_guard_refuses_before_opening_the_port() {
         stderr(&o)
     );
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// `labrun ARGS` with `stdin` as its standard input.
+fn labrun_with_stdin(args: &[&str], stdin: &[u8]) -> Output {
+    use std::io::Write;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_labrun"))
+        .current_dir(common::root())
+        .args(args)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut input = child.stdin.take().unwrap();
+    input.write_all(stdin).unwrap();
+    drop(input);
+    child.wait_with_output().unwrap()
+}
+
+/// The operator records of the one run folder under `runs`: (kind, message, who answered).
+fn operator_records(runs: &Path) -> Vec<(String, String, String)> {
+    let dir = std::fs::read_dir(runs)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    labrun::exec::journal::read(&dir.join("journal.jsonl"))
+        .unwrap()
+        .values()
+        .into_iter()
+        .filter(|r| r["ev"] == "operator")
+        .map(|r| {
+            let s = |k: &str| r[k].as_str().unwrap_or_default().to_owned();
+            (s("kind"), s("message"), s("by"))
+        })
+        .collect()
+}
+
+#[test]
+fn the_operator_is_chosen_and_says_who_answered() {
+    // Not a terminal: the simulated operator answers, and says so.
+    let runs = scratch("operator-auto");
+    let _ = std::fs::remove_dir_all(&runs);
+    let runs_arg = runs.display().to_string();
+    let o = labrun_with_stdin(&["protocols/balance_demo.proto", "--runs", &runs_arg], b"");
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("operator: Fill an empty tube with 450 uL water and put it in rack.D6. (answered by the simulated operator, --operator auto)"),
+        "{err}"
+    );
+    let ops = operator_records(&runs);
+    assert_eq!(ops.len(), 3, "{ops:?}");
+    assert_eq!(ops[0].0, "pause");
+    assert!(ops[0].1.starts_with("Fill an empty tube"), "{ops:?}");
+    assert!(ops.iter().all(|o| o.2 == "auto"), "{ops:?}");
+    let _ = std::fs::remove_dir_all(&runs);
+
+    // A person presses Enter at each of the three operator steps.
+    let runs = scratch("operator-terminal");
+    let _ = std::fs::remove_dir_all(&runs);
+    let runs_arg = runs.display().to_string();
+    let o = labrun_with_stdin(
+        &[
+            "protocols/balance_demo.proto",
+            "--operator",
+            "terminal",
+            "--runs",
+            &runs_arg,
+        ],
+        b"\n\n\n",
+    );
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert_eq!(
+        err.matches("press Enter when it is done").count(),
+        3,
+        "{err}"
+    );
+    let ops = operator_records(&runs);
+    assert!(
+        ops.len() == 3 && ops.iter().all(|o| o.2 == "terminal"),
+        "{ops:?}"
+    );
+    let _ = std::fs::remove_dir_all(&runs);
+
+    // Standard input ends before the second step is confirmed: a clear error, no hang, and
+    // the run stops safely with a journal that says why.
+    let runs = scratch("operator-eof");
+    let _ = std::fs::remove_dir_all(&runs);
+    let runs_arg = runs.display().to_string();
+    let start = std::time::Instant::now();
+    let o = labrun_with_stdin(
+        &[
+            "protocols/balance_demo.proto",
+            "--operator",
+            "terminal",
+            "--runs",
+            &runs_arg,
+        ],
+        b"\n",
+    );
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(start.elapsed() < std::time::Duration::from_secs(60));
+    assert!(err.contains("labrun::exec::operator"), "{err}");
+    assert!(err.contains("standard input ended (EOF)"), "{err}");
+    assert_eq!(operator_records(&runs).len(), 1);
+    let _ = std::fs::remove_dir_all(&runs);
+
+    // On a real bench nobody may leave the operator steps to the simulated operator.
+    let o = labrun(&[
+        "protocols/minimal.proto",
+        "--port",
+        "/nonexistent/tty",
+        "--camera",
+        "/dev/video99",
+        "--operator",
+        "auto",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("a person must answer"),
+        "{}",
+        stderr(&o)
+    );
+
+    // And --help says what the choice is.
+    let help = String::from_utf8_lossy(&labrun(&["--help"]).stdout).into_owned();
+    assert!(
+        help.contains("--operator <WHO>") && help.contains("terminal"),
+        "{help}"
+    );
 }

@@ -109,7 +109,9 @@ type Ended = (u64, String, String);
 
 /// Where a journal ends.
 fn where_it_ended(journal: &Path) -> Ended {
-    let records = labrun::exec::journal::read(journal).expect("the journal reads back");
+    let records = labrun::exec::journal::read(journal)
+        .expect("the journal reads back")
+        .values();
     let step =
         records
             .iter()
@@ -222,7 +224,9 @@ fn kill_and_resume(k: usize, point: &Point, board: Board) -> Result<Ended, Strin
         return Err(format!("two tubes in one place: {said}"));
     }
     // The journal ends with the run finished.
-    let records = labrun::exec::journal::read(&dir.join("journal.jsonl")).unwrap();
+    let records = labrun::exec::journal::read(&dir.join("journal.jsonl"))
+        .unwrap()
+        .values();
     if records.last().map(|r| &r["ev"]) != Some(&"end".into()) {
         return Err(format!("the journal does not end with `end`: {said}"));
     }
@@ -457,7 +461,9 @@ fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
     let (code, out, err) = labrun_in(&["resume".as_ref(), dir.as_os_str()]);
     assert_eq!(code, 0, "{out}{err}");
     assert!(err.contains("it homes again"), "{err}");
-    let records = labrun::exec::journal::read(&dir.join("journal.jsonl")).unwrap();
+    let records = labrun::exec::journal::read(&dir.join("journal.jsonl"))
+        .unwrap()
+        .values();
     let end = records.last().unwrap();
     assert_eq!(end["ev"], "end");
     assert_eq!(end["ledger"][0]["at"], "rack.A1");
@@ -558,7 +564,9 @@ fn an_in_process_run_cut_off_anywhere_in_a_spin_resumes_on_a_board_that_lost_pow
             failures.push(format!("cut after `{at}`: exit {code}\n{out}{err}"));
             continue;
         }
-        let after = labrun::exec::journal::read(&dir.join("journal.jsonl")).unwrap();
+        let after = labrun::exec::journal::read(&dir.join("journal.jsonl"))
+            .unwrap()
+            .values();
         let end = after.last().unwrap();
         if end["ev"] != "end" || end["ledger"] != end_ledger {
             failures.push(format!("cut after `{at}`: ended with {end}"));

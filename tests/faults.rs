@@ -26,6 +26,18 @@ struct Outcome {
     buckets: usize,
 }
 
+/// The `run` record of a test's run on the in-process simulator.
+fn test_run(protocol: &str, plan: &labrun::plan::Plan) -> journal::RunRecord {
+    let backend = journal::Backend::Sim {
+        seed: 0,
+        conditions: "hard".into(),
+        preset: "default".into(),
+        realtime: false,
+        faults: Vec::new(),
+    };
+    journal::RunRecord::new(Path::new(protocol), plan, None, backend)
+}
+
 fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("labrun-faults-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -40,7 +52,7 @@ fn run(protocol: &str, fault: &Injection, preset: Preset, seed: u64) -> Outcome 
     let bench = SimBench::for_plan(&c.machine, &c.plan, Conditions::Hard, seed);
     bench.inject(fault);
     let runs = scratch(&format!("{fault:?}-{seed}").replace(['{', '}', ' ', ':'], ""));
-    let j = Journal::create(&runs, protocol, serde_json::json!({"test": true})).unwrap();
+    let j = Journal::create(&runs, protocol, test_run(protocol, &c.plan)).unwrap();
     let path = j.dir().join("journal.jsonl");
     let operator = bench.operator(|_| {});
     let mut ex =
@@ -50,7 +62,7 @@ fn run(protocol: &str, fault: &Injection, preset: Preset, seed: u64) -> Outcome 
         e.code().map(|c| c.to_string()).unwrap_or_default()
     });
     drop(ex);
-    let journal = journal::read(&path).unwrap();
+    let journal = journal::read(&path).unwrap().values();
     let b = bench.0.borrow();
     let out = Outcome {
         code,
@@ -192,7 +204,7 @@ fn a_failed_grip_on_removal_is_caught_before_the_run_ends() {
         }
     }
     let runs = scratch("removal");
-    let j = Journal::create(&runs, "minimal", serde_json::json!({})).unwrap();
+    let j = Journal::create(&runs, "minimal", test_run("minimal", &c.plan)).unwrap();
     let path = j.dir().join("journal.jsonl");
     let mut ex = Executor::new(
         &c.plan,
@@ -209,7 +221,7 @@ fn a_failed_grip_on_removal_is_caught_before_the_run_ends() {
         "{err}"
     );
     drop(ex);
-    let journal = journal::read(&path).unwrap();
+    let journal = journal::read(&path).unwrap().values();
     let stop = journal.last().unwrap();
     let sample = &stop["ledger"][0];
     assert_eq!(sample["at"], "rack.A1");
@@ -363,7 +375,9 @@ fn every_fault_exits_3_from_the_command_line_with_a_journal() {
             .lines()
             .find_map(|l| l.strip_prefix("run folder: "))
             .unwrap_or_else(|| panic!("{fault}: {out}"));
-        let j = journal::read(&Path::new(dir).join("journal.jsonl")).unwrap();
+        let j = journal::read(&Path::new(dir).join("journal.jsonl"))
+            .unwrap()
+            .values();
         let stop = j.last().unwrap();
         assert_eq!(stop["ev"], "stop", "{fault}");
         assert_eq!(stop["ledger"].as_array().unwrap().len(), 2, "{fault}");
@@ -411,7 +425,13 @@ fn sigint_stops_a_run_safely_with_exit_130_and_a_closed_journal() {
         .unwrap()
         .unwrap()
         .path();
-    let j = journal::read(&dir.join("journal.jsonl")).unwrap();
+    // The message says how to carry on, with the real run folder.
+    let resume = format!("labrun resume {}", dir.display());
+    assert!(
+        err.contains("stopped safely") && err.contains(&resume),
+        "{resume}: {err}"
+    );
+    let j = journal::read(&dir.join("journal.jsonl")).unwrap().values();
     let stop = j.last().unwrap();
     assert_eq!(stop["ev"], "stop");
     assert_eq!(stop["code"], "labrun::exec::interrupted");

@@ -231,6 +231,14 @@ pub(crate) fn on_board(
     start: Start<'_>,
     operator: Option<super::OperatorArg>,
 ) -> u8 {
+    // On a real bench (a camera device) a person answers the operator steps: the simulated
+    // operator would confirm a pause nobody saw. Refused before the board is opened.
+    if camera != "sim" && answerer(operator, true) == Answerer::Auto {
+        eprintln!(
+            "labrun: --operator auto answers operator steps by itself, which only a simulated bench can do; with --camera {camera} a person must answer at the terminal (--operator terminal, stdin a terminal)"
+        );
+        return EXIT_USAGE;
+    }
     let running = |on: String| {
         eprintln!("labrun: on {on}; run folder {}", journal.dir().display());
     };
@@ -280,14 +288,8 @@ fn drive<G: Gantry>(
     let progress = Progress::new(c.plan.steps.len());
     let stop = stop_flag();
     if camera != "sim" {
-        // A real bench: a person answers, never the simulated operator.
+        // A real bench: a person answers (checked in `on_board`).
         let by = answerer(operator, true);
-        if by == Answerer::Auto {
-            eprintln!(
-                "labrun: --operator auto answers operator steps by itself, which only a simulated bench can do; with --camera {camera} a person must answer (--operator terminal, stdin a terminal)"
-            );
-            return EXIT_USAGE;
-        }
         let [w, h] = c.machine.camera.resolution;
         return match DeviceCamera::open(camera, w, h) {
             Ok(cam) => {

@@ -864,8 +864,11 @@ pub fn parse(name: &str, bytes: &[u8]) -> Result<Read, JournalError> {
         }
         match serde_json::from_str::<Record>(line) {
             Ok(Record::Run(_)) if no > 1 => {
-                return Err(at(
+                return Err(problem(
+                    name,
+                    &text,
                     JournalCode::BadRecord,
+                    key_span(&text, span, "ev"),
                     format!("line {no} of the journal is a second `run` record"),
                     "a second `run` record",
                     "a journal holds one run; two journals may have been joined",
@@ -876,13 +879,14 @@ pub fn parse(name: &str, bytes: &[u8]) -> Result<Read, JournalError> {
                 let msg = e.to_string();
                 // serde_json's position is of the whole line; the message says what is wrong.
                 let what = msg.split(" at line ").next().unwrap_or(&msg).to_owned();
-                let label_span = field_named(&what).map_or(span, |f| key_span(&text, span, f));
+                let label_span = value_span(&text, span, &what)
+                    .unwrap_or_else(|| key_span(&text, span, field_named(&what).unwrap_or("ev")));
                 return Err(problem(
                     name,
                     &text,
                     JournalCode::BadRecord,
                     label_span,
-                    format!("line {no} of the journal is not a record labrun {FORMAT_NAME} writes: {what}"),
+                    format!("line {no} of the journal is not a record of journal format {FORMAT}: {what}"),
                     what.clone(),
                     "the journal was changed, damaged, or written by another program; labrun will not guess what it meant",
                 ));
@@ -911,7 +915,23 @@ pub fn parse(name: &str, bytes: &[u8]) -> Result<Read, JournalError> {
     })
 }
 
-const FORMAT_NAME: &str = concat!("(journal format 1, labrun ", env!("CARGO_PKG_VERSION"), ")");
+/// Where in line `line` the value a serde message quotes stands: "invalid type: string
+/// \"two\", expected usize", "invalid type: integer `17`, expected a string".
+fn value_span(text: &str, line: Span, msg: &str) -> Option<Span> {
+    let rest = msg
+        .strip_prefix("invalid type: ")
+        .or_else(|| msg.strip_prefix("invalid value: "))?;
+    let needle = if let Some(q) = rest.strip_prefix("string \"") {
+        format!(":\"{}\"", q.split('"').next()?)
+    } else {
+        format!(":{}", rest.split('`').nth(1)?)
+    };
+    let l = &text[line.start..line.end];
+    let i = l.find(&needle)? + 1;
+    // Only where the value is unique on the line, or the label could point at another.
+    (l.matches(&needle).count() == 1)
+        .then(|| Span::new(line.start + i, line.start + i + needle.len() - 1))
+}
 
 /// The field a serde message names: "missing field `gcode`", "unknown field `x`, expected …".
 fn field_named(msg: &str) -> Option<&str> {
@@ -956,19 +976,21 @@ fn run_record(
     }
     match v.get("format") {
         Some(f) if f.as_u64() == Some(u64::from(FORMAT)) => {}
-        found => {
-            let found = match found {
-                None => "none (a journal written before labrun recorded its format)".to_owned(),
-                Some(f) => format!("format {f}"),
-            };
+        Some(f) => {
             return Err(at(
                 JournalCode::Version,
                 key_span(text, span, "format"),
-                format!(
-                    "the journal is of {found}; this labrun ({}) reads journal format {FORMAT} only",
-                    env!("CARGO_PKG_VERSION")
-                ),
-                format!("{found}, expected {FORMAT}"),
+                format!("the journal is of format {f}; this labrun reads journal format {FORMAT} only"),
+                format!("format {f}, expected {FORMAT}"),
+                "resume or inspect the run with the labrun that wrote it; a journal of another format is never guessed at",
+            ));
+        }
+        None => {
+            return Err(at(
+                JournalCode::Version,
+                key_span(text, span, "ev"),
+                format!("the journal records no format (it was written before labrun recorded one); this labrun reads journal format {FORMAT} only"),
+                format!("no `format`, expected `\"format\": {FORMAT}`"),
                 "resume or inspect the run with the labrun that wrote it; a journal of another format is never guessed at",
             ));
         }
@@ -984,11 +1006,11 @@ fn run_record(
         )),
         Err(e) => {
             let what = e.to_string();
-            let s = field_named(&what).map_or(span, |f| key_span(text, span, f));
+            let s = key_span(text, span, field_named(&what).unwrap_or("ev"));
             Err(at(
                 JournalCode::BadRecord,
                 s,
-                format!("line 1 of the journal is not a `run` record labrun {FORMAT_NAME} writes: {what}"),
+                format!("line 1 of the journal is not a `run` record of journal format {FORMAT}: {what}"),
                 what.clone(),
                 "the journal was changed, damaged, or written by another program; labrun will not guess what it meant",
             ))
