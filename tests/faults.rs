@@ -428,7 +428,8 @@ fn sigint_stops_a_run_safely_with_exit_130_and_a_closed_journal() {
     // The message says how to carry on, with the real run folder.
     let resume = format!("labrun resume {}", dir.display());
     assert!(
-        err.contains("stopped safely") && err.contains(&resume),
+        err.lines()
+            .any(|l| l.contains("stopped safely") && l.ends_with(&resume)),
         "{resume}: {err}"
     );
     let j = journal::read(&dir.join("journal.jsonl")).unwrap().values();

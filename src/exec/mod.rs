@@ -206,9 +206,19 @@ fn notify(
     Ok(())
 }
 
+/// Where a run stopped, as its messages say it: "step 4 (line 8)", steps counting from 1 as
+/// everywhere; step 0 is none of the plan's.
+fn at(step: usize, line: usize) -> String {
+    if step == 0 {
+        "outside the plan's steps (the header, a resume's own lines or the footer)".into()
+    } else {
+        format!("step {step} (line {line})")
+    }
+}
+
 #[derive(Debug, Error, Diagnostic)]
 pub enum ExecError {
-    #[error("step {step} (line {line}): {}", source.kind.describe())]
+    #[error("{}: {}", at(*step, *line), source.kind.describe())]
     #[diagnostic(
         code(labrun::exec::backend),
         help("the run stopped safely; see where every tube is before going on")
@@ -219,7 +229,7 @@ pub enum ExecError {
         source: BackendError,
     },
 
-    #[error("step {step} (line {line}): vision could not read the rotor after {MAX_CAPTURES} frames: {why}")]
+    #[error("{}: vision could not read the rotor after {MAX_CAPTURES} frames: {why}", at(*step, *line))]
     #[diagnostic(
         code(labrun::exec::vision),
         help("check the rotor, the lighting and the camera; the journal says which tubes are in doubt")
@@ -230,7 +240,7 @@ pub enum ExecError {
         why: String,
     },
 
-    #[error("step {step} (line {line}): the rotor stands within {diff_deg:.2}° of where it stood before the spin: the centrifuge may not have turned")]
+    #[error("{}: the rotor stands within {diff_deg:.2}° of where it stood before the spin: the centrifuge may not have turned", at(*step, *line))]
     #[diagnostic(
         code(labrun::exec::rotor_still),
         help("check that the centrifuge is powered and its rotor turns freely; the samples may not have been spun")
@@ -241,7 +251,7 @@ pub enum ExecError {
         diff_deg: f64,
     },
 
-    #[error("step {step} (line {line}): {why}")]
+    #[error("{}: {why}", at(*step, *line))]
     #[diagnostic(
         code(labrun::exec::codegen),
         help("this is a bug in labrun; please report it")
@@ -252,7 +262,7 @@ pub enum ExecError {
         why: String,
     },
 
-    #[error("step {step} (line {line}): the operator step failed: {why}")]
+    #[error("{}: the operator step failed: {why}", at(*step, *line))]
     #[diagnostic(code(labrun::exec::operator), help("check the bench, then resume"))]
     Operator {
         step: usize,
@@ -260,14 +270,14 @@ pub enum ExecError {
         why: String,
     },
 
-    #[error("step {step} (line {line}): interrupted; the machine was stopped safely")]
+    #[error("{}: interrupted; the machine was stopped safely", at(*step, *line))]
     #[diagnostic(
         code(labrun::exec::interrupted),
-        help("the journal says where every tube is")
+        help("the journal says where every tube is: `labrun status RUNDIR` shows it, and `labrun resume RUNDIR` carries the run on")
     )]
     Interrupted { step: usize, line: usize },
 
-    #[error("step {step} (line {line}): a line was refused before it was sent: {source}")]
+    #[error("{}: a line was refused before it was sent: {source}", at(*step, *line))]
     #[diagnostic(
         code(labrun::exec::guard),
         help("nothing was sent that would leave the soft limits or reach over a turning rotor; the run stopped safely")
@@ -1056,4 +1066,31 @@ struct Disagreement {
 
 fn dist(a: [f64; 2], b: Point2<f64>) -> f64 {
     ((a[0] - b.x).powi(2) + (a[1] - b.y).powi(2)).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stop_outside_the_plan_steps_is_never_called_step_0() {
+        let e = ExecError::Interrupted { step: 0, line: 0 };
+        assert!(!e.to_string().contains("step 0"), "{e}");
+        assert!(e.to_string().starts_with("outside the plan's steps"), "{e}");
+        let e = ExecError::Interrupted { step: 3, line: 9 };
+        assert!(e.to_string().starts_with("step 3 (line 9): "), "{e}");
+    }
+
+    #[test]
+    fn parts_read_back_as_they_are_written() {
+        for p in [Part::Header, Part::Step(7), Part::Footer, Part::SafeStop] {
+            let v = serde_json::to_value(p).unwrap();
+            assert_eq!(serde_json::from_value::<Part>(v).unwrap(), p);
+        }
+        assert!(
+            serde_json::from_value::<Part>(0.into()).is_err(),
+            "steps count from 1"
+        );
+        assert!(serde_json::from_value::<Part>("heder".into()).is_err());
+    }
 }
