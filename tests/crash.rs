@@ -39,10 +39,13 @@ fn run_dir(runs: &Path) -> Option<PathBuf> {
 }
 
 /// Whether the run has reached the point to kill it at: its journal shows `at` lines sent
-/// and contains `marker`.
+/// and a line that contains every part of `marker` (parts joined by ` && `).
 fn reached(journal: &Path, at: usize, marker: &str) -> bool {
-    std::fs::read_to_string(journal)
-        .is_ok_and(|t| t.matches("\"ev\":\"sent\"").count() >= at && t.contains(marker))
+    std::fs::read_to_string(journal).is_ok_and(|t| {
+        t.matches("\"ev\":\"sent\"").count() >= at
+            && t.lines()
+                .any(|l| marker.split(" && ").all(|m| l.contains(m)))
+    })
 }
 
 /// Runs `labrun ARGS --runs RUNS` and kills it with SIGKILL as soon as `ready` says so of
@@ -58,6 +61,7 @@ fn kill_when(
         .args(args)
         .arg("--runs")
         .arg(runs)
+        .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -449,9 +453,11 @@ fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
     assert!(v["resume"]["line"].as_u64().unwrap() >= 1, "{json}");
     assert!(
         out.contains(&format!(
-            "`labrun resume {}` carries on at step {}",
+            "`labrun resume {}` carries on at step {} of {}, from its G-code line {},",
             dir.display(),
-            v["next_step"]
+            v["next_step"],
+            v["steps"],
+            v["resume"]["line"]
         )),
         "{out}"
     );
@@ -474,7 +480,7 @@ fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
         "protocols/minimal.proto",
         &tmp.path().join("runs-held"),
         0,
-        r#""ev":"ack","gcode":"M280 P0 S20""#,
+        r#""ev":"ack" && "gcode":"M280 P0 S20""#,
     );
     let (code, _, err) = labrun_in(&["resume".as_ref(), held.as_os_str()]);
     assert_eq!(code, 1, "{err}");
@@ -492,7 +498,7 @@ fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
     std::fs::write(dir2.join("journal.jsonl"), "not json\n{}\n").unwrap();
     let (code, _, err) = labrun_in(&["resume".as_ref(), dir2.as_os_str()]);
     assert_eq!(code, 1, "{err}");
-    assert!(err.contains("labrun::resume::journal"), "{err}");
+    assert!(err.contains("labrun::journal::torn"), "{err}");
 }
 
 /// `labrun protocols/minimal.proto` run to its end on the in-process simulator; its folder.
