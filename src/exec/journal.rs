@@ -1032,6 +1032,26 @@ mod tests {
         assert_eq!(utc_stamp(leap), "20240229T000000Z");
     }
 
+    /// The run record of a fixture journal, with its line end.
+    fn run_line() -> String {
+        let text = include_str!("../../tests/bad_journals/ok__torn_last_line.jsonl");
+        format!("{}\n", text.lines().next().unwrap())
+    }
+
+    #[test]
+    fn a_torn_last_line_may_cut_a_character_in_two_and_a_middle_line_may_not() {
+        let mut bytes = run_line().into_bytes();
+        bytes.extend_from_slice(b"{\"ev\":\"sent\",\"step\":1,\"gcode\":\"M291 P\"\xc3");
+        let read = parse("j", &bytes).unwrap();
+        assert_eq!(read.lines.len(), 1);
+        assert_eq!(read.whole_len(), run_line().len() as u64);
+        let mut bytes = run_line().into_bytes();
+        bytes.extend_from_slice(b"{\"ev\":\"sent\",\"step\":1,\"gcode\":\"\xc3\",\"t\":0.0}\n");
+        bytes.extend_from_slice(run_line().as_bytes());
+        let e = parse("j", &bytes).unwrap_err();
+        assert_eq!(e.code_name(), "labrun::journal::torn");
+    }
+
     #[test]
     fn folder_names_keep_only_safe_characters() {
         assert_eq!(
