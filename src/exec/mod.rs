@@ -26,7 +26,7 @@ use std::io;
 use miette::Diagnostic;
 use nalgebra::Point2;
 use opencv::core::Mat;
-use serde::{Serialize, Serializer};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use thiserror::Error;
 
 use crate::backend::{BackendError, Camera, ErrorKind, Gantry};
@@ -77,6 +77,56 @@ impl Serialize for Part {
     }
 }
 
+impl<'de> Deserialize<'de> for Part {
+    /// As [`Part`] serialises: a step's number (from 1), or `header`, `footer`, `safe_stop`
+    /// or `resume` (which resume it was is not recorded: `Resume(0)`).
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = Part;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a step number from 1, or header, footer, safe_stop or resume")
+            }
+            fn visit_u64<E: serde::de::Error>(self, n: u64) -> Result<Part, E> {
+                match usize::try_from(n) {
+                    Ok(n) if n >= 1 => Ok(Part::Step(n)),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Unsigned(n), &self)),
+                }
+            }
+            fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<Part, E> {
+                match s {
+                    "header" => Ok(Part::Header),
+                    "footer" => Ok(Part::Footer),
+                    "safe_stop" => Ok(Part::SafeStop),
+                    "resume" => Ok(Part::Resume(0)),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Str(s), &self)),
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// Who answers the operator steps (`pause`, `fill`, `place`): `--operator`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Answerer {
+    /// The simulated operator: it answers by itself at once (a simulation, or no person
+    /// who could answer).
+    Auto,
+    /// A person at the keyboard, who presses Enter once the step is done.
+    Terminal,
+}
+
+impl std::fmt::Display for Answerer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Answerer::Auto => "auto",
+            Answerer::Terminal => "terminal",
+        })
+    }
+}
+
 impl Part {
     fn step(self) -> usize {
         match self {
@@ -109,8 +159,8 @@ pub trait Observer {
     fn resumed(&mut self, how: &resume::Resume, t: f64) -> io::Result<()> {
         Ok(())
     }
-    /// The operator carried out step `n`.
-    fn operator_done(&mut self, n: usize, t: f64) -> io::Result<()> {
+    /// The operator (`by`) carried out step `n`, an operator step.
+    fn operator_done(&mut self, n: usize, step: &PlanStep, by: Answerer, t: f64) -> io::Result<()> {
         Ok(())
     }
     fn sent(&mut self, part: Part, line: &str, t: f64) -> io::Result<()> {
@@ -156,9 +206,19 @@ fn notify(
     Ok(())
 }
 
+/// Where a run stopped, as its messages say it: "step 4 (line 8)", steps counting from 1 as
+/// everywhere; step 0 is none of the plan's.
+fn at(step: usize, line: usize) -> String {
+    if step == 0 {
+        "outside the plan's steps (the header, a resume's own lines or the footer)".into()
+    } else {
+        format!("step {step} (line {line})")
+    }
+}
+
 #[derive(Debug, Error, Diagnostic)]
 pub enum ExecError {
-    #[error("step {step} (line {line}): {}", source.kind.describe())]
+    #[error("{}: {}", at(*step, *line), source.kind.describe())]
     #[diagnostic(
         code(labrun::exec::backend),
         help("the run stopped safely; see where every tube is before going on")
@@ -169,7 +229,7 @@ pub enum ExecError {
         source: BackendError,
     },
 
-    #[error("step {step} (line {line}): vision could not read the rotor after {MAX_CAPTURES} frames: {why}")]
+    #[error("{}: vision could not read the rotor after {MAX_CAPTURES} frames: {why}", at(*step, *line))]
     #[diagnostic(
         code(labrun::exec::vision),
         help("check the rotor, the lighting and the camera; the journal says which tubes are in doubt")
@@ -180,7 +240,7 @@ pub enum ExecError {
         why: String,
     },
 
-    #[error("step {step} (line {line}): the rotor stands within {diff_deg:.2}° of where it stood before the spin: the centrifuge may not have turned")]
+    #[error("{}: the rotor stands within {diff_deg:.2}° of where it stood before the spin: the centrifuge may not have turned", at(*step, *line))]
     #[diagnostic(
         code(labrun::exec::rotor_still),
         help("check that the centrifuge is powered and its rotor turns freely; the samples may not have been spun")
@@ -191,7 +251,7 @@ pub enum ExecError {
         diff_deg: f64,
     },
 
-    #[error("step {step} (line {line}): {why}")]
+    #[error("{}: {why}", at(*step, *line))]
     #[diagnostic(
         code(labrun::exec::codegen),
         help("this is a bug in labrun; please report it")
@@ -202,7 +262,7 @@ pub enum ExecError {
         why: String,
     },
 
-    #[error("step {step} (line {line}): the operator step failed: {why}")]
+    #[error("{}: the operator step failed: {why}", at(*step, *line))]
     #[diagnostic(code(labrun::exec::operator), help("check the bench, then resume"))]
     Operator {
         step: usize,
@@ -210,14 +270,14 @@ pub enum ExecError {
         why: String,
     },
 
-    #[error("step {step} (line {line}): interrupted; the machine was stopped safely")]
+    #[error("{}: interrupted; the machine was stopped safely", at(*step, *line))]
     #[diagnostic(
         code(labrun::exec::interrupted),
-        help("the journal says where every tube is")
+        help("the journal says where every tube is: `labrun status RUNDIR` shows it, and `labrun resume RUNDIR` carries the run on")
     )]
     Interrupted { step: usize, line: usize },
 
-    #[error("step {step} (line {line}): a line was refused before it was sent: {source}")]
+    #[error("{}: a line was refused before it was sent: {source}", at(*step, *line))]
     #[diagnostic(
         code(labrun::exec::guard),
         help("nothing was sent that would leave the soft limits or reach over a turning rotor; the run stopped safely")
@@ -299,6 +359,8 @@ pub struct Executor<'a, G: Gantry, C: Camera> {
     interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     /// Every line goes through it before it is sent: soft limits, the keep-out.
     guard: Guard,
+    /// Who `operator` is, for the journal.
+    answerer: Answerer,
 }
 
 impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
@@ -324,7 +386,15 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             spun_from: None,
             interrupt: None,
             guard: Guard::new(m),
+            answerer: Answerer::Auto,
         }
+    }
+
+    /// Says who the operator is (the journal records it with every operator step); the
+    /// simulated operator, `Auto`, unless told.
+    pub fn answered_by(mut self, by: Answerer) -> Self {
+        self.answerer = by;
+        self
     }
 
     /// Stops the run safely before the next line once `flag` is set (SIGINT, SIGTERM): the
@@ -745,8 +815,8 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                     line,
                     why,
                 })?;
-                let t = self.gantry.clock();
-                notify(&mut self.observers, |o| o.operator_done(n, t))?;
+                let (t, by) = (self.gantry.clock(), self.answerer);
+                notify(&mut self.observers, |o| o.operator_done(n, step, by, t))?;
             }
             _ => {}
         }
@@ -996,4 +1066,31 @@ struct Disagreement {
 
 fn dist(a: [f64; 2], b: Point2<f64>) -> f64 {
     ((a[0] - b.x).powi(2) + (a[1] - b.y).powi(2)).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stop_outside_the_plan_steps_is_never_called_step_0() {
+        let e = ExecError::Interrupted { step: 0, line: 0 };
+        assert!(!e.to_string().contains("step 0"), "{e}");
+        assert!(e.to_string().starts_with("outside the plan's steps"), "{e}");
+        let e = ExecError::Interrupted { step: 3, line: 9 };
+        assert!(e.to_string().starts_with("step 3 (line 9): "), "{e}");
+    }
+
+    #[test]
+    fn parts_read_back_as_they_are_written() {
+        for p in [Part::Header, Part::Step(7), Part::Footer, Part::SafeStop] {
+            let v = serde_json::to_value(p).unwrap();
+            assert_eq!(serde_json::from_value::<Part>(v).unwrap(), p);
+        }
+        assert!(
+            serde_json::from_value::<Part>(0.into()).is_err(),
+            "steps count from 1"
+        );
+        assert!(serde_json::from_value::<Part>("heder".into()).is_err());
+    }
 }
