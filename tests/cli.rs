@@ -315,12 +315,7 @@ fn labrun_with_stdin(args: &[&str], stdin: &[u8]) -> Output {
 
 /// The operator records of the one run folder under `runs`: (kind, message, who answered).
 fn operator_records(runs: &Path) -> Vec<(String, String, String)> {
-    let dir = std::fs::read_dir(runs)
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap()
-        .path();
+    let dir = common::run_dir(runs).expect("the run has a folder");
     labrun::exec::journal::read(&dir.join("journal.jsonl"))
         .unwrap()
         .values()

@@ -30,14 +30,6 @@ fn dna() -> (Compiled, Program) {
     (c, program)
 }
 
-fn run_dir(runs: &Path) -> Option<PathBuf> {
-    std::fs::read_dir(runs)
-        .ok()?
-        .filter_map(Result::ok)
-        .map(|e| e.path())
-        .find(|p| p.join("journal.jsonl").is_file())
-}
-
 /// Whether the run has reached the point to kill it at: its journal shows `at` lines sent
 /// and a line that contains every part of `marker` (parts joined by ` && `).
 fn reached(journal: &Path, at: usize, marker: &str) -> bool {
@@ -71,7 +63,7 @@ fn kill_when(
         if let Some(status) = child.try_wait().unwrap() {
             return Err(format!("the run ended ({status}) before {what}"));
         }
-        if let Some(d) = run_dir(runs) {
+        if let Some(d) = common::run_dir(runs) {
             if ready(&d.join("journal.jsonl")) {
                 child.kill().unwrap(); // SIGKILL
                 child.wait().unwrap();
@@ -418,31 +410,18 @@ fn killed_sim_run(protocol: &str, runs: &Path, at: usize, marker: &str) -> PathB
     .expect("the run is killed")
 }
 
-fn labrun_in(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_labrun"))
-        .current_dir(common::root())
-        .args(args)
-        .env("NO_COLOR", "1")
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
 #[test]
 fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
     let tmp = tempfile::tempdir().unwrap();
     let runs = tmp.path().join("runs");
     // A run on the in-process simulator, killed while the tool is being attached.
     let dir = killed_sim_run("protocols/minimal.proto", &runs, 12, "");
-    let (code, out, err) = labrun_in(&["status".as_ref(), dir.as_os_str()]);
+    let (code, out, err) = common::labrun_in(&["status".as_ref(), dir.as_os_str()]);
     assert_eq!(code, 0, "{out}{err}");
     assert!(out.contains("state: cut off"), "{out}");
     assert!(out.contains("sample") && out.contains("balance"), "{out}");
-    let (code, json, err) = labrun_in(&["status".as_ref(), dir.as_os_str(), "--json".as_ref()]);
+    let (code, json, err) =
+        common::labrun_in(&["status".as_ref(), dir.as_os_str(), "--json".as_ref()]);
     assert_eq!(code, 0, "{err}");
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(v["ending"]["state"], "cut_off");
@@ -464,7 +443,7 @@ fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
     assert!(!out.trim_end().ends_with(':'), "{out}");
     // Its bench ended with the process: a new one is built as the journal left it, and the
     // run carries on there, homing first.
-    let (code, out, err) = labrun_in(&["resume".as_ref(), dir.as_os_str()]);
+    let (code, out, err) = common::labrun_in(&["resume".as_ref(), dir.as_os_str()]);
     assert_eq!(code, 0, "{out}{err}");
     assert!(err.contains("it homes again"), "{err}");
     let records = labrun::exec::journal::read(&dir.join("journal.jsonl"))
@@ -482,7 +461,7 @@ fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
         0,
         r#""ev":"ack" && "gcode":"M280 P0 S20""#,
     );
-    let (code, _, err) = labrun_in(&["resume".as_ref(), held.as_os_str()]);
+    let (code, _, err) = common::labrun_in(&["resume".as_ref(), held.as_os_str()]);
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("labrun::resume::in_doubt"), "{err}");
     // A protocol that changed since is refused.
@@ -491,36 +470,36 @@ fn status_says_where_every_tube_is_and_resume_refuses_what_it_cannot_do() {
     std::fs::write(&copy, &text).unwrap();
     let dir2 = killed_sim_run(copy.to_str().unwrap(), &tmp.path().join("runs2"), 12, "");
     std::fs::write(&copy, text.replace("for 30 s", "for 40 s")).unwrap();
-    let (code, _, err) = labrun_in(&["status".as_ref(), dir2.as_os_str()]);
+    let (code, _, err) = common::labrun_in(&["status".as_ref(), dir2.as_os_str()]);
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("labrun::resume::plan_changed"), "{err}");
     // A journal that is not one.
     std::fs::write(dir2.join("journal.jsonl"), "not json\n{}\n").unwrap();
-    let (code, _, err) = labrun_in(&["resume".as_ref(), dir2.as_os_str()]);
+    let (code, _, err) = common::labrun_in(&["resume".as_ref(), dir2.as_os_str()]);
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("labrun::journal::torn"), "{err}");
 }
 
 /// `labrun protocols/minimal.proto` run to its end on the in-process simulator; its folder.
 fn finished_minimal_run(runs: &Path) -> PathBuf {
-    let (code, _, err) = labrun_in(&[
+    let (code, _, err) = common::labrun_in(&[
         "protocols/minimal.proto".as_ref(),
         "--runs".as_ref(),
         runs.as_os_str(),
     ]);
     assert_eq!(code, 0, "{err}");
-    run_dir(runs).unwrap()
+    common::run_dir(runs).unwrap()
 }
 
 #[test]
 fn a_finished_run_has_nothing_to_resume() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = finished_minimal_run(&tmp.path().join("runs"));
-    let (code, out, err) = labrun_in(&["resume".as_ref(), dir.as_os_str()]);
+    let (code, out, err) = common::labrun_in(&["resume".as_ref(), dir.as_os_str()]);
     assert_eq!(code, 0, "{err}");
     assert!(err.contains("nothing to resume"), "{err}");
     assert!(out.contains("sample") && out.contains("rack.A1"), "{out}");
-    let (_, out, _) = labrun_in(&["status".as_ref(), dir.as_os_str()]);
+    let (_, out, _) = common::labrun_in(&["status".as_ref(), dir.as_os_str()]);
     assert!(out.contains("state: finished"), "{out}");
 }
 
@@ -565,7 +544,7 @@ fn an_in_process_run_cut_off_anywhere_in_a_spin_resumes_on_a_board_that_lost_pow
         journal.push('\n');
         std::fs::write(dir.join("journal.jsonl"), journal).unwrap();
         let at = format!("{} {}", records[cut]["ev"], records[cut]["gcode"]);
-        let (code, out, err) = labrun_in(&["resume".as_ref(), dir.as_os_str()]);
+        let (code, out, err) = common::labrun_in(&["resume".as_ref(), dir.as_os_str()]);
         if code != 0 {
             failures.push(format!("cut after `{at}`: exit {code}\n{out}{err}"));
             continue;

@@ -23,6 +23,12 @@ pub(crate) struct ResumeArgs {
     /// Who answers the operator steps (see `labrun --help`).
     #[arg(long, value_enum, value_name = "WHO")]
     operator: Option<super::OperatorArg>,
+    /// Settle where a tube in doubt is, having looked at the bench: `TUBE=PLACE`, with PLACE
+    /// where its move came from or where it was going, as `labrun status` prints them
+    /// (`rack.A1`, `bucket 1`). The journal records it; the resume's detect checks the
+    /// buckets.
+    #[arg(long, value_name = "TUBE=PLACE")]
+    tube: Vec<String>,
 }
 
 #[derive(Args, Debug)]
@@ -119,16 +125,27 @@ fn torn_note(j: &journal::Read) -> Option<String> {
 pub(crate) fn resume(a: ResumeArgs) -> u8 {
     let Loaded {
         c,
-        replay,
+        mut replay,
         journal: read,
     } = match load(&a.dir) {
         Ok(l) => l,
         Err(code) => return code,
     };
-    if replay.ending == Ending::Finished {
+    if replay.ending == Ending::Finished && a.tube.is_empty() {
         eprintln!("labrun: {}", ResumeError::Finished);
         print_tubes(&replay);
         return EXIT_OK;
+    }
+    if replay.ending == Ending::Finished {
+        return refuse(ResumeError::Finished);
+    }
+    // What the operator settled, checked against the journal before anything changes.
+    let mut settled = Vec::with_capacity(a.tube.len());
+    for said in &a.tube {
+        match replay.settle(said) {
+            Ok((tube, at)) => settled.push((tube, at, said)),
+            Err(e) => return refuse(e),
+        }
     }
     // Nothing is sent, and nothing in the folder changes, unless the resume can be
     // journalled.
@@ -138,10 +155,17 @@ pub(crate) fn resume(a: ResumeArgs) -> u8 {
     if let Some(n) = torn_note(&read) {
         eprintln!("labrun: {n}; it is cut off before the resume appends");
     }
-    let journal = match Journal::open(&a.dir, read.whole_len()) {
+    let mut journal = match Journal::open(&a.dir, read.whole_len()) {
         Ok(j) => j,
         Err(e) => return refuse_folder(e),
     };
+    let t = read.lines.last().map_or(0.0, |l| l.record.t());
+    for (tube, at, said) in &settled {
+        if let Err(e) = journal.settled(tube, at, said, t) {
+            return refuse_folder(e);
+        }
+        eprintln!("labrun: settled: `{tube}` is at {at}, as the command line says; the journal records it");
+    }
     let run = &replay.run;
     let (recorded_camera, operator) = match &run.backend {
         Backend::Serial { camera, .. } | Backend::Http { camera, .. } => {

@@ -8,8 +8,8 @@
 //! vision saw and the verdict), `done` (a step finished, with the ledger), `stop` (the run
 //! stopped early: the error and the ledger, tubes in doubt marked), `end` (the run finished,
 //! with the ledger), `operator` (the operator carried out a step: its message and who
-//! answered, `auto` or `terminal`), `resume` (the run resumes: what it does first, see
-//! [`super::resume`]). A step a resume carries on from its middle has a `step` record with
+//! answered, `auto` or `terminal`), `settle` (a person said where a tube in doubt is, with
+//! `resume --tube`), `resume` (the run resumes: what it does first, see [`super::resume`]). A step a resume carries on from its middle has a `step` record with
 //! `from_line`, the first line it sends. Every record has `t`, seconds of machine time.
 //!
 //! Steps and lines count from 1 everywhere in the journal (`step`, `from_line`, the `resume`
@@ -98,6 +98,15 @@ pub enum Record {
         ledger: Vec<Tube>,
         t: f64,
     },
+    /// A person settled where a tube in doubt is (`labrun resume --tube TUBE=PLACE`): `said`
+    /// is what they gave, `at` the place it names, `by` where they said it.
+    Settle {
+        tube: String,
+        at: String,
+        said: String,
+        by: String,
+        t: f64,
+    },
     Resume(ResumeRecord),
     End {
         steps: usize,
@@ -105,6 +114,26 @@ pub enum Record {
         ledger: Vec<Tube>,
         t: f64,
     },
+}
+
+impl Record {
+    /// Seconds of machine time when it was written.
+    pub fn t(&self) -> f64 {
+        match self {
+            Record::Run(r) => r.t,
+            Record::Step(r) => r.t,
+            Record::Detect(r) => r.t,
+            Record::Resume(r) => r.t,
+            Record::Sent { t, .. }
+            | Record::Ack { t, .. }
+            | Record::Nak { t, .. }
+            | Record::Done { t, .. }
+            | Record::Operator { t, .. }
+            | Record::Stop { t, .. }
+            | Record::Settle { t, .. }
+            | Record::End { t, .. } => *t,
+        }
+    }
 }
 
 /// An `Option` field that must be there (`null` for none): serde lets an `Option` be left
@@ -356,6 +385,23 @@ impl Journal {
         Ok(Journal {
             dir: dir.to_path_buf(),
             file,
+        })
+    }
+
+    /// Records that a person settled where `tube` is (see [`Record::Settle`]).
+    pub fn settled(
+        &mut self,
+        tube: &str,
+        at: &crate::plan::Place,
+        said: &str,
+        t: f64,
+    ) -> io::Result<()> {
+        self.write(&Record::Settle {
+            tube: tube.to_owned(),
+            at: at.to_string(),
+            said: said.to_owned(),
+            by: "the command line (resume --tube)".into(),
+            t,
         })
     }
 

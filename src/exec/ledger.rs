@@ -114,6 +114,45 @@ impl Ledger {
         self.entries.iter().any(|e| e.doubt.is_some())
     }
 
+    /// The source and destination of the load or unload under way, with its tube.
+    pub fn transfer_ends(&self) -> Option<(&str, &Place, &Place)> {
+        self.moving
+            .as_ref()
+            .map(|(i, from, to)| (self.entries[*i].tube.as_str(), from, to))
+    }
+
+    /// The operator looked at the bench and says where the tube of the transfer under way
+    /// is: back at its source (the step is carried out again from its start) or at its
+    /// destination (the step carries on after its release). Nowhere else: labrun does not
+    /// plan a way on from a place the protocol never put the tube.
+    pub fn settle(&mut self, tube: &str, at: &Place) -> Result<(), String> {
+        let Some((i, from, to)) = self.moving.clone() else {
+            return Err(format!(
+                "no tube was on its way anywhere when the run ended: the journal knows where `{tube}` is"
+            ));
+        };
+        if self.entries[i].tube != tube {
+            return Err(format!(
+                "`{tube}` was not being moved when the run ended; `{}` was",
+                self.entries[i].tube
+            ));
+        }
+        if *at == from {
+            self.entries[i].at = Where::Place(from);
+            self.transfer = Transfer::Approaching;
+        } else if *at == to {
+            self.entries[i].at = Where::Place(to);
+            self.last_from[i] = Some(from);
+            self.transfer = Transfer::Released;
+        } else {
+            return Err(format!(
+                "`{tube}` can be settled at {from}, where it came from, or at {to}, where it was going, not at {at}: put it in one of them"
+            ));
+        }
+        self.entries[i].doubt = None;
+        Ok(())
+    }
+
     /// A step starts: a load or unload becomes the transfer under way.
     pub fn step_started(&mut self, action: &StepAction) {
         let (tube, from, to) = match action {

@@ -30,7 +30,7 @@ use super::{Ledger, Part, Where};
 use crate::backend::gcode;
 use crate::codegen::{self, Options};
 use crate::machine::Machine;
-use crate::plan::{Plan, StepAction};
+use crate::plan::{Place, Plan, StepAction};
 use crate::span::Span;
 
 impl From<JournalError> for ResumeError {
@@ -71,9 +71,16 @@ pub enum ResumeError {
     #[error("`{tube}` is in doubt: {why}")]
     #[diagnostic(
         code(labrun::resume::in_doubt),
-        help("look at the bench and put the tube where the journal says it should be, or finish the protocol by hand; labrun will not guess")
+        help("look at the bench, then say where the tube is: `labrun resume RUNDIR --tube TUBE=PLACE`, with PLACE where it came from or where it was going (put it in one of them first); labrun will not guess")
     )]
     InDoubt { tube: String, why: String },
+
+    #[error("`--tube {said}` cannot be settled: {why}")]
+    #[diagnostic(
+        code(labrun::resume::settle),
+        help("give `--tube TUBE=PLACE` only for the tube the resume says is in doubt, with the place you see it in: where it came from or where it was going")
+    )]
+    Settle { said: String, why: String },
 
     #[error("this run used the in-process simulator, which ended with it")]
     #[diagnostic(
@@ -409,6 +416,23 @@ impl Replay {
                     // The safe stop raised the arm.
                     r.disturbed = true;
                 }
+                Record::Settle { tube, at, .. } => {
+                    let place = r
+                        .ledger
+                        .transfer_ends()
+                        .and_then(|(_, from, to)| {
+                            [from, to].into_iter().find(|p| p.to_string() == *at).cloned()
+                        })
+                        .ok_or_else(|| {
+                            bad("at", format!("`{tube}` was settled at {at}, which is neither end of a move under way"))
+                        })?;
+                    r.ledger
+                        .settle(tube, &place)
+                        .map_err(|why| bad("tube", why))?;
+                    // The gripper line in doubt is settled with it.
+                    r.in_flight = None;
+                    r.doubts.retain(|(t, _)| t != tube);
+                }
                 Record::Resume(_) => {
                     r.resumes += 1;
                     r.ending = Ending::CutOff;
@@ -419,6 +443,50 @@ impl Replay {
             }
         }
         Ok(r)
+    }
+}
+
+impl Replay {
+    /// Applies a person's word on where a tube in doubt is: `said` is `TUBE=PLACE`, PLACE the
+    /// move's source or destination as `labrun status` prints them (`rack.A1`, `bucket 1`).
+    /// Returns the tube and the place, for the journal.
+    pub fn settle(&mut self, said: &str) -> Result<(String, Place), ResumeError> {
+        let refuse = |why: String| ResumeError::Settle {
+            said: said.to_owned(),
+            why,
+        };
+        let (tube, at) = said
+            .split_once('=')
+            .map(|(t, p)| (t.trim(), p.trim()))
+            .filter(|(t, p)| !t.is_empty() && !p.is_empty())
+            .ok_or_else(|| refuse("it is not of the form TUBE=PLACE".into()))?;
+        if self.ledger.get(tube).is_none() {
+            return Err(refuse(format!("the protocol has no tube `{tube}`")));
+        }
+        let squash = |s: &str| s.to_lowercase().replace(char::is_whitespace, "");
+        let Some((moving, from, to)) = self.ledger.transfer_ends() else {
+            return Err(refuse(format!(
+                "no tube was on its way anywhere when the run ended: the journal knows where `{tube}` is"
+            )));
+        };
+        if moving != tube {
+            return Err(refuse(format!(
+                "`{tube}` was not being moved when the run ended, so the journal knows where it is; `{moving}` was"
+            )));
+        }
+        let place = [from, to]
+            .into_iter()
+            .find(|p| squash(&p.to_string()) == squash(at))
+            .cloned()
+            .ok_or_else(|| {
+                refuse(format!(
+                    "`{at}` is neither {from}, where it came from, nor {to}, where it was going: put it in one of them and say which"
+                ))
+            })?;
+        self.ledger.settle(tube, &place).map_err(refuse)?;
+        self.in_flight = None;
+        self.doubts.retain(|(t, _)| t != tube);
+        Ok((tube.to_owned(), place))
     }
 }
 

@@ -106,6 +106,31 @@ pub fn labrun(args: &[&str]) -> Output {
         .expect("the labrun binary runs")
 }
 
+/// Runs the labrun binary from the crate root, without colour: its exit code, stdout and
+/// stderr.
+pub fn labrun_in(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_labrun"))
+        .current_dir(root())
+        .args(args)
+        .env("NO_COLOR", "1")
+        .output()
+        .expect("the labrun binary runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The run folder (the one with a journal) under `runs`.
+pub fn run_dir(runs: &Path) -> Option<PathBuf> {
+    std::fs::read_dir(runs)
+        .ok()?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .find(|p| p.join("journal.jsonl").is_file())
+}
+
 /// Sends SIGINT to a child process, as Ctrl-C at its terminal would.
 pub fn interrupt(child: &std::process::Child) {
     nix::sys::signal::kill(

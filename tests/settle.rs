@@ -1,0 +1,166 @@
+//! `labrun resume RUNDIR --tube TUBE=PLACE`: after the power went while the gripper held a
+//! tube, resume refuses to guess; the operator looks and says where the tube is, the
+//! journal records it, and the run carries on from there to where a clean run ends.
+//!
+//! Each run folder is a finished run's journal cut off just after the gripper closed on the
+//! first tube: what a SIGKILL (or a power cut) leaves there, since every record is synced as
+//! it is written. The in-process simulator ended with the run, so the resume builds a bench
+//! as a board that lost power: not homed, its gripper's hold unknown.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+struct Clean {
+    dir: PathBuf,
+    lines: Vec<String>,
+    records: Vec<Value>,
+}
+
+fn clean_minimal_run(runs: &Path) -> Clean {
+    let (code, _, err) = common::labrun_in(&[
+        "protocols/minimal.proto".as_ref(),
+        "--runs".as_ref(),
+        runs.as_os_str(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let dir = common::run_dir(runs).expect("the run has a folder");
+    let text = std::fs::read_to_string(dir.join("journal.jsonl")).unwrap();
+    let lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let records = lines
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    Clean {
+        dir,
+        lines,
+        records,
+    }
+}
+
+/// The journal's index of the acknowledged grip on the first loaded tube.
+fn grip_on_first_load(records: &[Value]) -> usize {
+    let load = records
+        .iter()
+        .find(|r| r["ev"] == "step" && r["action"] == "load")
+        .map(|r| r["step"].clone())
+        .expect("the run loads a tube");
+    records
+        .iter()
+        .position(|r| r["ev"] == "ack" && r["step"] == load && r["gcode"] == "M280 P0 S20")
+        .expect("the load grips its tube")
+}
+
+/// A run folder whose journal is the clean run's cut off after record `cut`.
+fn cut_folder(clean: &Clean, dir: &Path, cut: usize) -> PathBuf {
+    std::fs::create_dir_all(dir.join("frames")).unwrap();
+    std::fs::copy(clean.dir.join("plan.json"), dir.join("plan.json")).unwrap();
+    let mut journal = clean.lines[..=cut].join("\n");
+    journal.push('\n');
+    std::fs::write(dir.join("journal.jsonl"), journal).unwrap();
+    dir.to_path_buf()
+}
+
+fn records(dir: &Path) -> Vec<Value> {
+    labrun::exec::journal::read(&dir.join("journal.jsonl"))
+        .unwrap()
+        .values()
+}
+
+#[test]
+fn a_tube_in_doubt_is_settled_by_the_operator_and_the_run_ends_as_a_clean_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let clean = clean_minimal_run(&tmp.path().join("runs"));
+    let end = clean.records.last().unwrap().clone();
+    assert_eq!(end["ev"], "end");
+    let cut = grip_on_first_load(&clean.records);
+    for (k, place) in ["rack.A1", "bucket 1"].into_iter().enumerate() {
+        let dir = cut_folder(&clean, &tmp.path().join(format!("cut{k}")), cut);
+        // Without a word from the operator, the resume refuses.
+        let (code, _, err) = common::labrun_in(&["resume".as_ref(), dir.as_os_str()]);
+        assert_eq!(code, 1, "{err}");
+        assert!(err.contains("labrun::resume::in_doubt"), "{err}");
+        assert!(
+            err.contains("--tube"),
+            "the help says how to settle it: {err}"
+        );
+        // The operator put the tube back in its slot (or into its bucket) and says so.
+        let said = format!("sample={place}");
+        let (code, out, err) = common::labrun_in(&[
+            "resume".as_ref(),
+            dir.as_os_str(),
+            "--tube".as_ref(),
+            said.as_ref(),
+        ]);
+        assert_eq!(code, 0, "settled at {place}: {out}{err}");
+        let after = records(&dir);
+        let settle = after
+            .iter()
+            .find(|r| r["ev"] == "settle")
+            .expect("the journal records the settlement");
+        assert_eq!(settle["tube"], "sample");
+        assert_eq!(settle["at"], place);
+        assert_eq!(settle["said"], said);
+        assert!(settle["by"].as_str().unwrap().contains("--tube"));
+        let last = after.last().unwrap();
+        assert_eq!(last["ev"], "end", "settled at {place}: {last}");
+        assert_eq!(last["ledger"], end["ledger"], "settled at {place}");
+        // The tube is picked again only if it went back to its slot.
+        let grips = |rs: &[Value]| {
+            rs.iter()
+                .filter(|r| r["ev"] == "ack" && r["gcode"] == "M280 P0 S20")
+                .count()
+        };
+        let extra = grips(&after) - grips(&clean.records);
+        assert_eq!(extra, usize::from(place == "rack.A1"), "settled at {place}");
+        // The folder reads back: status knows the run finished.
+        let (code, out, err) = common::labrun_in(&["status".as_ref(), dir.as_os_str()]);
+        assert_eq!(code, 0, "{err}");
+        assert!(out.contains("state: finished"), "{out}");
+    }
+}
+
+#[test]
+fn a_settlement_that_cannot_be_true_is_refused_and_the_folder_is_left_as_it_was() {
+    let tmp = tempfile::tempdir().unwrap();
+    let clean = clean_minimal_run(&tmp.path().join("runs"));
+    let cut = grip_on_first_load(&clean.records);
+    let dir = cut_folder(&clean, &tmp.path().join("cut"), cut);
+    let before = std::fs::read(dir.join("journal.jsonl")).unwrap();
+    for (said, why) in [
+        ("sample=rack.B3", "neither rack.A1"),
+        ("sample=bucket 2", "neither rack.A1"),
+        ("nosuch=rack.A1", "no tube `nosuch`"),
+        ("balance=rack.A2", "`sample` was"),
+        ("sample", "TUBE=PLACE"),
+        ("=rack.A1", "TUBE=PLACE"),
+    ] {
+        let (code, _, err) = common::labrun_in(&[
+            "resume".as_ref(),
+            dir.as_os_str(),
+            "--tube".as_ref(),
+            said.as_ref(),
+        ]);
+        assert_eq!(code, 1, "{said}: {err}");
+        assert!(err.contains("labrun::resume::settle"), "{said}: {err}");
+        // The diagnostic as one line of words: miette wraps it to the terminal.
+        let words: Vec<&str> = err.split_whitespace().filter(|w| *w != "|").collect();
+        assert!(words.join(" ").contains(why), "{said}: {err}");
+        assert_eq!(
+            std::fs::read(dir.join("journal.jsonl")).unwrap(),
+            before,
+            "{said}: the journal changed"
+        );
+    }
+    // A finished run has nothing to settle.
+    let (code, _, err) = common::labrun_in(&[
+        "resume".as_ref(),
+        clean.dir.as_os_str(),
+        "--tube".as_ref(),
+        "sample=rack.A1".as_ref(),
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("labrun::resume::finished"), "{err}");
+}
