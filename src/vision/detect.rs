@@ -901,8 +901,10 @@ const HUES: &[(&str, f64, f64)] = &[
 ];
 
 /// Without a palette, a hue this many degrees inside its range is read with full
-/// confidence: the same cap's hue moves by some 10–25° between renderers and cameras.
-const HUE_MARGIN: f64 = 12.0;
+/// confidence. A cap's hue moves by 10–25° between renderers and cameras, more than any
+/// margin can absorb (that is what `calibrate vision --teach` is for); 12° cost a tenth of
+/// the varied family's insertion trials and caught no more wrong colours than 8°.
+const HUE_MARGIN: f64 = 8.0;
 
 /// Saturation (chroma over the brightest channel) of a cap's most chromatic third that
 /// tells pink (0.34–0.60 on both renderers) from red (0.65–0.93), and the distance from it
@@ -916,10 +918,14 @@ const PINK_BAND: f64 = 0.1;
 const CAP_SATURATION: f64 = 0.12;
 
 /// Share of a hole's centre brighter than its surround (a highlight), and the texture,
-/// either of which a clear cap must show to be read with confidence: without them a lit,
-/// grey recess and a clear cap look the same.
+/// either of which a clear cap must show to be read with confidence unless even its darkest
+/// tenth is lit like the scene's light surfaces (`CLEAR_LIT` of them): otherwise a lit,
+/// grey recess and a clear cap look the same. On the labrun and varied families, clear
+/// caps with neither cue had their darkest tenth at 0.67–0.92 of the light surfaces, empty
+/// holes read as clear at 0.35–0.56 (one at 0.73).
 const CLEAR_HIGHLIGHT: f64 = 0.03;
 const CLEAR_TEXTURE: f64 = 0.1;
+const CLEAR_LIT: f64 = 0.65;
 
 /// Reads a hole found at `c`. A hole is a recess: darker than whatever surrounds it and
 /// than the scene's light surfaces, grey and flat. A tube's cap, coloured or clear, lifts
@@ -1041,7 +1047,7 @@ fn occupancy(
         // Near the line between clear and coloured, be less sure.
         confidence = confidence.min(colored.abs().clamp(0.0, 1.0));
         if colourful < pri.clear_chroma {
-            if specular < CLEAR_HIGHLIGHT && texture < CLEAR_TEXTURE {
+            if specular < CLEAR_HIGHLIGHT && texture < CLEAR_TEXTURE && floor < CLEAR_LIT {
                 confidence = confidence.min(UNSURE);
             }
             return "clear";
@@ -1222,9 +1228,9 @@ mod tests {
     }
 
     #[test]
-    fn a_lit_grey_disc_is_a_clear_cap_only_with_a_highlight_to_show_it() {
+    fn a_grey_disc_is_a_clear_cap_only_with_a_highlight_or_the_light_to_show_it() {
         // Flat and grey, as bright as a lit recess can be: clear, but not to act on.
-        let flat = read(150.0, |img| disc(img, 31, [140.0; 3]));
+        let flat = read(150.0, |img| disc(img, 31, [110.0; 3]));
         assert!(
             flat.occupied && flat.color == Some("clear"),
             "{:?}",
@@ -1233,11 +1239,15 @@ mod tests {
         assert!(flat.confidence < LOW_CONFIDENCE, "{}", flat.confidence);
         // The same disc with a cap's highlight on it.
         let glossy = read(150.0, |img| {
-            disc(img, 31, [140.0; 3]);
+            disc(img, 31, [110.0; 3]);
             disc(img, 8, [235.0; 3]);
         });
         assert!(glossy.occupied && glossy.color == Some("clear"));
         assert!(glossy.confidence >= LOW_CONFIDENCE, "{}", glossy.confidence);
+        // Flat, but lit to its darkest part like the scene's light surfaces: a cap.
+        let bright = read(150.0, |img| disc(img, 31, [145.0; 3]));
+        assert!(bright.occupied && bright.color == Some("clear"));
+        assert!(bright.confidence >= LOW_CONFIDENCE, "{}", bright.confidence);
     }
 
     #[test]
@@ -1280,7 +1290,7 @@ mod tests {
         assert_eq!(name_hue(330.0, 0.9, false).0, "pink");
         // Purple's edge with pink lies at 305 degrees, unsure close to it.
         assert_eq!(name_hue(290.0, 0.6, false), ("purple", 15.0 / HUE_MARGIN));
-        let (name, sure) = name_hue(308.0, 0.6, false);
+        let (name, sure) = name_hue(307.0, 0.6, false);
         assert_eq!(name, "pink");
         assert!(sure < LOW_CONFIDENCE);
     }
