@@ -513,15 +513,9 @@ fn a_finished_run_has_nothing_to_resume() {
 #[test]
 fn an_in_process_run_cut_off_anywhere_in_a_spin_resumes_on_a_board_that_lost_power() {
     let tmp = tempfile::tempdir().unwrap();
-    let clean = finished_minimal_run(&tmp.path().join("runs"));
-    let text = std::fs::read_to_string(clean.join("journal.jsonl")).unwrap();
-    let lines: Vec<&str> = text.lines().collect();
-    let records: Vec<serde_json::Value> = lines
-        .iter()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    let end_ledger = records.last().unwrap()["ledger"].clone();
-    assert_eq!(records.last().unwrap()["ev"], "end");
+    let clean = common::CleanRun::of("protocols/minimal.proto", &tmp.path().join("runs"));
+    let records = &clean.records;
+    let end_ledger = clean.end_ledger();
     let on = "M42 P0 S1";
     let spin = records
         .iter()
@@ -537,12 +531,7 @@ fn an_in_process_run_cut_off_anywhere_in_a_spin_resumes_on_a_board_that_lost_pow
     assert!(cuts.len() >= 8, "{cuts:?}");
     let mut failures = Vec::new();
     for (k, &cut) in cuts.iter().enumerate() {
-        let dir = tmp.path().join(format!("cut{k}"));
-        std::fs::create_dir_all(dir.join("frames")).unwrap();
-        std::fs::copy(clean.join("plan.json"), dir.join("plan.json")).unwrap();
-        let mut journal = lines[..=cut].join("\n");
-        journal.push('\n');
-        std::fs::write(dir.join("journal.jsonl"), journal).unwrap();
+        let dir = clean.cut(&tmp.path().join(format!("cut{k}")), cut);
         let at = format!("{} {}", records[cut]["ev"], records[cut]["gcode"]);
         let (code, out, err) = common::labrun_in(&["resume".as_ref(), dir.as_os_str()]);
         if code != 0 {
@@ -571,5 +560,98 @@ fn an_in_process_run_cut_off_anywhere_in_a_spin_resumes_on_a_board_that_lost_pow
             ));
         }
     }
+    assert!(failures.is_empty(), "{}", failures.join("\n\n"));
+}
+
+/// DNA extraction on the in-process simulator, cut off in the first step of every kind it
+/// has (home, attach_tool, detect, load, park, spin, unload, pause, place, fill, wait): just
+/// after the step's start, halfway through its records, and with every line acknowledged
+/// but its `done` not written. Like the spin test above, each cut is a finished run's
+/// journal truncated there, which is what a SIGKILL leaves. Each resumes on a bench rebuilt
+/// as a board that lost power. Where the cut leaves a tube in the gripper the resume must
+/// refuse, and then the operator settles it back at its source (`--tube`); nowhere else may
+/// it refuse. Every run must end with every tube where the clean run left it.
+#[test]
+fn an_in_process_run_cut_off_in_every_kind_of_step_resumes_on_a_board_that_lost_power() {
+    let tmp = tempfile::tempdir().unwrap();
+    let clean = common::CleanRun::of("protocols/dna_extraction.proto", &tmp.path().join("runs"));
+    let records = &clean.records;
+    let end_ledger = clean.end_ledger();
+    // The first step of each kind: its record's index, its `done`'s, and the record.
+    let mut kinds = BTreeSet::new();
+    let mut cuts = Vec::new();
+    for (s, r) in records.iter().enumerate() {
+        if r["ev"] != "step" || !kinds.insert(r["action"].as_str().unwrap().to_owned()) {
+            continue;
+        }
+        let done = s + records[s..]
+            .iter()
+            .position(|d| d["ev"] == "done" && d["step"] == r["step"])
+            .expect("the clean run finished the step");
+        let mut at = vec![s, (s + done) / 2, done - 1];
+        at.dedup();
+        cuts.extend(at.into_iter().map(|c| (c, r.clone())));
+    }
+    for kind in [
+        "home",
+        "attach_tool",
+        "detect",
+        "load",
+        "park",
+        "spin",
+        "unload",
+        "pause",
+        "place",
+        "fill",
+        "wait",
+    ] {
+        assert!(kinds.contains(kind), "the protocol has no `{kind}` step");
+    }
+    let resume = |k: usize, cut: usize, step: &serde_json::Value| -> Result<(), String> {
+        let dir = clean.cut(&tmp.path().join(format!("cut{k}")), cut);
+        let at = format!(
+            "cut in step {} (`{}`) after `{} {}`",
+            step["step"], step["action"], records[cut]["ev"], records[cut]["gcode"]
+        );
+        let (mut code, mut out, mut err) = common::labrun_in(&["resume".as_ref(), dir.as_os_str()]);
+        if code == 1 && err.contains("labrun::resume::in_doubt") {
+            let source = match step["action"].as_str() {
+                Some("load") => step["from"].as_str().unwrap().to_owned(),
+                Some("unload") => format!("bucket {}", step["bucket"]),
+                _ => return Err(format!("{at}: a tube in doubt outside a transfer\n{err}")),
+            };
+            let said = format!("{}={source}", step["tube"].as_str().unwrap());
+            (code, out, err) = common::labrun_in(&[
+                "resume".as_ref(),
+                dir.as_os_str(),
+                "--tube".as_ref(),
+                said.as_ref(),
+            ]);
+        }
+        if code != 0 {
+            return Err(format!("{at}: exit {code}\n{out}{err}"));
+        }
+        let after = labrun::exec::journal::read(&dir.join("journal.jsonl"))
+            .unwrap()
+            .values();
+        let end = after.last().unwrap();
+        if end["ev"] != "end" || end["ledger"] != end_ledger {
+            return Err(format!("{at}: ended with {end}"));
+        }
+        Ok(())
+    };
+    // Two at a time, one a core.
+    let run = |part: Vec<(usize, &(usize, serde_json::Value))>| {
+        part.into_iter()
+            .filter_map(|(k, (cut, step))| resume(k, *cut, step).err())
+            .collect::<Vec<_>>()
+    };
+    let (even, odd): (Vec<_>, Vec<_>) = cuts.iter().enumerate().partition(|(k, _)| k % 2 == 0);
+    let failures: Vec<String> = std::thread::scope(|s| {
+        let a = s.spawn(|| run(even));
+        let b = run(odd);
+        a.join().unwrap().into_iter().chain(b).collect()
+    });
+    assert!(cuts.len() >= 30, "{} cuts", cuts.len());
     assert!(failures.is_empty(), "{}", failures.join("\n\n"));
 }

@@ -9,36 +9,9 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde_json::Value;
-
-struct Clean {
-    dir: PathBuf,
-    lines: Vec<String>,
-    records: Vec<Value>,
-}
-
-fn clean_minimal_run(runs: &Path) -> Clean {
-    let (code, _, err) = common::labrun_in(&[
-        "protocols/minimal.proto".as_ref(),
-        "--runs".as_ref(),
-        runs.as_os_str(),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let dir = common::run_dir(runs).expect("the run has a folder");
-    let text = std::fs::read_to_string(dir.join("journal.jsonl")).unwrap();
-    let lines: Vec<String> = text.lines().map(str::to_owned).collect();
-    let records = lines
-        .iter()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    Clean {
-        dir,
-        lines,
-        records,
-    }
-}
 
 /// The journal's index of the acknowledged grip on the first loaded tube.
 fn grip_on_first_load(records: &[Value]) -> usize {
@@ -53,16 +26,6 @@ fn grip_on_first_load(records: &[Value]) -> usize {
         .expect("the load grips its tube")
 }
 
-/// A run folder whose journal is the clean run's cut off after record `cut`.
-fn cut_folder(clean: &Clean, dir: &Path, cut: usize) -> PathBuf {
-    std::fs::create_dir_all(dir.join("frames")).unwrap();
-    std::fs::copy(clean.dir.join("plan.json"), dir.join("plan.json")).unwrap();
-    let mut journal = clean.lines[..=cut].join("\n");
-    journal.push('\n');
-    std::fs::write(dir.join("journal.jsonl"), journal).unwrap();
-    dir.to_path_buf()
-}
-
 fn records(dir: &Path) -> Vec<Value> {
     labrun::exec::journal::read(&dir.join("journal.jsonl"))
         .unwrap()
@@ -72,12 +35,12 @@ fn records(dir: &Path) -> Vec<Value> {
 #[test]
 fn a_tube_in_doubt_is_settled_by_the_operator_and_the_run_ends_as_a_clean_one() {
     let tmp = tempfile::tempdir().unwrap();
-    let clean = clean_minimal_run(&tmp.path().join("runs"));
+    let clean = common::CleanRun::of("protocols/minimal.proto", &tmp.path().join("runs"));
     let end = clean.records.last().unwrap().clone();
     assert_eq!(end["ev"], "end");
     let cut = grip_on_first_load(&clean.records);
     for (k, place) in ["rack.A1", "bucket 1"].into_iter().enumerate() {
-        let dir = cut_folder(&clean, &tmp.path().join(format!("cut{k}")), cut);
+        let dir = clean.cut(&tmp.path().join(format!("cut{k}")), cut);
         // Without a word from the operator, the resume refuses.
         let (code, _, err) = common::labrun_in(&["resume".as_ref(), dir.as_os_str()]);
         assert_eq!(code, 1, "{err}");
@@ -125,9 +88,9 @@ fn a_tube_in_doubt_is_settled_by_the_operator_and_the_run_ends_as_a_clean_one() 
 #[test]
 fn a_settlement_that_cannot_be_true_is_refused_and_the_folder_is_left_as_it_was() {
     let tmp = tempfile::tempdir().unwrap();
-    let clean = clean_minimal_run(&tmp.path().join("runs"));
+    let clean = common::CleanRun::of("protocols/minimal.proto", &tmp.path().join("runs"));
     let cut = grip_on_first_load(&clean.records);
-    let dir = cut_folder(&clean, &tmp.path().join("cut"), cut);
+    let dir = clean.cut(&tmp.path().join("cut"), cut);
     let before = std::fs::read(dir.join("journal.jsonl")).unwrap();
     for (said, why) in [
         ("sample=rack.B3", "neither rack.A1"),

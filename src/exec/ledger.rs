@@ -209,12 +209,13 @@ impl Ledger {
     /// A step finished: operator steps take effect; a transfer must have released its tube.
     pub fn step_finished(&mut self, action: &StepAction) {
         if let StepAction::Place { tube, at } = action {
-            if let Some(i) = self.index(tube) {
+            let placed = Where::Place(Place::Slot(at.clone()));
+            if let Some(i) = self.index(tube).filter(|&i| self.entries[i].at != placed) {
                 self.last_from[i] = match &self.entries[i].at {
                     Where::Place(p) => Some(p.clone()),
                     Where::Gripper { .. } => None,
                 };
-                self.entries[i].at = Where::Place(Place::Slot(at.clone()));
+                self.entries[i].at = placed;
                 self.entries[i].doubt = None;
             }
         }

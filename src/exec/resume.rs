@@ -365,7 +365,15 @@ impl Replay {
                         r.spun_from = None;
                     }
                 }
-                Record::Operator { step, .. } if Some(*step) == cur => r.operator_done = true,
+                Record::Operator { step, .. } if Some(*step) == cur => {
+                    r.operator_done = true;
+                    // A tube the operator put in place is there, whether or not the
+                    // step's `done` was written after.
+                    let action = &plan.steps[step - 1].action;
+                    if matches!(action, StepAction::Place { .. }) {
+                        r.ledger.step_finished(action);
+                    }
+                }
                 Record::Operator { step, .. } => {
                     return Err(bad(
                         "step",

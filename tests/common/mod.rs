@@ -131,6 +131,52 @@ pub fn run_dir(runs: &Path) -> Option<PathBuf> {
         .find(|p| p.join("journal.jsonl").is_file())
 }
 
+/// A protocol run to its end on the in-process simulator: its folder and its journal, as
+/// lines and as JSON records.
+pub struct CleanRun {
+    pub dir: PathBuf,
+    pub lines: Vec<String>,
+    pub records: Vec<serde_json::Value>,
+}
+
+impl CleanRun {
+    /// Runs `protocol` (a path from the crate root) with its run folder under `runs`.
+    pub fn of(protocol: &str, runs: &Path) -> CleanRun {
+        let (code, _, err) = labrun_in(&[protocol.as_ref(), "--runs".as_ref(), runs.as_os_str()]);
+        assert_eq!(code, 0, "{err}");
+        let dir = run_dir(runs).expect("the run has a folder");
+        let text = std::fs::read_to_string(dir.join("journal.jsonl")).unwrap();
+        let lines: Vec<String> = text.lines().map(str::to_owned).collect();
+        let records = lines
+            .iter()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        CleanRun {
+            dir,
+            lines,
+            records,
+        }
+    }
+
+    /// A run folder at `dir` whose journal is this run's cut off after record `cut`: what a
+    /// SIGKILL there leaves, since every record is synced as it is written.
+    pub fn cut(&self, dir: &Path, cut: usize) -> PathBuf {
+        std::fs::create_dir_all(dir.join("frames")).unwrap();
+        std::fs::copy(self.dir.join("plan.json"), dir.join("plan.json")).unwrap();
+        let mut journal = self.lines[..=cut].join("\n");
+        journal.push('\n');
+        std::fs::write(dir.join("journal.jsonl"), journal).unwrap();
+        dir.to_path_buf()
+    }
+
+    /// The ledger the run ended with.
+    pub fn end_ledger(&self) -> serde_json::Value {
+        let end = self.records.last().expect("the journal has records");
+        assert_eq!(end["ev"], "end");
+        end["ledger"].clone()
+    }
+}
+
 /// Sends SIGINT to a child process, as Ctrl-C at its terminal would.
 pub fn interrupt(child: &std::process::Child) {
     nix::sys::signal::kill(
