@@ -1,5 +1,5 @@
-//! Properties: the front ends and the planner never panic on any input, and every protocol
-//! that compiles produces G-code.
+//! Properties: the front ends and the planner never panic on any input, every protocol
+//! that compiles produces G-code, and protocols valid by construction compile.
 
 use labrun::codegen::Options;
 use labrun::driver::{compile_bytes, gcode};
@@ -114,8 +114,46 @@ fn shaped() -> impl Strategy<Value = String> {
     })
 }
 
+/// Protocols valid by construction: rounds of two tubes of one volume and different colours
+/// loaded opposite each other, spun, unloaded, then a wait, a pause, or a pause and both
+/// refilled alike.
+fn valid() -> impl Strategy<Value = String> {
+    let after = prop_oneof![
+        (1u32..100).prop_map(|d| format!("wait {d} s")),
+        Just("pause \"check\"".to_owned()),
+        (100u32..1500)
+            .prop_map(|v| format!("pause \"refill\"\n fill a to {v} uL\n fill b to {v} uL")),
+    ];
+    let round = (
+        prop::sample::select(&["1", "2", "any"][..]),
+        // The benchtop centrifuge has one speed.
+        prop::sample::select(&["10000 rpm", "6708 xg"][..]),
+        1u32..300,
+        after,
+    )
+        .prop_map(|(bucket, speed, secs, after)| {
+            format!(
+                "load a into bucket {bucket}\n load b into bucket opposite a\n spin {speed} for {secs} s\n unload a\n unload b\n {after}"
+            )
+        });
+    (100u32..1500, prop::collection::vec(round, 1..6)).prop_map(|(volume, rounds)| {
+        format!(
+            "protocol \"p\" {{\n tube a {volume} uL at rack.A1 color red\n tube b {volume} uL at rack.A2 color blue\n step \"s\" {{\n {}\n }}\n}}\n",
+            rounds.join("\n ")
+        )
+    })
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 512, .. ProptestConfig::default() })]
+
+    #[test]
+    fn valid_protocols_compile_and_generate(text in valid()) {
+        let c = compile_bytes("prop", text.as_bytes(), Format::Proto, std::path::Path::new(""), None)
+            .map_err(|d| TestCaseError::fail(format!("{text}\n{}", d.render(labrun::diag::Style::Plain { width: 80 }))))?;
+        let program = gcode(&c, Options::default()).expect("a compiled plan always has G-code");
+        prop_assert!(!program.render().is_empty());
+    }
 
     #[test]
     fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..512)) {

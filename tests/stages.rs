@@ -52,10 +52,40 @@ fn gcode_previews() {
 
 #[test]
 fn every_protocol_is_covered() {
-    // The glob above must see every protocol the helper lists (and so would a new one).
+    // Every protocol has a reviewed snapshot at every stage, and every stage snapshot has its
+    // protocol: a protocol the glob missed, or one removed without its snapshots, fails.
+    let stages = ["plans", "plans_as_json", "gcode_previews"];
+    let protocols: Vec<String> = common::protocols()
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
     assert!(
-        common::protocols().len() >= 5,
-        "protocols/ holds the dna extraction and at least four more"
+        protocols.iter().any(|p| p == "dna_extraction.proto") && protocols.len() >= 5,
+        "protocols/ holds the dna extraction and at least four more: {protocols:?}"
+    );
+    let mut want: Vec<String> = stages
+        .iter()
+        .flat_map(|s| {
+            protocols
+                .iter()
+                .map(move |p| format!("stages__{s}@{p}.snap"))
+        })
+        .collect();
+    want.sort();
+    let mut have: Vec<String> = std::fs::read_dir(root().join("tests/snapshots"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| {
+            n.ends_with(".snap")
+                && stages
+                    .iter()
+                    .any(|s| n.starts_with(&format!("stages__{s}@")))
+        })
+        .collect();
+    have.sort();
+    assert_eq!(
+        have, want,
+        "stage snapshots and protocols/ must match one to one"
     );
 }
 

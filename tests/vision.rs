@@ -163,21 +163,24 @@ fn unreadable_files_are_refused() {
     let truncated = dir.join("cut.png");
     let full = std::fs::read(common::root().join("tests/data/frames/clean.png")).unwrap();
     std::fs::write(&truncated, &full[..full.len() / 3]).unwrap();
-    for p in [dir.join("missing.png"), text, truncated, dir.clone()] {
+    // A missing file, one that is no image, and a folder: refused as unreadable.
+    for p in [dir.join("missing.png"), text, dir.clone()] {
         let r = load_image(&p.display().to_string(), &m);
         assert!(
-            matches!(
-                r,
-                Err(VisionError::Unreadable { .. }) | Err(VisionError::OpenCv { .. })
-            ) || r.is_ok(),
-            "{p:?}"
+            matches!(r, Err(VisionError::Unreadable { .. })),
+            "{p:?}: {r:?}"
         );
-        // A truncated PNG may still decode (OpenCV fills the rest); then it is only a frame.
-        if let Ok(img) = r {
-            let _ = Detector::new(&m, Preset::Default)
+    }
+    // A truncated PNG is refused, or decodes with the rest filled in (OpenCV's choice, by
+    // version); then it is only a frame, and reading it must not fail.
+    match load_image(&truncated.display().to_string(), &m) {
+        Err(VisionError::Unreadable { .. }) => {}
+        Ok(img) => {
+            Detector::new(&m, Preset::Default)
                 .detect(&img, "cut")
                 .unwrap();
         }
+        Err(e) => panic!("a truncated PNG: {e:?}"),
     }
     // Through the CLI: a diagnostic with a code, exit 1, and the other images still read.
     let o = Command::new(env!("CARGO_BIN_EXE_labrun"))
