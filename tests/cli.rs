@@ -313,6 +313,25 @@ fn labrun_with_stdin(args: &[&str], stdin: &[u8]) -> Output {
     child.wait_with_output().unwrap()
 }
 
+/// `protocols/balance_demo.proto` with `--operator terminal`, `stdin` typed at it, its runs
+/// in a fresh scratch folder `name`: the output and the folder.
+fn balance_demo_at_the_terminal(name: &str, stdin: &[u8]) -> (Output, PathBuf) {
+    let runs = scratch(name);
+    let _ = std::fs::remove_dir_all(&runs);
+    let runs_arg = runs.display().to_string();
+    let o = labrun_with_stdin(
+        &[
+            "protocols/balance_demo.proto",
+            "--operator",
+            "terminal",
+            "--runs",
+            &runs_arg,
+        ],
+        stdin,
+    );
+    (o, runs)
+}
+
 /// The operator records of the one run folder under `runs`: (kind, message, who answered).
 fn operator_records(runs: &Path) -> Vec<(String, String, String)> {
     let dir = common::run_dir(runs).expect("the run has a folder");
@@ -349,19 +368,7 @@ fn the_operator_is_chosen_and_says_who_answered() {
     let _ = std::fs::remove_dir_all(&runs);
 
     // A person presses Enter at each of the three operator steps.
-    let runs = scratch("operator-terminal");
-    let _ = std::fs::remove_dir_all(&runs);
-    let runs_arg = runs.display().to_string();
-    let o = labrun_with_stdin(
-        &[
-            "protocols/balance_demo.proto",
-            "--operator",
-            "terminal",
-            "--runs",
-            &runs_arg,
-        ],
-        b"\n\n\n",
-    );
+    let (o, runs) = balance_demo_at_the_terminal("operator-terminal", b"\n\n\n");
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(0), "{err}");
     assert_eq!(
@@ -378,20 +385,8 @@ fn the_operator_is_chosen_and_says_who_answered() {
 
     // Standard input ends before the second step is confirmed: a clear error, no hang, and
     // the run stops safely with a journal that says why.
-    let runs = scratch("operator-eof");
-    let _ = std::fs::remove_dir_all(&runs);
-    let runs_arg = runs.display().to_string();
     let start = std::time::Instant::now();
-    let o = labrun_with_stdin(
-        &[
-            "protocols/balance_demo.proto",
-            "--operator",
-            "terminal",
-            "--runs",
-            &runs_arg,
-        ],
-        b"\n",
-    );
+    let (o, runs) = balance_demo_at_the_terminal("operator-eof", b"\n");
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(3), "{err}");
     assert!(start.elapsed() < std::time::Duration::from_secs(60));

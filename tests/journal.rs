@@ -9,7 +9,6 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use labrun::driver::compile_file;
 use labrun::exec::journal::{self, Record};
@@ -122,37 +121,19 @@ fn what_the_journal_writes_it_reads_back_the_same() {
     assert!(ops.iter().all(|o| o.2 == labrun::exec::Answerer::Auto));
 }
 
-fn labrun(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_labrun"))
-        .current_dir(common::root())
-        .args(args)
-        .stdin(std::process::Stdio::null())
-        .output()
-        .unwrap();
-    (
-        o.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&o.stdout).into_owned(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
-}
-
 fn finished_run(tmp: &Path, protocol: &str) -> PathBuf {
     let runs = tmp.join("runs");
-    let (code, _, err) = labrun(&[protocol.as_ref(), "--runs".as_ref(), runs.as_os_str()]);
+    let (code, _, err) =
+        common::labrun_in(&[protocol.as_ref(), "--runs".as_ref(), runs.as_os_str()]);
     assert_eq!(code, 0, "{err}");
-    std::fs::read_dir(&runs)
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap()
-        .path()
+    common::run_dir(&runs).expect("the run has a folder")
 }
 
 /// A run of the minimal protocol stopped by a refused line before its first load, with no
 /// tube in the gripper.
 fn stopped_run(tmp: &Path) -> PathBuf {
     let runs = tmp.join("runs");
-    let (code, _, err) = labrun(&[
+    let (code, _, err) = common::labrun_in(&[
         "protocols/minimal.proto".as_ref(),
         "--fault".as_ref(),
         "firmware-error@15".as_ref(),
@@ -160,12 +141,7 @@ fn stopped_run(tmp: &Path) -> PathBuf {
         runs.as_os_str(),
     ]);
     assert_eq!(code, 3, "{err}");
-    std::fs::read_dir(&runs)
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap()
-        .path()
+    common::run_dir(&runs).expect("the run has a folder")
 }
 
 /// Every file of a run folder, for checking that a refusal changed nothing.
@@ -223,7 +199,7 @@ fn a_refused_resume_changes_nothing_in_the_run_folder() {
         std::fs::write(&journal, &text).unwrap();
         let before = snapshot(&dir);
         for cmd in ["resume", "status"] {
-            let (exit, out, err) = labrun(&[cmd.as_ref(), dir.as_os_str()]);
+            let (exit, out, err) = common::labrun_in(&[cmd.as_ref(), dir.as_os_str()]);
             assert_eq!(exit, 1, "{cmd} {code}: {out}{err}");
             assert!(err.contains(code), "{cmd} {code}: {err}");
             assert_eq!(
@@ -239,13 +215,13 @@ fn a_refused_resume_changes_nothing_in_the_run_folder() {
     perm.set_readonly(true);
     std::fs::set_permissions(&journal, perm).unwrap();
     let before = snapshot(&dir);
-    let (exit, out, err) = labrun(&["resume".as_ref(), dir.as_os_str()]);
+    let (exit, out, err) = common::labrun_in(&["resume".as_ref(), dir.as_os_str()]);
     assert_eq!(exit, 1, "{out}{err}");
     assert!(err.contains("labrun::journal::read_only"), "{err}");
     assert!(!err.contains("resuming"), "{err}");
     assert_eq!(snapshot(&dir), before);
     // `status` only reads: a read-only folder is fine.
-    let (exit, _, err) = labrun(&["status".as_ref(), dir.as_os_str()]);
+    let (exit, _, err) = common::labrun_in(&["status".as_ref(), dir.as_os_str()]);
     assert_eq!(exit, 0, "{err}");
     use std::os::unix::fs::PermissionsExt;
     std::fs::set_permissions(&journal, std::fs::Permissions::from_mode(0o644)).unwrap();
@@ -259,13 +235,13 @@ fn a_last_line_cut_short_by_a_crash_is_left_out_and_cut_off_before_the_resume() 
     let good = std::fs::read_to_string(&journal).unwrap();
     let whole = good.lines().count();
     std::fs::write(&journal, format!("{good}{{\"ev\":\"sent\",\"step\":4,\"gc")).unwrap();
-    let (exit, out, _) = labrun(&["status".as_ref(), dir.as_os_str()]);
+    let (exit, out, _) = common::labrun_in(&["status".as_ref(), dir.as_os_str()]);
     assert_eq!(exit, 0);
     assert!(
         out.contains(&format!("last line (line {}", whole + 1)),
         "{out}"
     );
-    let (exit, out, err) = labrun(&["resume".as_ref(), dir.as_os_str()]);
+    let (exit, out, err) = common::labrun_in(&["resume".as_ref(), dir.as_os_str()]);
     assert_eq!(exit, 0, "{out}{err}");
     let after = std::fs::read_to_string(&journal).unwrap();
     assert!(after.starts_with(&good), "the whole lines are kept");
@@ -282,9 +258,9 @@ fn a_last_line_cut_short_by_a_crash_is_left_out_and_cut_off_before_the_resume() 
 fn status_counts_from_1_in_text_and_json_and_ends_cleanly() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = stopped_run(tmp.path());
-    let (exit, text, err) = labrun(&["status".as_ref(), dir.as_os_str()]);
+    let (exit, text, err) = common::labrun_in(&["status".as_ref(), dir.as_os_str()]);
     assert_eq!(exit, 0, "{err}");
-    let (_, json, _) = labrun(&["status".as_ref(), dir.as_os_str(), "--json".as_ref()]);
+    let (_, json, _) = common::labrun_in(&["status".as_ref(), dir.as_os_str(), "--json".as_ref()]);
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     let (step, line) = (&v["resume"]["step"], &v["resume"]["line"]);
     assert!(

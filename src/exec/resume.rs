@@ -434,12 +434,7 @@ impl Replay {
                         .ok_or_else(|| {
                             bad("at", format!("`{tube}` was settled at {at}, which is neither end of a move under way"))
                         })?;
-                    r.ledger
-                        .settle(tube, &place)
-                        .map_err(|why| bad("tube", why))?;
-                    // The gripper line in doubt is settled with it.
-                    r.in_flight = None;
-                    r.doubts.retain(|(t, _)| t != tube);
+                    r.settled(tube, &place).map_err(|why| bad("tube", why))?;
                 }
                 Record::Resume(_) => {
                     r.resumes += 1;
@@ -491,10 +486,17 @@ impl Replay {
                     "`{at}` is neither {from}, where it came from, nor {to}, where it was going: put it in one of them and say which"
                 ))
             })?;
-        self.ledger.settle(tube, &place).map_err(refuse)?;
+        self.settled(tube, &place).map_err(refuse)?;
+        Ok((tube.to_owned(), place))
+    }
+
+    /// `tube` is at `place` (an end of the move under way), as a person said: the ledger
+    /// takes it, and the gripper line in doubt is settled with it.
+    fn settled(&mut self, tube: &str, place: &Place) -> Result<(), String> {
+        self.ledger.settle(tube, place)?;
         self.in_flight = None;
         self.doubts.retain(|(t, _)| t != tube);
-        Ok((tube.to_owned(), place))
+        Ok(())
     }
 }
 
