@@ -5,6 +5,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+# A CI run builds once from a clean clone: incremental caches would only cost disk (GBs).
+if [ "${CI:-}" = "true" ]; then export CARGO_INCREMENTAL=0; fi
+
 # System packages: a C toolchain and pkg-config for the crates that build C, OpenCV (the
 # `opencv` crate binds the system's libopencv-dev, 4.6 on Debian 12) and libclang, which the
 # `opencv` crate uses to generate its bindings.

@@ -4,6 +4,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+# A CI run builds once from a clean clone: incremental caches would only cost disk (GBs).
+if [ "${CI:-}" = "true" ]; then export CARGO_INCREMENTAL=0; fi
+
 cargo fmt --check
 cargo clippy --all-targets --locked -- -D warnings
 cargo test --all-targets --locked
