@@ -80,3 +80,7 @@ vision:
 tubes:
   empty_mass_g: 1.0           # a 1.5 mL microtube with its cap
   density_g_per_ml: 1.0
+  # The cap top of a seated tube, above the bucket opening: the camera sees it shifted away
+  # from the image centre by parallax (at 250 mm, 4 mm moves it about 3.7 px at the buckets), and
+  # vision shifts it back. A closed flip cap: about 4; a screw cap: 7 to 9.
+  cap_rise_mm: 4

@@ -80,3 +80,4 @@ vision:
 tubes:
   empty_mass_g: 1.0
   density_g_per_ml: 1.0
+  cap_rise_mm: 4

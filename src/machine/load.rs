@@ -582,6 +582,17 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
         );
     }
 
+    let rise = m.tubes.cap_rise_mm;
+    if !(finite(rise) && rise >= 0.0 && rise < 0.5 * m.camera.capture_height) {
+        err(
+            MachineCode::Value,
+            &["tubes", "cap_rise_mm"],
+            format!("a cap rise of {rise} mm is not a seated tube's"),
+            "the height of a seated tube's cap top above the bucket opening, at least 0 and \
+             below half the camera's capture_height",
+        );
+    }
+
     if let Some(b) = &m.vision.bench {
         let [w, h] = m.camera.resolution;
         let (w, h) = (w as f64, h as f64);

@@ -333,6 +333,16 @@ pub struct TubeModel {
     pub empty_mass_g: f64,
     /// Density of the contents, used to turn volumes into masses.
     pub density_g_per_ml: f64,
+    /// How high a seated tube's cap top stands above the bucket opening, mm (its rim rests
+    /// on the opening). The camera sees the top of the cap, pushed away from the image's
+    /// centre by parallax; vision undoes that with this height.
+    #[serde(default = "default_cap_rise")]
+    pub cap_rise_mm: f64,
+}
+
+/// A closed 1.5 mL flip-cap microtube: its lid's top stands about 4 mm above the rim.
+fn default_cap_rise() -> f64 {
+    4.0
 }
 
 /// The keep-out cylinder over the rotor axis ([`Machine::keep_out_radius`], from the deck to

@@ -289,6 +289,41 @@ impl<'m> Detector<'m> {
         Ok((d, measured))
     }
 
+    /// Where the axis of a tube meets the bucket opening, from where the centre of its cap's
+    /// top images: a point `cap_rise_mm` above the opening images `H / (H - rise)` times as
+    /// far from the principal point as the point under it (H the lens's height).
+    fn under_cap(&self, seen: Point2<f64>) -> Point2<f64> {
+        let pp = Point2::new(self.cam.cx, self.cam.cy);
+        let h = self.cam.height;
+        pp + (seen - pp) * ((h - self.m.tubes.cap_rise_mm) / h)
+    }
+
+    /// Where the tube in an occupied hole stands (the centre of the hole's opening), from
+    /// the circle `fit` found there. That circle is either the opening's own edge, seen round
+    /// a cap narrower than the hole, or the top of a cap, which stands `cap_rise_mm` above the
+    /// opening and so images pushed away from the principal point ([`Self::under_cap`]).
+    /// Where enough of the opening's edge shows, near either, it settles the question; where
+    /// none does, a cap hides it, and the circle is that cap's top.
+    fn tube_axis(&self, g: &Plane<'_>, fit: &holes::Refined, rh: f64) -> Point2<f64> {
+        let below = self.under_cap(fit.center);
+        let seen = [fit.center, below]
+            .into_iter()
+            .filter_map(|s| holes::opening(g, s, rh))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        match seen {
+            Some((c, share)) if share >= OPENING_SEEN => c,
+            _ => below,
+        }
+    }
+
+    /// How much larger than the holes' circle a circle through the tops of caps images: the
+    /// scale parallax gives a cap a millimetre higher than the machine says (how a tube
+    /// seats varies).
+    fn cap_parallax(&self) -> f64 {
+        let rise = self.m.tubes.cap_rise_mm + 1.0;
+        rise / (self.cam.height - rise).max(1.0)
+    }
+
     fn bucket_radius_px(&self) -> f64 {
         self.m.centrifuge.bucket_radius * self.cam.scale()
     }
@@ -467,7 +502,8 @@ impl<'m> Detector<'m> {
         // `tol`), its height (the scale), and the look of everything.
         let tol = pri.tol * rb;
         let radius = [pri.band[0] * rh, pri.band[1] * rh];
-        let band = tol + 0.06 * rb;
+        let scale_tol = SCALE_TOL + self.cap_parallax();
+        let band = tol + scale_tol * rb;
         let reach = rb + band + 1.3 * radius[1];
         let region = core::Rect::new(
             (nominal.x - reach).floor() as i32,
@@ -505,7 +541,7 @@ impl<'m> Detector<'m> {
                 for k in 1..n {
                     let half = std::f64::consts::PI * k as f64 / n as f64;
                     let r = len / (2.0 * half.sin());
-                    if (r / rb - 1.0).abs() > 0.06 {
+                    if (r / rb - 1.0).abs() > scale_tol {
                         continue;
                     }
                     let u = chord / len;
@@ -554,6 +590,7 @@ impl<'m> Detector<'m> {
             })
             .map_or(0.0, |(s, _)| *s);
         let margin = ((1.0 - rival / best_support) / 0.3).clamp(0.0, 1.0);
+
         let mut model = RotorModel {
             theta: best.theta.rem_euclid(period),
             ..best
@@ -611,9 +648,9 @@ impl<'m> Detector<'m> {
                 .collect()
         };
         let mut fits = locate(&model);
-        model = fit_rotor(&fits, n, &model, tol);
+        model = fit_rotor(&fits, n, &model, tol, scale_tol + 0.02);
         fits = locate(&model);
-        model = fit_rotor(&fits, n, &model, tol);
+        model = fit_rotor(&fits, n, &model, tol, scale_tol + 0.02);
         // A rotor is seen only where its holes are: at least half of them located by their
         // own edges.
         if 2 * fits.iter().flatten().count() < n {
@@ -659,6 +696,10 @@ impl<'m> Detector<'m> {
             };
             let cues = occupancy(&bgr, &g, at, rh, white, pri);
             let confidence = geo_conf.min(cues.confidence).min(margin);
+            let at = match fit {
+                Some(f) if cues.occupied => self.tube_axis(&g, f, rh),
+                _ => at,
+            };
             measured.push(fit.as_ref().map(|f| Measured {
                 radius_px: f.radius,
                 quality: f.quality,
@@ -708,6 +749,15 @@ type Answer = (Option<Point2<f64>>, Vec<BucketSeen>, Method);
 /// even grey bench with sensor noise (σ 12) reaches about 0.27; holes on the frames of every
 /// family reach 0.7 to 2 and more.
 const MIN_VOTES: f64 = 0.35;
+
+/// How far the bucket circle's image may be scaled from the machine file's: a camera 6 %
+/// higher or lower than its `capture_height` says (15 mm at 250 mm). Caps over the holes
+/// add their parallax ([`Detector::cap_parallax`]).
+const SCALE_TOL: f64 = 0.06;
+
+/// The share of rays that must meet an occupied hole's opening for [`Detector::tube_axis`]
+/// to take it as seen.
+const OPENING_SEEN: f64 = 0.35;
 
 /// A hole's fit (the share of its rays whose edges it passes through) counts towards its
 /// confidence from the first of these up, fully from the second. Of the fits on 500 frames
@@ -769,12 +819,14 @@ impl RotorModel {
 
 /// Fits centre, radius and angle to the located holes (a similarity between the ideal
 /// bucket polygon and the image, in complex numbers: p = a + b·q); keeps `prior` where the
-/// holes cannot fix it (one hole: the prior's centre and the hole's angle).
+/// holes cannot fix it (one hole: the prior's centre and the hole's angle), and where the
+/// fit moves the centre more than `tol` from it or scales it more than `scale_tol`.
 fn fit_rotor(
     fits: &[Option<holes::Refined>],
     n: usize,
     prior: &RotorModel,
     tol: f64,
+    scale_tol: f64,
 ) -> RotorModel {
     let pairs: Vec<(Vector2<f64>, Point2<f64>)> = fits
         .iter()
@@ -822,7 +874,8 @@ fn fit_rotor(
         radius,
         theta: bi.atan2(br),
     };
-    if (model.center - prior.center).norm() > tol || (radius / prior.radius - 1.0).abs() > 0.08 {
+    if (model.center - prior.center).norm() > tol || (radius / prior.radius - 1.0).abs() > scale_tol
+    {
         return *prior;
     }
     model
@@ -1225,6 +1278,83 @@ mod tests {
     fn disc(img: &mut Mat, r: i32, bgr: [f64; 3]) {
         let c = Scalar::new(bgr[0], bgr[1], bgr[2], 0.0);
         imgproc::circle(img, Point::new(100, 100), r, c, -1, imgproc::LINE_8, 0).unwrap();
+    }
+
+    /// A benchtop frame: a bucket top of gray `top` with the hole (dark) at `hole`, and a cap
+    /// of radius `cap` (mm) and colour `bgr` whose top stands `rise` mm above the opening,
+    /// drawn where the camera sees it; with where the cap's top images.
+    fn capped(
+        m: &Machine,
+        hole: Point2<f64>,
+        top: f64,
+        (cap, bgr): (f64, [f64; 3]),
+        rise: f64,
+    ) -> (Mat, Point2<f64>) {
+        let cam = PlaneCamera::at_capture(m);
+        let (pp, h) = (Point2::new(cam.cx, cam.cy), cam.height);
+        let mut img =
+            Mat::new_rows_cols_with_default(720, 1280, core::CV_8UC3, Scalar::all(top)).unwrap();
+        let k = h / (h - rise);
+        let seen = pp + (hole - pp) * k;
+        // Sub-pixel centres and radii: 4 fractional bits.
+        let draw = |img: &mut Mat, c: Point2<f64>, r: f64, bgr: [f64; 3]| {
+            let at = Point::new((c.x * 16.0).round() as i32, (c.y * 16.0).round() as i32);
+            let colour = Scalar::new(bgr[0], bgr[1], bgr[2], 0.0);
+            let r = (r * 16.0).round() as i32;
+            imgproc::circle(img, at, r, colour, -1, imgproc::LINE_AA, 4).unwrap();
+        };
+        draw(
+            &mut img,
+            hole,
+            m.centrifuge.hole_radius * cam.scale(),
+            [25.0; 3],
+        );
+        draw(&mut img, seen, cap * cam.scale() * k, bgr);
+        (img, seen)
+    }
+
+    /// What [`Detector::tube_axis`] makes of a cap's top found exactly.
+    fn axis(m: &Machine, img: &Mat, seen: Point2<f64>, cap: f64) -> Point2<f64> {
+        let d = Detector::new(m, Preset::Default);
+        let mut gray = Mat::default();
+        imgproc::cvt_color(img, &mut gray, imgproc::COLOR_BGR2GRAY, 0).unwrap();
+        let g = Plane::new(&gray).unwrap();
+        let rise = m.tubes.cap_rise_mm;
+        let fit = holes::Refined {
+            center: seen,
+            radius: cap * d.cam.scale() * d.cam.height / (d.cam.height - rise),
+            quality: 1.0,
+        };
+        d.tube_axis(&g, &fit, d.hole_radius_px())
+    }
+
+    #[test]
+    fn a_tube_stands_under_its_caps_top_not_where_the_top_images() {
+        let m = crate::machine::load_machine(crate::machine::builtin("benchtop").unwrap()).unwrap();
+        let hole = Point2::new(640.0 - 227.0, 380.0);
+        let rise = m.tubes.cap_rise_mm;
+        let yellow = [40.0, 210.0, 230.0];
+        // A cap wider than the hole, at the machine's rise: the opening is hidden, and the
+        // top is pushed about 3.7 px out by parallax.
+        let (img, seen) = capped(&m, hole, 110.0, (6.2, yellow), rise);
+        assert!((seen - hole).norm() > 3.0, "{}", (seen - hole).norm());
+        let got = axis(&m, &img, seen, 6.2);
+        assert!((got - hole).norm() < 0.3, "{got} for {hole}");
+        // A cap narrower than the hole, twice as high as the machine says: the opening shows
+        // round it and places the tube, whatever the cap's rise (within a px: where the cap
+        // overhangs the opening, the dark gap between them narrows to nothing, and its edge
+        // blurs inward). The top's image is 7.5 px out, and the machine's rise would leave
+        // half of that.
+        let (img, seen) = capped(&m, hole, 190.0, (4.4, yellow), 2.0 * rise);
+        let got = axis(&m, &img, seen, 4.4);
+        assert!((got - hole).norm() < 1.0, "{got} for {hole}");
+        // The known weakness: a wide cap darker than the bucket has an edge that is dark
+        // inside, like the opening's, and part of it passes for the opening. Still nearer
+        // than the top's image.
+        let purple = [200.0, 60.0, 170.0];
+        let (img, seen) = capped(&m, hole, 190.0, (6.2, purple), rise);
+        let got = axis(&m, &img, seen, 6.2);
+        assert!((got - hole).norm() < 1.5, "{got} for {hole}");
     }
 
     #[test]

@@ -795,6 +795,49 @@ pub(crate) fn refine(
     })
 }
 
+/// The opening of a hole of the known image radius `r` near `start`: the centre of the
+/// circle of exactly that radius through the rising edges (dark inside) that most rays meet,
+/// fitted with the outliers trimmed, and the share of rays that met it. What stands over the
+/// hole may hide part of its edge (a cap overhanging one side); the radius being known, the
+/// part still seen places the centre.
+pub(crate) fn opening(g: &Plane<'_>, start: Point2<f64>, r: f64) -> Option<(Point2<f64>, f64)> {
+    let mut c = start;
+    let mut rays = Rays::default();
+    let mut share = 0.0;
+    for tol in [2.5, 1.5, 1.0, 0.8] {
+        rays.cast(g, c, (r - tol).max(1.0), r + tol, Some((0, r, tol)));
+        let pts: Vec<Vector2<f64>> = rays
+            .all()
+            .zip(ray_dirs())
+            .filter_map(|(edges, v)| {
+                let rad = edges?[0]
+                    .iter()
+                    .map(|e| e.0)
+                    .filter(|rad| (rad - r).abs() <= tol)
+                    .min_by(|a, b| (a - r).abs().total_cmp(&(b - r).abs()))?;
+                Some(c.coords + v * rad)
+            })
+            .collect();
+        if pts.len() < RAYS / 4 {
+            return None;
+        }
+        // Gauss-Newton for the centre of a circle of radius r.
+        for _ in 0..5 {
+            let (mut jtj, mut jte) = (nalgebra::Matrix2::<f64>::zeros(), Vector2::zeros());
+            for p in &pts {
+                let d = p - c.coords;
+                let n = d.norm().max(1e-9);
+                let u = d / n;
+                jtj += u * u.transpose();
+                jte += u * (n - r);
+            }
+            c += jtj.try_inverse()? * jte;
+        }
+        share = pts.len() as f64 / RAYS as f64;
+    }
+    (c - start).norm().le(&r).then_some((c, share))
+}
+
 fn gray_of(image: &Mat) -> Result<Mat, VisionError> {
     if image.channels() == 1 {
         return Ok(image.clone());

@@ -115,6 +115,11 @@ pub struct Scene {
     /// Per-channel (B, G, R) white-balance factors.
     #[serde(default = "unit_balance")]
     pub white_balance: [f64; 3],
+    /// How high the caps' tops stand above the bucket openings, mm; `None`: the machine's
+    /// `tubes.cap_rise_mm`. The caps are drawn where the camera sees them, pushed away from
+    /// the lens by parallax.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cap_rise_mm: Option<f64>,
 }
 
 fn unit_balance() -> [f64; 3] {
@@ -138,6 +143,7 @@ impl Scene {
             distractors: Vec::new(),
             noise_seed: 0,
             white_balance: unit_balance(),
+            cap_rise_mm: None,
         }
     }
 
@@ -164,6 +170,7 @@ impl Scene {
             r(&mut d.radius_mm);
         }
         self.white_balance.iter_mut().for_each(r);
+        self.cap_rise_mm.iter_mut().for_each(r);
         self
     }
 
@@ -262,6 +269,22 @@ impl Proportions {
             well: rotor + 0.35 * h,
             lip: rotor + 0.6 * h,
             body: b + 4.5 * h,
+        }
+    }
+
+    /// Every size `k` times as large.
+    pub fn scaled(&self, k: f64) -> Self {
+        Proportions {
+            hole: k * self.hole,
+            collar: k * self.collar,
+            cutout: k * self.cutout,
+            cap: k * self.cap,
+            cap_face: k * self.cap_face,
+            hub: k * self.hub,
+            rotor: k * self.rotor,
+            well: k * self.well,
+            lip: k * self.lip,
+            body: k * self.body,
         }
     }
 }
@@ -503,6 +526,9 @@ pub fn random_conditions(
             });
         }
     }
+
+    // The caps stand as high as the machine says, give or take how the tubes are seated.
+    s.cap_rise_mm = Some((m.tubes.cap_rise_mm + rng.gen_range(-1.0..1.0)).max(0.0));
     s.rounded()
 }
 
@@ -722,9 +748,15 @@ fn draw(m: &Machine, scene: &Scene, cam: PlaneCamera) -> Canvas {
         }
         if let Some(color) = scene.tube(i) {
             let jitter = seed ^ 0xC0FFEE ^ ((i as u64) << 16);
+            // The cap's top, `rise` above the opening, drawn where the camera's rays through
+            // it meet the bucket plane: k times as far from the lens's foot, k times as big.
+            let rise = scene.cap_rise_mm.unwrap_or(m.tubes.cap_rise_mm);
+            let k = cam.height / (cam.height - rise).max(1e-3);
+            let top = cam.lens_xy + (c - cam.lens_xy) * k;
+            let pk = p.scaled(k);
             match cap_color(color) {
-                Some(c3) => draw_cap(&mut cv, c, &p, c3, jitter, light),
-                None => draw_clear(&mut cv, c, &p, light),
+                Some(c3) => draw_cap(&mut cv, top, &pk, c3, jitter, light),
+                None => draw_clear(&mut cv, top, &pk, light),
             }
         }
     }

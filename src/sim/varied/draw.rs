@@ -835,6 +835,31 @@ fn tube(t: &Tube, cv: &mut Canvas, ctx: &Ctx, c: P) {
             );
         }
     }
+    // From here on the cap's top, `rise_mm` above the opening: drawn where the camera's rays
+    // through it meet the plane, k times as far from the lens's foot and k times as big.
+    let k = cv.height / (cv.height - t.rise_mm.clamp(0.0, 0.5 * cv.height)).max(1e-3);
+    let c = add(cv.lens, scale(sub(c, cv.lens), k));
+    let top = Tube {
+        cap_mm: t.cap_mm * k,
+        style: match t.style {
+            CapStyle::Flip {
+                tab_deg,
+                tab_len_mm,
+                tab_w_mm,
+                ring,
+            } => CapStyle::Flip {
+                tab_deg,
+                tab_len_mm: tab_len_mm * k,
+                tab_w_mm: tab_w_mm * k,
+                ring,
+            },
+            screw => screw,
+        },
+        ..t.clone()
+    };
+    let t = &top;
+    let r = t.cap_mm.abs().clamp(0.2, 50.0);
+    let sdf = cap_sdf(t, c);
     cv.paint(c, reach, &sdf, |p, d| {
         let q = sub(p, c);
         let rr = len(q) / r;

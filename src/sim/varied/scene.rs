@@ -274,6 +274,9 @@ pub struct Tube {
     pub opacity: f64,
     pub gloss: f64,
     pub liquid: Option<Liquid>,
+    /// How high the cap's top stands above the opening, mm.
+    #[serde(default)]
+    pub rise_mm: f64,
 }
 
 impl Tube {
@@ -736,6 +739,7 @@ fn tube(rng: &mut impl Rng, name: &str, hr: f64) -> Tube {
             rng.gen_range(0.3..0.7)
         },
         liquid,
+        rise_mm: 0.0,
     }
 }
 
@@ -1030,6 +1034,11 @@ pub fn random_scene_impl(
         }
     }
 
+    // The caps stand as high as the machine says, give or take how the tubes are seated.
+    let mut tubes = tubes;
+    for t in tubes.iter_mut().flatten() {
+        t.rise_mm = (m.tubes.cap_rise_mm + rng.gen_range(-1.0..1.0)).max(0.0);
+    }
     VariedScene {
         rotor_deg,
         tubes,
