@@ -702,6 +702,20 @@ mod tests {
     }
 
     #[test]
+    fn a_cap_rise_no_seated_tube_has_is_refused_at_its_key() {
+        for bad in ["-1", "125", ".nan"] {
+            let text = BENCHTOP.replace("  cap_rise_mm: 4\n", &format!("  cap_rise_mm: {bad}\n"));
+            let errs = load_machine(&text).unwrap_err();
+            assert_eq!(errs.len(), 1, "{bad}: {errs:?}");
+            assert_eq!(errs[0].code, MachineCode::Value);
+            assert_eq!(&text[errs[0].span.start..errs[0].span.end], "cap_rise_mm");
+        }
+        // Left out, it is a closed flip cap's.
+        let m = load_machine(&BENCHTOP.replace("  cap_rise_mm: 4\n", "")).unwrap();
+        assert_eq!(m.tubes.cap_rise_mm, 4.0);
+    }
+
+    #[test]
     fn a_hidden_character_is_pointed_at_inside_its_value() {
         let text = BENCHTOP
             .replace("  - name: rack\n", "  - name: ra\u{202e}ck\n")
