@@ -53,6 +53,11 @@ centrifuge:
   # for the gripper's fingers and a held tube, which is the default when the field is left
   # out. At gantry.park the tool point and the camera must both lie outside it.
   keep_out_radius: 85.5
+  # A mark on the rotor tells bucket 1 from bucket 2 where the tubes look alike (two red
+  # tubes, or two with no colour): a round sticker or a drilled spot, its centre `radius`
+  # mm from the axis at `angle_deg` from bucket 1 (a sticker on bucket 1's arm, here), its
+  # own radius `size` mm, darker or lighter than the rotor. Vision reads it at every detect.
+  # fiducial: {radius: 22, angle_deg: 0, size: 2.5, look: light}
 
 racks:
   - name: rack

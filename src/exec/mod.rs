@@ -907,7 +907,8 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
     }
 
     /// The rotor angle that makes the detected buckets agree with the ledger, if exactly one
-    /// does (up to the rotor's symmetry, which only the tubes' looks can break).
+    /// does (up to the rotor's symmetry, which the tubes' looks can break, and its
+    /// fiducial, where vision read it: then the buckets come in the rotor's own order).
     fn rotor_angle(&self, d: &Detection, expect: &[Option<String>]) -> Result<f64, Disagreement> {
         let n = self.m.centrifuge.buckets as usize;
         let unread = |why: String| Disagreement {
@@ -944,7 +945,8 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
         let mut fits = Vec::new();
         // The labelling that agrees with the ledger on most buckets, for the message.
         let mut best: Option<(usize, Vec<usize>)> = None;
-        for r in 0..n {
+        let marked = d.fiducial.is_some_and(|s| s >= LOW_CONFIDENCE);
+        for r in 0..if marked { 1 } else { n } {
             let theta = phi0 - 360.0 * r as f64 / n as f64;
             // Which detection is bucket i, for this labelling?
             let mut assignment = Vec::with_capacity(n);
@@ -1041,10 +1043,15 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                 if same || expect.iter().all(Option::is_none) {
                     Ok(*angle)
                 } else {
-                    Err(unread(
+                    Err(unread(if d.fiducial.is_some() {
+                        format!(
+                            "the tubes look alike and the rotor's mark was not read (sure {:.2}), so the frame cannot tell which bucket holds which",
+                            d.fiducial.unwrap_or(0.0)
+                        )
+                    } else {
                         "the tubes look alike, so the frame cannot tell which bucket holds which"
-                            .into(),
-                    ))
+                            .into()
+                    }))
                 }
             }
         }

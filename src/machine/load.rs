@@ -582,6 +582,33 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
         );
     }
 
+    if let Some(f) = m.centrifuge.fiducial {
+        let c = &m.centrifuge;
+        let sane = finite(f.radius) && finite(f.angle_deg) && finite(f.size) && f.size >= 0.5;
+        // Clear of every bucket's collar (1.7 hole radii, as vision's search treats it) and
+        // on the rotor's face, inside the bucket circle's outer edge.
+        let a = f.angle_deg.to_radians();
+        let at = nalgebra::Vector2::new(a.cos(), a.sin()) * f.radius;
+        let clear = (0..c.buckets as usize).all(|i| {
+            (m.bucket_dir(i) * c.bucket_radius - at).norm() >= 1.7 * c.hole_radius + f.size
+        });
+        if !sane || f.radius < 0.0 || f.radius + f.size > c.bucket_radius + c.hole_radius {
+            err(
+                MachineCode::Value,
+                &["centrifuge", "fiducial"],
+                "the fiducial must be a mark at least 0.5 mm across on the rotor's face".into(),
+                "radius (mm from the axis), angle_deg (from bucket 1), size (the mark's radius, mm), look (dark or light)",
+            );
+        } else if !clear {
+            err(
+                MachineCode::Value,
+                &["centrifuge", "fiducial"],
+                "the fiducial lies on a bucket: vision would take it for part of the hole".into(),
+                "put it between two buckets, or nearer the axis",
+            );
+        }
+    }
+
     let rise = m.tubes.cap_rise_mm;
     if !(finite(rise) && rise >= 0.0 && rise < 0.5 * m.camera.capture_height) {
         err(
@@ -672,6 +699,7 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::machine::MarkLook;
 
     #[test]
     fn builtin_benchtop_loads_clean() {
@@ -713,6 +741,31 @@ mod tests {
         // Left out, it is a closed flip cap's.
         let m = load_machine(&BENCHTOP.replace("  cap_rise_mm: 4\n", "")).unwrap();
         assert_eq!(m.tubes.cap_rise_mm, 4.0);
+    }
+
+    #[test]
+    fn a_fiducial_must_be_on_the_rotors_face_and_clear_of_the_buckets() {
+        let with = |mark: &str| {
+            BENCHTOP.replace(
+                "  keep_out_radius: 85.5\n",
+                &format!("  keep_out_radius: 85.5\n  fiducial: {mark}\n"),
+            )
+        };
+        let good = load_machine(&with("{radius: 22, angle_deg: 0, size: 2.5, look: light}"));
+        let f = good.unwrap().centrifuge.fiducial.unwrap();
+        assert_eq!((f.radius, f.look), (22.0, MarkLook::Light));
+        for bad in [
+            "{radius: 36, angle_deg: 0, size: 2.5, look: dark}", // on bucket 1's collar
+            "{radius: 60, angle_deg: 90, size: 2.5, look: dark}", // off the rotor
+            "{radius: 22, angle_deg: 90, size: 0.1, look: dark}", // too small to see
+            "{radius: 22, angle_deg: .nan, size: 2, look: dark}",
+        ] {
+            let errs = load_machine(&with(bad)).unwrap_err();
+            assert_eq!(errs.len(), 1, "{bad}: {errs:?}");
+            assert_eq!(errs[0].code, MachineCode::Value, "{bad}");
+        }
+        let errs = load_machine(&with("{radius: 22, angle_deg: 0, size: 2, look: shiny}"));
+        assert!(errs.is_err());
     }
 
     #[test]

@@ -207,6 +207,32 @@ pub struct Centrifuge {
     /// Default: the swing radius plus the hole radius plus [`KEEP_OUT_MARGIN_MM`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub keep_out_radius: Option<f64>,
+    /// A mark on the rotor that tells its buckets apart: without one, a rotor of n buckets
+    /// looks the same turned by a multiple of 360/n degrees, and only the tubes' looks say
+    /// which bucket is which.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fiducial: Option<Fiducial>,
+}
+
+/// A round mark on the rotor's top face: a coloured sticker, a drilled hole or a notch.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fiducial {
+    /// Its centre's distance from the rotor axis, mm.
+    pub radius: f64,
+    /// Its centre's angle from bucket 1, degrees, in the sense the buckets are numbered.
+    pub angle_deg: f64,
+    /// Its own radius, mm.
+    pub size: f64,
+    /// Darker than the rotor (a hole, a notch, a black sticker) or lighter (a white one).
+    pub look: MarkLook,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MarkLook {
+    Dark,
+    Light,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -416,6 +442,15 @@ impl Machine {
     pub fn bucket_xy(&self, i: usize, rotor_deg: f64) -> Point2<f64> {
         let local = Point2::from(self.bucket_dir(i) * self.centrifuge.bucket_radius);
         self.rotor_frame(rotor_deg) * local
+    }
+
+    /// Where the rotor's fiducial is in the gantry frame when the rotor stands at
+    /// `rotor_deg`, if it has one.
+    pub fn fiducial_xy(&self, rotor_deg: f64) -> Option<Point2<f64>> {
+        let f = self.centrifuge.fiducial?;
+        let a = f.angle_deg.to_radians();
+        let local = Point2::new(a.cos(), a.sin()) * f.radius;
+        Some(self.rotor_frame(rotor_deg) * local)
     }
 
     /// The bucket across the rotor from `i`, when the bucket count is even.

@@ -670,6 +670,10 @@ impl<'a> Lowerer<'a> {
     /// steps gives the same looks, two tubes could have swapped places unseen. A tube's look
     /// is its colour; a tube declared without one looks clear, as the executor expects it.
     fn check_identities(&mut self, at: Span) {
+        // A rotor with a mark shows which bucket is which, whatever the tubes look like.
+        if self.m.centrifuge.fiducial.is_some() {
+            return;
+        }
         let n = self.buckets.len();
         if self
             .buckets
@@ -716,7 +720,7 @@ impl<'a> Lowerer<'a> {
             .related(tb.span, format!("`{}` {}", tb.name, describe(tb)))
             .related(at, "the camera must tell them apart here")
             .help(
-                "give the tubes different colours (`color red`, `color blue`, ...), or load them so that no turn of the rotor maps one's colour pattern onto the other's",
+                "give the tubes different colours (`color red`, `color blue`, ...), load them so that no turn of the rotor maps one's colour pattern onto the other's, or mark the rotor (`centrifuge.fiducial` in the machine file)",
             );
             self.report(e);
             return;

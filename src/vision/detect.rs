@@ -26,7 +26,7 @@ use opencv::{imgcodecs, imgproc};
 use super::camera::{Lens, PlaneCamera};
 use super::holes::{self, Plane};
 use super::{BucketSeen, Context, Detection, Method, VisionError};
-use crate::machine::{Machine, Preset};
+use crate::machine::{Fiducial, Machine, MarkLook, Preset};
 
 /// Below this confidence a bucket's reading should not be acted on: capture again.
 pub const LOW_CONFIDENCE: f64 = 0.5;
@@ -275,8 +275,8 @@ impl<'m> Detector<'m> {
         name: &str,
     ) -> Result<(Detection, Vec<Option<Measured>>), VisionError> {
         let start = Instant::now();
-        let ((rotor, buckets, method), measured) = match self.preset {
-            Preset::Paper => (self.paper(img)?, Vec::new()),
+        let ((rotor, buckets, method), measured, fiducial) = match self.preset {
+            Preset::Paper => (self.paper(img)?, Vec::new(), None),
             Preset::Default => self.default(img)?,
         };
         let d = Detection {
@@ -285,6 +285,7 @@ impl<'m> Detector<'m> {
             buckets,
             elapsed_ms: start.elapsed().as_secs_f64() * 1000.0,
             method,
+            fiducial,
         };
         Ok((d, measured))
     }
@@ -480,8 +481,8 @@ impl<'m> Detector<'m> {
 
     // ---- labrun's pipeline -----------------------------------------------------------
 
-    fn default(&self, img: &Mat) -> Result<(Answer, Vec<Option<Measured>>), VisionError> {
-        let none = |a: Answer| (a, Vec::new());
+    fn default(&self, img: &Mat) -> Result<Reading, VisionError> {
+        let none = |a: Answer| (a, Vec::new(), None);
         let mut gray = Mat::default();
         imgproc::cvt_color(img, &mut gray, imgproc::COLOR_BGR2GRAY, 0)
             .during("converting to gray")?;
@@ -656,6 +657,14 @@ impl<'m> Detector<'m> {
         if 2 * fits.iter().flatten().count() < n {
             return self.fallback(img).map(none);
         }
+        // The rotor's fiducial, where it has one, says which hole is bucket 1.
+        let fiducial = self.m.centrifuge.fiducial.map(|f| {
+            let px_per_mm = model.radius / self.m.centrifuge.bucket_radius;
+            let (k, sure) = read_mark(&g, &model, n, &f, px_per_mm);
+            model.theta += k as f64 * period;
+            fits.rotate_left(k);
+            sure
+        });
 
         // 4. Occupancy and colour of each bucket.
         let white = bright_level(&g, model.center, rb + radius[1]);
@@ -716,7 +725,11 @@ impl<'m> Detector<'m> {
                 gantry_mm: angle_radius_to_gantry(self.m, model.center, at),
             });
         }
-        Ok(((Some(model.center), buckets, Method::Holes), measured))
+        Ok((
+            (Some(model.center), buckets, Method::Holes),
+            measured,
+            fiducial,
+        ))
     }
 
     /// The prototype's hole finding, for a frame where the default model found no rotor it
@@ -744,6 +757,10 @@ impl<'m> Detector<'m> {
 
 /// A detector's answer: the rotor centre, the buckets, and which path gave them.
 type Answer = (Option<Point2<f64>>, Vec<BucketSeen>, Method);
+
+/// The default preset's answer, what it measured of each located hole, and how sure its
+/// reading of the rotor's fiducial is.
+type Reading = (Answer, Vec<Option<Measured>>, Option<f64>);
 
 /// Votes (see [`holes::votes`]) below which a place on the bucket circle holds no hole. An
 /// even grey bench with sensor noise (σ 12) reaches about 0.27; holes on the frames of every
@@ -815,6 +832,60 @@ impl RotorModel {
         let a = self.theta + TAU * i as f64 / n as f64;
         self.center + Vector2::new(a.cos(), a.sin()) * self.radius
     }
+}
+
+/// How far (8-bit gray levels) the rotor's fiducial must stand out from its surround, more
+/// than at any other place a turn of the rotor could put it, to be read with certainty.
+const MARK_CONTRAST: f64 = 24.0;
+
+/// Which turn of the rotor by a multiple of 360/n degrees puts its fiducial `f` where the
+/// frame shows it: k such that bucket 1 is at the model's position k, and how sure that is
+/// (the mark's contrast against its surround, less the best other place's, over
+/// [`MARK_CONTRAST`]).
+fn read_mark(
+    g: &Plane<'_>,
+    model: &RotorModel,
+    n: usize,
+    f: &Fiducial,
+    px_per_mm: f64,
+) -> (usize, f64) {
+    let size = f.size * px_per_mm;
+    // The mean gray over rings from r0 to r1 mark radii around `c`; None off the frame.
+    let mean = |c: Point2<f64>, r0: f64, r1: f64| -> Option<f64> {
+        let mut sum = 0.0;
+        let mut count = 0.0;
+        for j in 0..3 {
+            let r = size * (r0 + (r1 - r0) * (j as f64 + 0.5) / 3.0);
+            for k in 0..16 {
+                let a = TAU * k as f64 / 16.0;
+                sum += g.at(c + Vector2::new(a.cos(), a.sin()) * r, 0)?;
+                count += 1.0;
+            }
+        }
+        Some(sum / count)
+    };
+    let contrast: Vec<f64> = (0..n.max(1))
+        .map(|k| {
+            let a = model.theta + TAU * k as f64 / n.max(1) as f64 + f.angle_deg.to_radians();
+            let c = model.center + Vector2::new(a.cos(), a.sin()) * (f.radius * px_per_mm);
+            match (mean(c, 0.0, 0.6), mean(c, 1.6, 2.4)) {
+                (Some(inside), Some(around)) => match f.look {
+                    MarkLook::Dark => around - inside,
+                    MarkLook::Light => inside - around,
+                },
+                _ => 0.0,
+            }
+        })
+        .collect();
+    let best = (0..contrast.len())
+        .max_by(|&a, &b| contrast[a].total_cmp(&contrast[b]))
+        .unwrap_or(0);
+    let rival = (0..contrast.len())
+        .filter(|&k| k != best)
+        .map(|k| contrast[k])
+        .fold(0.0f64, f64::max);
+    let sure = ((contrast[best] - rival) / MARK_CONTRAST).clamp(0.0, 1.0);
+    (best, (sure * 1000.0).round() / 1000.0)
 }
 
 /// Fits centre, radius and angle to the located holes (a similarity between the ideal

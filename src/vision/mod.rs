@@ -45,6 +45,11 @@ pub struct Detection {
     pub elapsed_ms: f64,
     /// Which path of the pipeline gave the answer.
     pub method: Method,
+    /// Where the machine's rotor has a fiducial: how sure the reading of it is (0 to 1).
+    /// From [`detect::LOW_CONFIDENCE`] up, `buckets` are in the rotor's own order, bucket 1
+    /// first; below, or with no mark, in an order only the tubes' looks can settle.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fiducial: Option<f64>,
 }
 
 /// The path of the pipeline that answered a frame.

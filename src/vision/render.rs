@@ -51,7 +51,7 @@ use serde::{Deserialize, Serialize};
 
 use super::camera::PlaneCamera;
 use super::{Context, VisionError, COLORS};
-use crate::machine::Machine;
+use crate::machine::{Fiducial, Machine, MarkLook};
 
 /// A bright Gaussian spot added to the frame (a reflection of a lamp or window).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -736,6 +736,9 @@ fn draw(m: &Machine, scene: &Scene, cam: PlaneCamera) -> Canvas {
             DistractorKind::Recess => draw_recess(&mut cv, d, &p, light),
         }
     }
+    if let (Some(f), Some(at)) = (m.centrifuge.fiducial, m.fiducial_xy(scene.rotor_deg)) {
+        draw_mark(&mut cv, at, &f);
+    }
     let n = m.centrifuge.buckets as usize;
     for i in 0..n {
         let c = m.bucket_xy(i, scene.rotor_deg);
@@ -1097,6 +1100,21 @@ fn draw_round(cv: &mut Canvas, d: &Distractor, light: Vector2<f64>) {
 }
 
 /// A dark recess in the rotor with a machined chamfer: it looks much like a bucket hole.
+/// The rotor's fiducial: a flat, matte disc (a sticker, or a shallow drilled spot).
+fn draw_mark(cv: &mut Canvas, at: Point2<f64>, f: &Fiducial) {
+    let s = cv.s;
+    let color = match f.look {
+        MarkLook::Dark => [14.0, 14.0, 16.0],
+        MarkLook::Light => [222.0, 226.0, 228.0],
+    };
+    cv.apply(at, Some(f.size), |q, out| {
+        let a = cover(f.size - q.norm(), s);
+        if a > 0.0 {
+            *out = lerp(*out, px(color, 1.0, 0.0, 0.15), a);
+        }
+    });
+}
+
 fn draw_recess(cv: &mut Canvas, d: &Distractor, p: &Proportions, light: Vector2<f64>) {
     let s = cv.s;
     let r = d.radius_mm;

@@ -7,7 +7,7 @@ use opencv::prelude::*;
 
 use super::raster::*;
 use super::scene::*;
-use crate::machine::Machine;
+use crate::machine::{Machine, MarkLook};
 use crate::vision::{Context, VisionError};
 
 /// Heights above the surface below, mm, for the shadows things cast.
@@ -110,6 +110,16 @@ pub fn draw(m: &Machine, s: &VariedScene, cv: &mut Canvas) -> Result<(), VisionE
     well(m, s, cv, &ctx);
     rotor(m, s, cv, &ctx);
     hub(s, cv, &ctx);
+    if let (Some(f), Some(at)) = (m.centrifuge.fiducial, m.fiducial_xy(s.rotor_deg)) {
+        // The rotor's mark: a matte sticker or spot, flat on its face.
+        let c = [at.x, at.y];
+        let r = f.size.abs().clamp(0.2, 50.0);
+        let rgb = match f.look {
+            MarkLook::Dark => grey(0.01),
+            MarkLook::Light => grey(0.75),
+        };
+        cv.paint(c, r + 1.0, |p| sd_circle(sub(p, c), r), |_, _| px(rgb, 0.1));
+    }
     let poses = bucket_poses(m, s.rotor_deg);
     for &(c, x) in &poses {
         bucket(s, cv, &ctx, c, x);
