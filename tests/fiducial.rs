@@ -18,6 +18,7 @@ use rand::SeedableRng;
 /// A light sticker on bucket 1's arm, inside the bucket circle, for either rotor.
 const MARK: &str = "  fiducial: {radius: 22, angle_deg: 0, size: 2.5, look: light}\n";
 const MARK_SIX: &str = "  fiducial: {radius: 30, angle_deg: 0, size: 2.5, look: light}\n";
+const DARK: &str = "  fiducial: {radius: 22, angle_deg: 90, size: 2.5, look: dark}\n";
 
 /// The machine's YAML with the mark added after its `keep_out_radius` line.
 fn marked_text(text: &str, mark: &str) -> String {
@@ -100,9 +101,19 @@ fn read_frames(m: &Machine, seed: u64, n: usize) -> [Reads; 2] {
 
 #[test]
 fn vision_tells_bucket_1_by_the_rotors_mark_on_both_rotors_and_both_families() {
-    for (name, text, seed) in [
-        ("benchtop", benchtop_marked(), 5),
-        ("six_bucket", six_marked(), 6),
+    // (machine, seed, share of the placed frames the mark must be read on). A dark mark
+    // between the buckets is not always on anything: the varied family's bar and spoked
+    // rotors have no face there, and a dark mark over the dark well cannot be seen. Vision
+    // must then say it is unsure, never guess.
+    for (name, text, seed, needed) in [
+        ("benchtop", benchtop_marked(), 5, 0.9),
+        ("six_bucket", six_marked(), 6, 0.9),
+        (
+            "benchtop, a dark mark between the buckets",
+            marked_text(builtin("benchtop").unwrap(), DARK),
+            7,
+            0.6,
+        ),
     ] {
         let m = load_machine(&text).unwrap();
         let reads = read_frames(&m, seed, 32);
@@ -115,7 +126,7 @@ fn vision_tells_bucket_1_by_the_rotors_mark_on_both_rotors_and_both_families() {
             );
             assert_eq!(r.wrong, 0, "{name}, {family}: the mark misread: {r:?}");
             assert!(
-                r.right * 10 >= placed * 9,
+                r.right as f64 >= needed * placed as f64,
                 "{name}, {family}: the mark read on too few frames: {r:?}"
             );
         }

@@ -725,6 +725,10 @@ impl<'m> Detector<'m> {
                 gantry_mm: angle_radius_to_gantry(self.m, model.center, at),
             });
         }
+        // The mark is read where the rotor model puts it: it is no surer than the least
+        // sure of the holes that placed the model.
+        let placed = buckets.iter().map(|b| b.confidence).fold(1.0, f64::min);
+        let fiducial = fiducial.map(|s| s.min(placed));
         Ok((
             (Some(model.center), buckets, Method::Holes),
             measured,

@@ -45,7 +45,8 @@ pub struct Detection {
     pub elapsed_ms: f64,
     /// Which path of the pipeline gave the answer.
     pub method: Method,
-    /// Where the machine's rotor has a fiducial: how sure the reading of it is (0 to 1).
+    /// Where the machine's rotor has a fiducial: how sure the reading of it is (0 to 1; never
+    /// surer than the least sure bucket, since the rotor they place says where to look).
     /// From [`detect::LOW_CONFIDENCE`] up, `buckets` are in the rotor's own order, bucket 1
     /// first; below, or with no mark, in an order only the tubes' looks can settle.
     #[serde(default, skip_serializing_if = "Option::is_none")]
