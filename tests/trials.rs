@@ -384,3 +384,56 @@ fn a_simulated_bench_draws_its_frames_with_the_family_it_is_given() {
         assert_eq!((img.cols(), img.rows()), (1280, 720));
     }
 }
+
+/// The benchtop with a light sticker on bucket 1's arm.
+fn benchtop_marked() -> Machine {
+    let text = builtin("benchtop").unwrap().replace(
+        "  keep_out_radius: 85.5\n",
+        "  keep_out_radius: 85.5\n  fiducial: {radius: 22, angle_deg: 0, size: 2.5, look: light}\n",
+    );
+    load_machine(&text).unwrap()
+}
+
+#[test]
+fn identical_tubes_are_refused_on_a_plain_rotor_and_run_on_a_marked_one() {
+    let counts = Counts {
+        detect: 0,
+        insert: 6,
+        remove: 6,
+    };
+    // Every tube red. On the plain rotor, check refuses every trial with two tubes in the
+    // rotor at once; the rest run, and none does the wrong thing.
+    let plain = Trials::new(&benchtop(), None, 3)
+        .unwrap()
+        .with_identical_tubes(true);
+    for i in 0..6 {
+        let s = plain.setup(Kind::Remove, i).unwrap();
+        assert!(s.tubes.iter().all(|t| t.color.as_deref() == Some("red")));
+    }
+    let r = plain.run(counts, |_, _, _| {}).unwrap();
+    for (s, kind) in [(&r.insert, Kind::Insert), (&r.remove, Kind::Remove)] {
+        let two = (0..6)
+            .filter(|&i| {
+                let setup = plain.setup(kind, i).unwrap();
+                setup.tubes_present() + usize::from(kind == Kind::Insert) >= 2
+            })
+            .count();
+        assert!(two > 0, "{kind}: no trial had two tubes to refuse");
+        assert_eq!(s.refused, two, "{kind}: {s:?}");
+        assert_eq!(s.wrong_actions, 0, "{kind}");
+        assert_eq!(s.success + s.safe_stops + s.refused, s.trials, "{kind}");
+    }
+    // The same trials on a marked rotor all run, and every tube ends in its own bucket
+    // (exactly: on a marked rotor no turn of the bucket labels is allowed).
+    let marked = Trials::new(&benchtop_marked(), None, 3)
+        .unwrap()
+        .with_identical_tubes(true);
+    let r = marked.run(counts, |_, _, _| {}).unwrap();
+    for (s, kind) in [(&r.insert, "insert"), (&r.remove, "remove")] {
+        assert_eq!(s.refused, 0, "{kind}: {s:?}");
+        assert_eq!(s.wrong_actions, 0, "{kind}: {s:?}");
+        assert!(s.success >= 5, "{kind}: {s:?}");
+    }
+    assert!(r.identical_tubes);
+    assert!(r.render_text().contains("every tube red"));
+}

@@ -31,11 +31,23 @@ pub(crate) struct TrialsArgs {
     /// Seed of the trials: the same seed, the same trials.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// The tubes' looks: each tube in the rotor unlike the others, or every tube red, so
+    /// that only the rotor's fiducial (`centrifuge.fiducial`) can tell them apart.
+    #[arg(long, value_enum, default_value_t = TubesArg::Distinct)]
+    tubes: TubesArg,
     /// Print the results as one JSON object.
     #[arg(long)]
     json: bool,
     #[command(flatten)]
     machine: MachineArg,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum TubesArg {
+    /// Each tube in the rotor looks unlike the others (colour, or clear).
+    Distinct,
+    /// Every tube red.
+    Identical,
 }
 
 fn count(s: &str) -> Result<usize, String> {
@@ -61,7 +73,9 @@ pub(crate) fn run(a: TrialsArgs) -> u8 {
         remove: a.remove,
     };
     let trials = match Trials::new(&machine, a.preset.map(Into::into), a.seed) {
-        Ok(t) => t.with_family(a.family.into()),
+        Ok(t) => t
+            .with_family(a.family.into())
+            .with_identical_tubes(a.tubes == TubesArg::Identical),
         Err(e) => {
             eprintln!("{:?}", miette::Report::new(e));
             return EXIT_INPUT;

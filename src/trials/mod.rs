@@ -384,6 +384,9 @@ pub enum Outcome {
     SafeStop,
     /// A fault in the world, or a tube left in the wrong place.
     WrongAction,
+    /// `check` refused the trial's protocol, so it never ran: tubes that look alike, on a
+    /// rotor with no mark to tell its buckets apart (trials with identical tubes only).
+    Refused,
 }
 
 /// What a failure is put down to (the paper's categories).
@@ -471,6 +474,18 @@ fn draw_color(rng: &mut StdRng, taken: &mut Vec<&'static str>, distinct: bool) -
 
 /// Draws trial `index` of `kind`: see the module documentation.
 pub fn setup(m: &Machine, seed: u64, kind: Kind, index: usize) -> Result<Setup, TrialsError> {
+    setup_with(m, seed, kind, index, false)
+}
+
+/// [`setup`], and with `identical` every tube red: the same trial, but only the rotor's
+/// fiducial, where it has one, can tell the tubes apart.
+pub fn setup_with(
+    m: &Machine,
+    seed: u64,
+    kind: Kind,
+    index: usize,
+    identical: bool,
+) -> Result<Setup, TrialsError> {
     let n = m.centrifuge.buckets as usize;
     let unfit = |why: String| TrialsError::Machine {
         machine: m.name.clone(),
@@ -543,6 +558,11 @@ pub fn setup(m: &Machine, seed: u64, kind: Kind, index: usize) -> Result<Setup, 
             to: slots[present].clone(),
         }),
     };
+    if identical {
+        for t in &mut tubes {
+            t.color = Some("red".to_owned());
+        }
+    }
     Ok(Setup {
         kind,
         index,
@@ -568,6 +588,8 @@ pub struct Trials {
     hole_px: f64,
     /// The renderer that draws the simulated camera's frames.
     family: Family,
+    /// Every tube red ([`setup_with`]).
+    identical: bool,
 }
 
 impl Trials {
@@ -617,12 +639,21 @@ impl Trials {
             detect_lines,
             hole_px,
             family: Family::default(),
+            identical: false,
         })
     }
 
     /// Draws the simulated camera's frames with this scene family's renderer.
     pub fn with_family(mut self, family: Family) -> Self {
         self.family = family;
+        self
+    }
+
+    /// Every tube of every trial red, so that only the rotor's fiducial, where the machine
+    /// has one, tells them apart; without one, `check` refuses the trials with two or more
+    /// tubes in the rotor ([`Outcome::Refused`]).
+    pub fn with_identical_tubes(mut self, identical: bool) -> Self {
+        self.identical = identical;
         self
     }
 
@@ -642,7 +673,7 @@ impl Trials {
     }
 
     pub fn setup(&self, kind: Kind, index: usize) -> Result<Setup, TrialsError> {
-        setup(&self.machine, self.seed, kind, index)
+        setup_with(&self.machine, self.seed, kind, index, self.identical)
     }
 
     /// Runs `counts` trials of each kind; `progress` sees (kind, done, total) after each.
@@ -671,6 +702,7 @@ impl Trials {
             machine: self.machine.name.clone(),
             preset: self.machine.vision.preset,
             family: self.family,
+            identical_tubes: self.identical,
             seed: self.seed,
             buckets: n,
             detect: detect.finish(),
@@ -800,7 +832,27 @@ impl Trials {
         let m = &self.machine;
         let n = m.centrifuge.buckets as usize;
         let s = self.setup(kind, index)?;
-        let plan = self.plan(&s)?;
+        let plan = match self.plan(&s) {
+            Ok(plan) => plan,
+            Err(TrialsError::Protocol { why, .. }) if self.identical => {
+                return Ok(MoveResult {
+                    kind,
+                    index,
+                    tubes: s.tubes_present(),
+                    outcome: Outcome::Refused,
+                    cause: None,
+                    frames: 0,
+                    detects: 0,
+                    first: None,
+                    attempted: false,
+                    localized: false,
+                    machine_s: None,
+                    vision_ms: 0.0,
+                    detail: why,
+                })
+            }
+            Err(e) => return Err(e),
+        };
         let bad_plan = |why: &str| TrialsError::Protocol {
             kind,
             index,
@@ -865,7 +917,7 @@ impl Trials {
 
         let b = bench.0.borrow();
         let faults = b.world.faults();
-        let placed = placed_as_planned(&plan, &b.world, n);
+        let placed = placed_as_planned(&plan, &b.world, n, m.centrifuge.fiducial.is_some());
         let readings = readings.borrow();
         let (outcome, cause, attempted) =
             classify(&result, faults, placed, &readings, detect_at + 1);
@@ -966,9 +1018,11 @@ fn failed_step(e: &ExecError) -> usize {
 }
 
 /// Every tube where the plan leaves it, up to a rotation of the bucket labels (an empty
-/// rotor's buckets look alike, so the executor may take either for bucket 1).
-fn placed_as_planned(plan: &Plan, w: &World, n: usize) -> bool {
-    (0..n.max(1)).any(|r| {
+/// rotor's buckets look alike, so the executor may take either for bucket 1), or exactly
+/// on a `marked` rotor.
+fn placed_as_planned(plan: &Plan, w: &World, n: usize, marked: bool) -> bool {
+    // On a marked rotor the executor knows which bucket is bucket 1: no rotation allowed.
+    (0..if marked { 1 } else { n.max(1) }).any(|r| {
         plan.final_locations.iter().all(|(name, place)| {
             let Some(t) = w.tube(name) else {
                 return false;

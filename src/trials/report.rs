@@ -113,7 +113,7 @@ impl Split {
         match o {
             Outcome::SafeStop => self.safe_stop += 1,
             Outcome::WrongAction => self.wrong_action += 1,
-            Outcome::Success => {}
+            Outcome::Success | Outcome::Refused => {}
         }
     }
 }
@@ -139,6 +139,8 @@ pub struct MoveSummary {
     pub safe_stops: usize,
     /// Failures with a fault in the world or a tube in the wrong place.
     pub wrong_actions: usize,
+    /// Trials whose protocol `check` refused, so that they never ran (in neither count above).
+    pub refused: usize,
     /// Frames captured in all.
     pub frames: usize,
     /// Trials where the executor captured more than one frame.
@@ -158,6 +160,8 @@ pub struct Results {
     /// The renderer that drew the simulated camera's frames.
     pub family: crate::sim::Family,
     pub seed: u64,
+    /// Every tube red: only the rotor's fiducial can tell them apart.
+    pub identical_tubes: bool,
     pub buckets: usize,
     pub detect: DetectSummary,
     pub insert: MoveSummary,
@@ -334,6 +338,7 @@ pub(super) struct MoveTally {
     table: Vec<Column>,
     times: TimeTally,
     failures: Vec<Failure>,
+    refused: usize,
 }
 
 impl MoveTally {
@@ -348,12 +353,17 @@ impl MoveTally {
             table: columns(n, true),
             times: TimeTally::new(n),
             failures: Vec::new(),
+            refused: 0,
         }
     }
 
     pub(super) fn add(&mut self, r: &MoveResult) {
         debug_assert_eq!(r.kind, self.kind);
         self.trials += 1;
+        if r.outcome == Outcome::Refused {
+            self.refused += 1;
+            return;
+        }
         self.frames += r.frames;
         self.recaptured += usize::from(r.frames > r.detects);
         let b = &mut self.breakdown;
@@ -395,6 +405,7 @@ impl MoveTally {
             breakdown: b,
             safe_stops: splits.iter().map(|s| s.safe_stop).sum(),
             wrong_actions: splits.iter().map(|s| s.wrong_action).sum(),
+            refused: self.refused,
             frames: self.frames,
             recaptured: self.recaptured,
             table: self.table,
@@ -684,6 +695,15 @@ fn breakdown(out: &mut String, s: &MoveSummary, paper: &PaperExperiment) {
         pct(s.wrong_actions, s.trials),
         s.wrong_actions
     );
+    if s.refused > 0 {
+        let _ = writeln!(
+            out,
+            "  {:<26} {:>9} {:>7}   (tubes that look alike on a rotor with no mark: never run)",
+            "Refused by check",
+            pct(s.refused, s.trials),
+            s.refused
+        );
+    }
     let _ = writeln!(
         out,
         "  frames captured: {} (in {} trials the executor captured again after a frame it would not act on)",
@@ -705,8 +725,15 @@ impl Results {
         };
         let _ = writeln!(
             out,
-            "labrun trials on the simulated bench `{}` ({} buckets), vision preset `{preset}`, camera frames drawn by `{family}`, seed {}\n",
-            self.machine, self.buckets, self.seed
+            "labrun trials on the simulated bench `{}` ({} buckets), vision preset `{preset}`, camera frames drawn by `{family}`, seed {}{}\n",
+            self.machine,
+            self.buckets,
+            self.seed,
+            if self.identical_tubes {
+                ", every tube red"
+            } else {
+                ""
+            }
         );
 
         let d = &self.detect;
