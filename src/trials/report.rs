@@ -681,28 +681,24 @@ fn breakdown(out: &mut String, s: &MoveSummary, paper: &PaperExperiment) {
             split.wrong_action
         );
     }
-    let _ = writeln!(
-        out,
-        "  {:<26} {:>9} {:>7}",
-        "Safe stop (all causes)",
-        pct(s.safe_stops, s.trials),
-        s.safe_stops
-    );
-    let _ = writeln!(
-        out,
-        "  {:<26} {:>9} {:>7}",
-        "Wrong action (all causes)",
-        pct(s.wrong_actions, s.trials),
-        s.wrong_actions
-    );
-    if s.refused > 0 {
-        let _ = writeln!(
-            out,
-            "  {:<26} {:>9} {:>7}   (tubes that look alike on a rotor with no mark: never run)",
+    let totals = [
+        ("Safe stop (all causes)", s.safe_stops, ""),
+        ("Wrong action (all causes)", s.wrong_actions, ""),
+        (
             "Refused by check",
-            pct(s.refused, s.trials),
-            s.refused
-        );
+            s.refused,
+            "   (tubes that look alike on a rotor with no mark: never run)",
+        ),
+    ];
+    for (name, count, note) in totals {
+        // The refused row only where trials were refused (with identical tubes).
+        if count > 0 || note.is_empty() {
+            let _ = writeln!(
+                out,
+                "  {name:<26} {:>9} {count:>7}{note}",
+                pct(count, s.trials)
+            );
+        }
     }
     let _ = writeln!(
         out,
