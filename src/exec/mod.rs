@@ -1043,10 +1043,9 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                 if same || expect.iter().all(Option::is_none) {
                     Ok(*angle)
                 } else {
-                    Err(unread(if d.fiducial.is_some() {
+                    Err(unread(if let Some(sure) = d.fiducial {
                         format!(
-                            "the tubes look alike and the rotor's mark was not read (sure {:.2}), so the frame cannot tell which bucket holds which",
-                            d.fiducial.unwrap_or(0.0)
+                            "the tubes look alike and the rotor's mark was not read (sure {sure:.2}), so the frame cannot tell which bucket holds which"
                         )
                     } else {
                         "the tubes look alike, so the frame cannot tell which bucket holds which"

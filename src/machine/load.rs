@@ -587,10 +587,9 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
         let sane = finite(f.radius) && finite(f.angle_deg) && finite(f.size) && f.size >= 0.5;
         // Clear of every bucket's collar (1.7 hole radii, as vision's search treats it) and
         // on the rotor's face, inside the bucket circle's outer edge.
-        let a = f.angle_deg.to_radians();
-        let at = nalgebra::Vector2::new(a.cos(), a.sin()) * f.radius;
-        let clear = (0..c.buckets as usize).all(|i| {
-            (m.bucket_dir(i) * c.bucket_radius - at).norm() >= 1.7 * c.hole_radius + f.size
+        let clear = m.fiducial_xy(0.0).is_some_and(|at| {
+            (0..c.buckets as usize)
+                .all(|i| (m.bucket_xy(i, 0.0) - at).norm() >= 1.7 * c.hole_radius + f.size)
         });
         if !sane || f.radius < 0.0 || f.radius + f.size > c.bucket_radius + c.hole_radius {
             err(

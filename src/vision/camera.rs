@@ -45,6 +45,13 @@ impl PlaneCamera {
         self
     }
 
+    /// Parallax: how many times as far from the lens's axis (in the image, from the
+    /// principal point) a point `height_mm` above the bucket plane images as the point under
+    /// it, and how many times as large a thing of its size looks.
+    pub fn parallax(&self, height_mm: f64) -> f64 {
+        self.height / (self.height - height_mm).max(1e-3)
+    }
+
     /// Pixels per mm on the bucket plane.
     pub fn scale(&self) -> f64 {
         self.fx / self.height

@@ -295,8 +295,7 @@ impl<'m> Detector<'m> {
     /// far from the principal point as the point under it (H the lens's height).
     fn under_cap(&self, seen: Point2<f64>) -> Point2<f64> {
         let pp = Point2::new(self.cam.cx, self.cam.cy);
-        let h = self.cam.height;
-        pp + (seen - pp) * ((h - self.m.tubes.cap_rise_mm) / h)
+        pp + (seen - pp) / self.cam.parallax(self.m.tubes.cap_rise_mm)
     }
 
     /// Where the tube in an occupied hole stands (the centre of the hole's opening), from
@@ -321,8 +320,7 @@ impl<'m> Detector<'m> {
     /// scale parallax gives a cap a millimetre higher than the machine says (how a tube
     /// seats varies).
     fn cap_parallax(&self) -> f64 {
-        let rise = self.m.tubes.cap_rise_mm + 1.0;
-        rise / (self.cam.height - rise).max(1.0)
+        self.cam.parallax(self.m.tubes.cap_rise_mm + 1.0) - 1.0
     }
 
     fn bucket_radius_px(&self) -> f64 {
@@ -591,7 +589,6 @@ impl<'m> Detector<'m> {
             })
             .map_or(0.0, |(s, _)| *s);
         let margin = ((1.0 - rival / best_support) / 0.3).clamp(0.0, 1.0);
-
         let mut model = RotorModel {
             theta: best.theta.rem_euclid(period),
             ..best
@@ -842,7 +839,7 @@ impl RotorModel {
 /// than at any other place a turn of the rotor could put it, to be read with certainty.
 const MARK_CONTRAST: f64 = 24.0;
 
-/// Which turn of the rotor by a multiple of 360/n degrees puts its fiducial `f` where the
+/// Which turn of the rotor (of n ≥ 1 buckets) by a multiple of 360/n degrees puts its fiducial `f` where the
 /// frame shows it: k such that bucket 1 is at the model's position k, and how sure that is
 /// (the mark's contrast against its surround, less the best other place's, over
 /// [`MARK_CONTRAST`]).
@@ -868,9 +865,9 @@ fn read_mark(
         }
         Some(sum / count)
     };
-    let contrast: Vec<f64> = (0..n.max(1))
+    let contrast: Vec<f64> = (0..n)
         .map(|k| {
-            let a = model.theta + TAU * k as f64 / n.max(1) as f64 + f.angle_deg.to_radians();
+            let a = model.theta + TAU * k as f64 / n as f64 + f.angle_deg.to_radians();
             let c = model.center + Vector2::new(a.cos(), a.sin()) * (f.radius * px_per_mm);
             match (mean(c, 0.0, 0.6), mean(c, 1.6, 2.4)) {
                 (Some(inside), Some(around)) => match f.look {
@@ -1366,10 +1363,10 @@ mod tests {
         rise: f64,
     ) -> (Mat, Point2<f64>) {
         let cam = PlaneCamera::at_capture(m);
-        let (pp, h) = (Point2::new(cam.cx, cam.cy), cam.height);
+        let pp = Point2::new(cam.cx, cam.cy);
         let mut img =
             Mat::new_rows_cols_with_default(720, 1280, core::CV_8UC3, Scalar::all(top)).unwrap();
-        let k = h / (h - rise);
+        let k = cam.parallax(rise);
         let seen = pp + (hole - pp) * k;
         // Sub-pixel centres and radii: 4 fractional bits.
         let draw = |img: &mut Mat, c: Point2<f64>, r: f64, bgr: [f64; 3]| {
@@ -1394,10 +1391,9 @@ mod tests {
         let mut gray = Mat::default();
         imgproc::cvt_color(img, &mut gray, imgproc::COLOR_BGR2GRAY, 0).unwrap();
         let g = Plane::new(&gray).unwrap();
-        let rise = m.tubes.cap_rise_mm;
         let fit = holes::Refined {
             center: seen,
-            radius: cap * d.cam.scale() * d.cam.height / (d.cam.height - rise),
+            radius: cap * d.cam.scale() * d.cam.parallax(m.tubes.cap_rise_mm),
             quality: 1.0,
         };
         d.tube_axis(&g, &fit, d.hole_radius_px())

@@ -705,6 +705,27 @@ fn consensus(
     out
 }
 
+/// Each ray's edge of polarity `pol` nearest radius `want` from `c`, if one lies within
+/// `window` px of it: the edge's point and strength.
+fn nearest_edges(
+    rays: &Rays,
+    c: Point2<f64>,
+    pol: usize,
+    want: f64,
+    window: f64,
+) -> Vec<(Point2<f64>, f64)> {
+    rays.all()
+        .zip(ray_dirs())
+        .filter_map(|(r, dir)| {
+            let &(rad, v) = r?[pol]
+                .iter()
+                .filter(|(rad, _)| (rad - want).abs() <= window)
+                .min_by(|a, b| (a.0 - want).abs().total_cmp(&(b.0 - want).abs()))?;
+            Some((c + dir * rad, v))
+        })
+        .collect()
+}
+
 /// The circle through the rays' edges of polarity `pol` nearest radius `want` (within
 /// `window` px) from `c`: fitted, with the outliers trimmed; the kept share of rays.
 fn fit_edges(
@@ -714,17 +735,7 @@ fn fit_edges(
     want: f64,
     window: f64,
 ) -> Option<(Point2<f64>, f64, f64)> {
-    let mut pts: Vec<(Point2<f64>, f64)> = Vec::with_capacity(RAYS);
-    for (r, dir) in rays.all().zip(ray_dirs()) {
-        let Some(r) = r else { continue };
-        if let Some(&(rad, v)) = r[pol]
-            .iter()
-            .filter(|(rad, _)| (rad - want).abs() <= window)
-            .min_by(|a, b| (a.0 - want).abs().total_cmp(&(b.0 - want).abs()))
-        {
-            pts.push((c + dir * rad, v));
-        }
-    }
+    let pts = nearest_edges(rays, c, pol, want, window);
     if pts.len() < RAYS / 3 {
         return None;
     }
@@ -806,26 +817,15 @@ pub(crate) fn opening(g: &Plane<'_>, start: Point2<f64>, r: f64) -> Option<(Poin
     let mut share = 0.0;
     for tol in [2.5, 1.5, 1.0, 0.8] {
         rays.cast(g, c, (r - tol).max(1.0), r + tol, Some((0, r, tol)));
-        let pts: Vec<Vector2<f64>> = rays
-            .all()
-            .zip(ray_dirs())
-            .filter_map(|(edges, v)| {
-                let rad = edges?[0]
-                    .iter()
-                    .map(|e| e.0)
-                    .filter(|rad| (rad - r).abs() <= tol)
-                    .min_by(|a, b| (a - r).abs().total_cmp(&(b - r).abs()))?;
-                Some(c.coords + v * rad)
-            })
-            .collect();
+        let pts = nearest_edges(&rays, c, 0, r, tol);
         if pts.len() < RAYS / 4 {
             return None;
         }
         // Gauss-Newton for the centre of a circle of radius r.
         for _ in 0..5 {
             let (mut jtj, mut jte) = (nalgebra::Matrix2::<f64>::zeros(), Vector2::zeros());
-            for p in &pts {
-                let d = p - c.coords;
+            for (p, _) in &pts {
+                let d = p - c;
                 let n = d.norm().max(1e-9);
                 let u = d / n;
                 jtj += u * u.transpose();

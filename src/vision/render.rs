@@ -754,7 +754,7 @@ fn draw(m: &Machine, scene: &Scene, cam: PlaneCamera) -> Canvas {
             // The cap's top, `rise` above the opening, drawn where the camera's rays through
             // it meet the bucket plane: k times as far from the lens's foot, k times as big.
             let rise = scene.cap_rise_mm.unwrap_or(m.tubes.cap_rise_mm);
-            let k = cam.height / (cam.height - rise).max(1e-3);
+            let k = cam.parallax(rise);
             let top = cam.lens_xy + (c - cam.lens_xy) * k;
             let pk = p.scaled(k);
             match cap_color(color) {
