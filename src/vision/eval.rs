@@ -84,6 +84,10 @@ pub struct FrameResult {
     /// A wrong reading given with a confidence of at least [`LOW_CONFIDENCE`]: what a run
     /// would act on.
     pub confident_wrong: usize,
+    /// A bucket given with a confidence of at least [`LOW_CONFIDENCE`] whose reported gantry
+    /// position is further from the truth than the removal tolerance
+    /// ([`crate::sim::world::REMOVAL_MM`]): a run would reach for it and miss.
+    pub confident_misplaced: usize,
     /// Each matched bucket's confidence, and whether its reading was right.
     pub readings: Vec<(f64, bool)>,
     pub method: Option<Method>,
@@ -162,6 +166,9 @@ pub struct Report {
     /// Wrong readings (and invented buckets) given with a confidence of at least
     /// [`LOW_CONFIDENCE`]: what a run would have acted on. It must be 0.
     pub confidently_wrong: usize,
+    /// Buckets a run would act on and reach for more than the removal tolerance off. It must
+    /// be 0.
+    pub confidently_misplaced: usize,
     /// Confidence against accuracy, in [`RELIABILITY_BINS`] bins.
     pub reliability: Vec<ReliabilityBin>,
     /// How many frames each path of the pipeline answered.
@@ -305,6 +312,7 @@ pub fn evaluate(m: &Machine, preset: Preset, dir: &Path) -> Result<Report, Visio
         let d = detector.detect(&img, &name)?;
         let mut r = score(&d, &truth, hole_px);
         r.gantry_errors_mm = gantry_errors(m, &d, &truth, &plane, hole_px);
+        r.confident_misplaced = misplaced(m, &d, &truth, hole_px);
         if family.is_none() {
             family = truth.family.clone();
         }
@@ -365,6 +373,24 @@ fn gantry_errors(
         out[2].push(err([p.x, p.y]));
     }
     out
+}
+
+/// How many matched buckets are given with a confidence a run acts on and a reported gantry
+/// position further off than the removal tolerance.
+fn misplaced(m: &Machine, d: &Detection, t: &FrameTruth, hole_px: f64) -> usize {
+    let Some(rotor_deg) = t.rotor_deg() else {
+        return 0;
+    };
+    match_buckets(d, t, hole_px)
+        .into_iter()
+        .enumerate()
+        .filter_map(|(i, found)| found.map(|(j, _)| (i, &d.buckets[j])))
+        .filter(|(i, b)| {
+            let g = Point2::new(b.gantry_mm[0], b.gantry_mm[1]);
+            b.confidence >= LOW_CONFIDENCE
+                && (g - m.bucket_xy(*i, rotor_deg)).norm() > crate::sim::world::REMOVAL_MM
+        })
+        .count()
 }
 
 /// One bin of the reliability table.
@@ -440,6 +466,7 @@ fn summarize(preset: Preset, family: String, results: Vec<FrameResult>) -> Repor
         flagged_wrong: sum(|r| r.flagged_wrong),
         low_confidence_buckets: sum(|r| r.low_confidence),
         confidently_wrong: sum(|r| r.confident_wrong),
+        confidently_misplaced: sum(|r| r.confident_misplaced),
         reliability: reliability(&results),
         methods,
         center_error_px: quantiles(
@@ -488,7 +515,7 @@ impl Report {
             }
         };
         format!(
-            "{} preset {:?}: {} frames\n  all buckets and occupancies right: {} ({:.2}%)\n  frames with a spurious bucket: {} ({:.2}%), with a missed bucket: {}, no rotor found: {}\n  occupancy: {} occupied read as empty, {} empty read as occupied; wrong colour: {}\n  low-confidence buckets: {} (of which wrong: {}); confidently wrong: {}\n  centre error px: p50 {:.2}, p95 {:.2}, max {:.2}\n  gantry error mm (p50 / p95 / max): reported {:.3} / {:.3} / {:.3}; paper's angle from the nominal centre {:.3} / {:.3} / {:.3}; plane homography {:.3} / {:.3} / {:.3}\n  analysis ms per frame: p50 {:.2}, p95 {:.2}, max {:.2}\n",
+            "{} preset {:?}: {} frames\n  all buckets and occupancies right: {} ({:.2}%)\n  frames with a spurious bucket: {} ({:.2}%), with a missed bucket: {}, no rotor found: {}\n  occupancy: {} occupied read as empty, {} empty read as occupied; wrong colour: {}\n  low-confidence buckets: {} (of which wrong: {}); confidently wrong: {}; confidently misplaced (over {} mm off): {}\n  centre error px: p50 {:.2}, p95 {:.2}, max {:.2}\n  gantry error mm (p50 / p95 / max): reported {:.3} / {:.3} / {:.3}; paper's angle from the nominal centre {:.3} / {:.3} / {:.3}; plane homography {:.3} / {:.3} / {:.3}\n  analysis ms per frame: p50 {:.2}, p95 {:.2}, max {:.2}\n",
             self.family,
             self.preset,
             self.frames,
@@ -504,6 +531,8 @@ impl Report {
             self.low_confidence_buckets,
             self.flagged_wrong,
             self.confidently_wrong,
+            crate::sim::world::REMOVAL_MM,
+            self.confidently_misplaced,
             self.center_error_px.p50,
             self.center_error_px.p95,
             self.center_error_px.max,
