@@ -4,6 +4,14 @@
 //! world itself, with no tube lost or duplicated and nothing the world counts as a fault (a
 //! grip that closes on nothing, a tube dropped, a spin with the arm over the rotor). The same
 //! simulated bench serves both processes, as a board would stay powered while its host dies.
+//! The exact kill points (breakpoints on the board: every kind of step, every spin) are run
+//! over the pty and over the Duet HTTP API alike; the tests at the end cut in-process runs,
+//! whose board loses power with them.
+//!
+//! The served benches' cameras draw clean frames: what is tested here is the kill and the
+//! resume. Vision under hard light is measured on its own (`labrun eval`, `labrun trials`);
+//! on a hard bench a glare-pulled fit, read at 0.58, once sent a gripper 1.6 mm wide of a
+//! tube, which a crash test would then report as a resume that lost it.
 
 mod common;
 
@@ -16,11 +24,27 @@ use labrun::codegen::{self, Options, Program};
 use labrun::driver::Compiled;
 use labrun::server::http::HttpOptions;
 use labrun::sim::link::LinkFaults;
+use labrun::vision::render::Conditions;
 
 const PROTOCOL: &str = "protocols/dna_extraction.proto";
 
-/// How many points the run is killed at.
-const POINTS: usize = 52;
+/// Every kind of step the protocol has, as the journal names them.
+const KINDS: [&str; 11] = [
+    "home",
+    "attach_tool",
+    "detect",
+    "load",
+    "park",
+    "spin",
+    "unload",
+    "pause",
+    "place",
+    "fill",
+    "wait",
+];
+
+/// How many evenly spread points the run is killed at, beside the aimed ones.
+const POINTS: usize = 24;
 
 /// The protocol compiled, and its dry-run program: the lines a run sends at least (a detect
 /// that looks again sends more).
@@ -93,11 +117,13 @@ enum Point {
     /// Once its journal shows this many lines sent: where exactly depends on timing, so
     /// these also land between a line's reply and its journal record.
     Lines(usize),
-    /// As a step of this kind starts (timing again).
-    Starting(&'static str),
     /// With the board stopped just after running the `nth` line whose command is this, in
     /// a step of this kind: the line is in flight, its reply not yet read. Exact.
-    Break(String, usize, &'static str),
+    Break(String, usize, String),
+    /// With the simulated operator's `nth` request carried out, in a step of this kind, and
+    /// its answer not yet back: the operator has done the step, the host does not know it.
+    /// Exact.
+    Operator(usize, String),
 }
 
 /// Where a killed run ended: the last step record's number and kind, and the last record.
@@ -124,6 +150,48 @@ fn where_it_ended(journal: &Path) -> Ended {
     (step.0, step.1, last)
 }
 
+/// Whether a kill at a breakpoint landed where it was aimed: with the line in flight (sent,
+/// not acknowledged; over HTTP the host may have queued more after it) in a step of its
+/// kind, or with the operator's step begun and its end not journaled.
+fn landed(journal: &Path, point: &Point) -> Result<(), String> {
+    let records = labrun::exec::journal::read(journal)
+        .expect("the journal reads back")
+        .values();
+    let kind_at = |j: usize| {
+        records[..=j]
+            .iter()
+            .rev()
+            .find(|r| r["ev"] == "step")
+            .map(|r| r["action"].clone())
+    };
+    match point {
+        Point::Lines(_) => Ok(()),
+        Point::Break(command, _, kind) => {
+            let j = records
+                .iter()
+                .rposition(|r| r["gcode"] == command.as_str())
+                .ok_or("the line was never sent")?;
+            if records[j]["ev"] != "sent" || kind_at(j) != Some(kind.as_str().into()) {
+                return Err(format!("its last record is {}", records[j]));
+            }
+            Ok(())
+        }
+        Point::Operator(_, kind) => {
+            let s = records
+                .iter()
+                .rposition(|r| r["ev"] == "step")
+                .ok_or("no step began")?;
+            let ended = records[s..]
+                .iter()
+                .any(|r| r["ev"] == "operator" || r["ev"] == "done");
+            if records[s]["action"] != kind.as_str() || ended {
+                return Err(format!("the last step is {}", records[s]));
+            }
+            Ok(())
+        }
+    }
+}
+
 /// Kills the run at `point`, resumes it, and checks the world. Returns where the kill
 /// landed, or what went wrong.
 fn kill_and_resume(k: usize, point: &Point, board: Board) -> Result<Ended, String> {
@@ -132,14 +200,14 @@ fn kill_and_resume(k: usize, point: &Point, board: Board) -> Result<Ended, Strin
     let seed = 100 + k as u64;
     // The board: the pty simulator, or the same kind of bench served by the Duet HTTP API
     // (fast-forward).
-    let (c, bench, pty, http) = match board {
+    let (c, bench) = common::bench_in(PROTOCOL, seed, Conditions::Clean);
+    let (pty, http) = match board {
         Board::Pty => {
-            let (c, bench, server) =
-                common::serve_protocol(PROTOCOL, link.clone(), seed, LinkFaults::default(), false);
-            (c, bench, Some(server), None)
+            let server =
+                common::serve_bench(&c, &bench, link.clone(), seed, LinkFaults::default(), false);
+            (Some(server), None)
         }
         Board::Http => {
-            let (c, bench) = common::bench_for_protocol(PROTOCOL, seed);
             let opts = HttpOptions {
                 plan: Some(c.plan.clone()),
                 speed: f64::INFINITY,
@@ -147,12 +215,17 @@ fn kill_and_resume(k: usize, point: &Point, board: Board) -> Result<Ended, Strin
             };
             let server = labrun::server::http::serve("127.0.0.1:0", bench.clone(), opts)
                 .expect("the HTTP server starts");
-            (c, bench, None, Some(server))
+            (None, Some(server))
         }
     };
     let (flag, target) = match &http {
         Some(server) => ("--duet", server.url()),
         None => ("--port", link.to_string_lossy().into_owned()),
+    };
+    let brk = match (&pty, &http) {
+        (Some(server), _) => server.breakpoints().clone(),
+        (_, Some(server)) => server.breakpoints().clone(),
+        _ => unreachable!("one board serves the run"),
     };
     let runs = tmp.path().join("runs");
     let args = [PROTOCOL, flag, &target];
@@ -160,29 +233,27 @@ fn kill_and_resume(k: usize, point: &Point, board: Board) -> Result<Ended, Strin
         Point::Lines(at) => kill_when(&args, &runs, &format!("{at} lines were sent"), |j| {
             reached(j, *at, "")
         }),
-        Point::Starting(kind) => {
-            let marker = format!(r#""action":"{kind}""#);
-            kill_when(&args, &runs, &format!("a {kind} step"), |j| {
-                reached(j, 0, &marker)
-            })
-        }
-        Point::Break(command, nth, _) => {
-            let Some(server) = &pty else {
-                return Err(format!("point {k}: breakpoints are the pty server's"));
+        Point::Break(..) | Point::Operator(..) => {
+            let what = match point {
+                Point::Break(command, nth, _) => {
+                    brk.line(command, *nth);
+                    format!("the board ran `{command}` {nth} times")
+                }
+                Point::Operator(nth, _) => {
+                    brk.operator(*nth);
+                    format!("the operator carried out request {nth}")
+                }
+                Point::Lines(_) => unreachable!(),
             };
-            server.break_at(command, *nth);
-            let killed = kill_when(
-                &args,
-                &runs,
-                &format!("the board ran `{command}` {nth} times"),
-                |_| server.at_break(),
-            );
-            server.release();
+            let killed = kill_when(&args, &runs, &what, |_| brk.hit());
+            brk.release();
             killed
         }
     };
     let dir = killed.map_err(|e| format!("point {k} ({point:?}): {e}"))?;
     let ended = where_it_ended(&dir.join("journal.jsonl"));
+    landed(&dir.join("journal.jsonl"), point)
+        .map_err(|e| format!("point {k} ({point:?}) did not land as aimed: {e}"))?;
     let out = Command::new(env!("CARGO_BIN_EXE_labrun"))
         .current_dir(common::root())
         .arg("resume")
@@ -232,18 +303,10 @@ fn kill_and_resume(k: usize, point: &Point, board: Board) -> Result<Ended, Strin
     Ok(ended)
 }
 
-#[test]
-fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says() {
-    let (c, program) = dna();
-    let total = program.commands().count();
-    let mut points: Vec<Point> = (0..POINTS)
-        .map(|k| Point::Lines(1 + k * (total - 2) / (POINTS - 1)))
-        .collect();
-    // Operator steps send few lines, so evenly spread points rarely land in one: these
-    // kill the run as one starts (where exactly depends on timing).
-    points.extend(["pause", "fill", "place"].map(Point::Starting));
-    points.extend(breaks(&c.plan, &program));
-    // Two at a time: each kill point has its own bench, link and run folder.
+/// Kills the run at every point on boards of one kind, two at a time (each point has its
+/// own bench, link and run folder), and checks that every kill landed where it was aimed
+/// and every run resumed to the protocol's end. Returns where the kills landed.
+fn kill_everywhere(points: &[Point], board: Board, first: usize) -> Vec<Ended> {
     let mut results: Vec<(usize, Result<Ended, String>)> = std::thread::scope(|s| {
         let workers: Vec<_> = (0..2)
             .map(|w| {
@@ -254,7 +317,7 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
                     .collect();
                 s.spawn(move || {
                     mine.into_iter()
-                        .map(|(k, point)| (k, kill_and_resume(k, point, Board::Pty)))
+                        .map(|(k, point)| (k, kill_and_resume(first + k, point, board)))
                         .collect::<Vec<_>>()
                 })
             })
@@ -271,7 +334,7 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
         .collect();
     assert!(
         failed.is_empty(),
-        "{} of {} kill points failed:\n\n{}",
+        "{board:?}: {} of {} kill points failed:\n\n{}",
         failed.len(),
         points.len(),
         failed
@@ -285,29 +348,30 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
     for e in &ended {
         *by_kind.entry(e.1.as_str()).or_default() += 1;
     }
-    eprintln!("kills by the kind of step they landed in: {by_kind:?}");
-    // Every breakpoint stopped the run in its step, with its line the last thing journaled.
-    for (point, e) in points.iter().zip(&ended) {
-        if let Point::Break(command, _, kind) = point {
-            assert!(
-                e.1 == *kind && e.2 == format!("\"sent\" \"{command}\""),
-                "{point:?} landed in step {} {}, after {}",
-                e.0,
-                e.1,
-                e.2
-            );
-        }
-    }
+    eprintln!("{board:?}: kills by the kind of step they landed in: {by_kind:?}");
+    ended
+}
+
+#[test]
+fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says() {
+    let (c, program) = dna();
+    let total = program.commands().count();
+    let mut points: Vec<Point> = (0..POINTS)
+        .map(|k| Point::Lines(1 + k * (total - 2) / (POINTS - 1)))
+        .collect();
+    points.extend(breaks(&c.plan, &program));
+    let ended = kill_everywhere(&points, Board::Pty, 0);
+    // Kills aimed at lines close together, or at a line an evenly spread point also reached,
+    // can leave journals that end alike.
     let distinct: BTreeSet<_> = ended.iter().collect();
     assert!(
         distinct.len() >= 50,
-        "only {} distinct kill points: {ended:?}",
-        distinct.len()
+        "only {} distinct kill points of {}: {ended:?}",
+        distinct.len(),
+        points.len()
     );
     let kinds: BTreeSet<&str> = ended.iter().map(|e| e.1.as_str()).collect();
-    // The kinds of step with many lines, which evenly spread points always reach, and the
-    // spin and detect, which the breakpoints reach.
-    for kind in ["load", "unload", "spin", "detect"] {
+    for kind in KINDS {
         assert!(
             kinds.contains(kind),
             "no kill landed in a {kind} step: {kinds:?}"
@@ -315,40 +379,38 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
     }
 }
 
-/// The same over the Duet HTTP API (`--duet URL`), at fewer points: the resume's logic is
-/// the one above; this covers its transport (the homed query and M114 through `rr_gcode` and
-/// `rr_reply`, and a resume that finds the run's own `--duet`).
+/// The same over the Duet HTTP API (`--duet URL`): every aimed point, and a few evenly
+/// spread. This covers the resume's transport (the homed query and M114 through `rr_gcode`
+/// and `rr_reply`, and a resume that finds the run's own `--duet`), on a board that kept
+/// power as the pty's did.
 #[test]
 fn a_run_over_http_killed_and_resumed_ends_where_the_protocol_says() {
     const HTTP_POINTS: usize = 6;
-    let (_, program) = dna();
+    let (c, program) = dna();
     let total = program.commands().count();
-    let mut failed = Vec::new();
-    let mut ended = BTreeSet::new();
-    for i in 0..HTTP_POINTS {
-        let point = Point::Lines((2 * i + 1) * total / (2 * HTTP_POINTS));
-        match kill_and_resume(1000 + i, &point, Board::Http) {
-            Ok(e) => {
-                ended.insert(e);
-            }
-            Err(e) => failed.push(e),
-        }
-    }
-    assert!(failed.is_empty(), "{}", failed.join("\n\n"));
-    eprintln!("kills over HTTP landed in: {ended:?}");
-    assert_eq!(ended.len(), HTTP_POINTS, "{ended:?}");
+    let mut points: Vec<Point> = (0..HTTP_POINTS)
+        .map(|i| Point::Lines((2 * i + 1) * total / (2 * HTTP_POINTS)))
+        .collect();
+    points.extend(breaks(&c.plan, &program));
+    // Over HTTP the host queues lines ahead, so kills at lines close together can leave
+    // journals that end alike: each landing was checked instead.
+    let ended = kill_everywhere(&points, Board::Http, 1000);
+    assert_eq!(ended.len(), points.len());
 }
 
 /// Exact kill points, as breakpoints on the board:
 ///
+/// - the first step of every kind stopped at its first, middle and last line, and, for an
+///   operator step (pause, fill, place), with the operator's part done and the host not
+///   told;
 /// - each spin of the protocol stopped at one of its lines in turn (the centrifuge switched
 ///   on, the spin's dwell, switched off, the coast), so that kills land with the rotor about
 ///   to spin, spinning and coasting;
 /// - the first, a middle and the last detect, as the camera moves over the rotor.
 ///
-/// These lines do not depend on what the camera sees, and no other line of a run (a look
-/// again from a side, a load's moves) is one of them, so a line's count in the program is
-/// its count in the run.
+/// A line's count in the program is its count in the run as long as nothing the camera
+/// sees adds lines before it (a look again from a side): the kill's landing is checked, so
+/// a count that drifted fails rather than passes unaimed.
 fn breaks(plan: &labrun::plan::Plan, program: &Program) -> Vec<Point> {
     use labrun::plan::StepAction;
     let detects = program
@@ -361,41 +423,61 @@ fn breaks(plan: &labrun::plan::Plan, program: &Program) -> Vec<Point> {
     for line in program.header() {
         *seen.entry(line.code).or_default() += 1;
     }
-    let (mut points, mut spins, mut detect) = (Vec::new(), 0, 0);
+    let mut kinds = BTreeSet::new();
+    let (mut points, mut spins, mut detect, mut operator) = (Vec::new(), 0, 0, 0);
     for step in program.steps() {
+        let action = &plan.steps[step.step].action;
+        let kind = serde_json::to_value(action).unwrap()["action"]
+            .as_str()
+            .unwrap()
+            .to_owned();
         let lines: Vec<&str> = program
             .step_lines(step)
             .map(|l| l.code)
             .filter(|c| !c.is_empty())
             .collect();
-        let aimed = match plan.steps[step.step].action {
+        let first_of_kind = kinds.insert(kind.clone());
+        // Indices into `lines` to stop at.
+        let mut aimed: BTreeSet<usize> = BTreeSet::new();
+        if first_of_kind && !lines.is_empty() {
+            aimed.extend([0, lines.len() / 2, lines.len() - 1]);
+        }
+        match action {
             StepAction::Spin { .. } => {
-                let targets: Vec<&str> = lines.iter().copied().filter(|c| *c != "M400").collect();
+                let targets: Vec<usize> =
+                    (0..lines.len()).filter(|&i| lines[i] != "M400").collect();
                 spins += 1;
-                Some(("spin", targets[(spins - 1) % targets.len()]))
+                aimed.insert(targets[(spins - 1) % targets.len()]);
             }
             StepAction::Detect { .. } => {
                 detect += 1;
-                aimed_detects
-                    .contains(&(detect - 1))
-                    .then(|| lines.iter().find(|c| c.starts_with("G1 X")))
-                    .flatten()
-                    .map(|c| ("detect", *c))
+                if aimed_detects.contains(&(detect - 1)) {
+                    aimed.extend(lines.iter().position(|c| c.starts_with("G1 X")));
+                }
             }
-            _ => None,
-        };
-        for code in lines {
+            _ => {}
+        }
+        for (i, code) in lines.iter().enumerate() {
             let n = seen.entry(code).or_default();
             *n += 1;
-            if let Some((kind, _)) = aimed.filter(|(_, t)| *t == code) {
-                points.push(Point::Break(code.to_owned(), *n, kind));
+            if aimed.contains(&i) {
+                points.push(Point::Break((*code).to_owned(), *n, kind.clone()));
+            }
+        }
+        if matches!(
+            action,
+            StepAction::Pause { .. } | StepAction::Fill { .. } | StepAction::Place { .. }
+        ) {
+            operator += 1;
+            if first_of_kind {
+                points.push(Point::Operator(operator, kind));
             }
         }
     }
-    assert!(
-        spins >= 4 && points.len() == spins + 3,
-        "too few spins and detects to aim at: {points:?}"
-    );
+    for kind in KINDS {
+        assert!(kinds.contains(kind), "the protocol has no `{kind}` step");
+    }
+    assert!(spins >= 4, "too few spins to aim at: {points:?}");
     points
 }
 
@@ -592,19 +674,7 @@ fn an_in_process_run_cut_off_in_every_kind_of_step_resumes_on_a_board_that_lost_
         at.dedup();
         cuts.extend(at.into_iter().map(|c| (c, r.clone())));
     }
-    for kind in [
-        "home",
-        "attach_tool",
-        "detect",
-        "load",
-        "park",
-        "spin",
-        "unload",
-        "pause",
-        "place",
-        "fill",
-        "wait",
-    ] {
+    for kind in KINDS {
         assert!(kinds.contains(kind), "the protocol has no `{kind}` step");
     }
     let resume = |k: usize, cut: usize, step: &serde_json::Value| -> Result<(), String> {

@@ -50,6 +50,13 @@
 //!   naming the reason, as RRF's do; only `rr_connect`, `rr_gcode` and `rr_disconnect`
 //!   answer errors in JSON.
 //!
+//! # Breakpoints
+//!
+//! [`HttpServer::breakpoints`] stop the board at an exact moment, for tests that kill its
+//! host there: after the HTTP channel has run a given line (its reply is held, and the
+//! channel reads no more), or once the simulated operator has carried out a given request
+//! (its answer is held). Released, the held reply or answer goes out.
+//!
 //! # M112
 //!
 //! As in RRF, an M112 at the start of a line in `rr_gcode`'s text stops the machine as the
@@ -102,6 +109,8 @@ use crate::backend::http::{is_emergency_stop, DEFAULT_SESSION_TIMEOUT, INPUT_BUF
 use crate::backend::Bench;
 use crate::plan::{Plan, StepAction};
 use crate::sim::{Firmware, ReplyKind, World};
+
+use super::Breakpoints;
 
 /// `boardType` of a Duet 2 Ethernet v1.02, the board the firmware model is.
 pub const BOARD_TYPE: &str = "duetethernet102";
@@ -168,6 +177,7 @@ impl Default for HttpOptions {
 pub struct HttpServer {
     addr: SocketAddr,
     stop: Arc<AtomicBool>,
+    brk: Breakpoints,
     thread: Option<JoinHandle<()>>,
 }
 
@@ -180,6 +190,13 @@ impl HttpServer {
     /// `http://` and [`HttpServer::local_addr`].
     pub fn url(&self) -> String {
         format!("http://{}", self.addr)
+    }
+
+    /// The board's breakpoints ([`Breakpoints`]): at a line the HTTP channel has run, its
+    /// reply is held and the channel reads no more; at an operator request (`POST
+    /// /labrun/operator`) carried out, its answer is held.
+    pub fn breakpoints(&self) -> &Breakpoints {
+        &self.brk
     }
 
     /// Stops serving: the request being answered is finished, the listener closed.
@@ -233,7 +250,8 @@ pub fn serve(addr: &str, bench: Arc<Mutex<Bench>>, opts: HttpOptions) -> io::Res
     })?;
     let stop = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stop);
-    let mut sim = Sim::new(bench, opts);
+    let brk = Breakpoints::default();
+    let mut sim = Sim::new(bench, opts, brk.clone());
     let thread = std::thread::Builder::new()
         .name("labrun-http".to_owned())
         .spawn(move || {
@@ -244,7 +262,7 @@ pub fn serve(addr: &str, bench: Arc<Mutex<Bench>>, opts: HttpOptions) -> io::Res
                         // tiny_http's 500 and the next one is served.
                         let _ = catch_unwind(AssertUnwindSafe(|| sim.handle(rq)));
                     }
-                    Ok(None) => {}
+                    Ok(None) => sim.answer_held(),
                     Err(_) => break,
                 }
             }
@@ -252,6 +270,7 @@ pub fn serve(addr: &str, bench: Arc<Mutex<Bench>>, opts: HttpOptions) -> io::Res
     Ok(HttpServer {
         addr: local,
         stop,
+        brk,
         thread: Some(thread),
     })
 }
@@ -498,10 +517,17 @@ struct Sim {
     /// The firmware and world as they were when the running line started, for an M112 that
     /// cuts it short.
     before: Option<(Firmware, World)>,
+    brk: Breakpoints,
+    /// The reply of the line the board stopped after, at a line breakpoint.
+    held_reply: Option<(f64, String)>,
+    /// The operator carried out the request being answered.
+    operated: bool,
+    /// An operator request answered but not yet told so, at an operator breakpoint.
+    held_request: Option<(Request, Out)>,
 }
 
 impl Sim {
-    fn new(bench: Arc<Mutex<Bench>>, opts: HttpOptions) -> Sim {
+    fn new(bench: Arc<Mutex<Bench>>, opts: HttpOptions, brk: Breakpoints) -> Sim {
         let start = lock(&bench).firmware.clock();
         let clock = if opts.speed.is_finite() {
             Clock::Paced {
@@ -527,12 +553,35 @@ impl Sim {
             line_number: 0,
             pending: VecDeque::new(),
             before: None,
+            brk,
+            held_reply: None,
+            operated: false,
+            held_request: None,
         }
     }
 
     fn handle(&mut self, mut rq: Request) {
+        self.answer_held();
         let out = self.respond(&mut rq);
+        if std::mem::take(&mut self.operated) && self.brk.after_operator() {
+            self.held_request = Some((rq, out));
+            return;
+        }
         let _ = rq.respond(out.response());
+    }
+
+    /// Once the breakpoint is released, what it held goes out: an operator request's answer
+    /// now, a line's reply at its time.
+    fn answer_held(&mut self) {
+        if self.brk.hit() {
+            return;
+        }
+        if let Some((rq, out)) = self.held_request.take() {
+            let _ = rq.respond(out.response());
+        }
+        if let Some(reply) = self.held_reply.take() {
+            self.pending.push_back(reply);
+        }
     }
 
     fn respond(&mut self, rq: &mut Request) -> Out {
@@ -765,7 +814,11 @@ impl Sim {
 
     /// The HTTP channel reads and runs lines, one after another, while machine time allows.
     fn run_input(&mut self, b: &mut Bench, now: Option<f64>) {
+        self.answer_held();
         while let Some(front) = self.input.front() {
+            if self.brk.hit() {
+                break;
+            }
             let start = self.busy_until.max(front.at);
             if !reached(start, now) {
                 break;
@@ -775,7 +828,13 @@ impl Sim {
             };
             self.input_bytes = self.input_bytes.saturating_sub(q.bytes);
             let before = now.map(|_| (b.firmware.clone(), b.world.clone()));
+            let ran = b.firmware.executed().len();
             let r = b.line_at(&q.text, start);
+            let stopped = b
+                .firmware
+                .executed()
+                .get(ran)
+                .is_some_and(|e| self.brk.after_line(&e.command));
             self.line_number += 1;
             self.busy_until = r.at.max(start);
             match r.kind {
@@ -784,6 +843,9 @@ impl Sim {
                 ReplyKind::Reset => {
                     self.reboot();
                     return;
+                }
+                ReplyKind::Ok | ReplyKind::Warning | ReplyKind::Error if stopped => {
+                    self.held_reply = Some((r.at, format!("{}\n", r.message())));
                 }
                 ReplyKind::Ok | ReplyKind::Warning | ReplyKind::Error => {
                     self.pending.push_back((r.at, format!("{}\n", r.message())));
@@ -809,6 +871,7 @@ impl Sim {
         self.pending.clear();
         self.line_number = 0;
         self.before = None;
+        self.held_reply = None;
     }
 
     /// A reply for the HTTP clients (`HttpResponder::HandleGCodeReply`): kept only if there
@@ -910,7 +973,9 @@ impl Sim {
         let fw = &b.firmware;
         let mut m = fw.object_model();
         let t = now.unwrap_or_else(|| fw.clock());
-        let channel_busy = !reached(self.busy_until, now) || !self.input.is_empty();
+        // Stopped at a line breakpoint, the channel is still running that line.
+        let held = self.held_reply.is_some();
+        let channel_busy = !reached(self.busy_until, now) || !self.input.is_empty() || held;
         let status = if fw.is_halted() {
             "halted"
         } else if channel_busy || fw.motion_end() > t || fw.message_box().is_some() {
@@ -936,7 +1001,7 @@ impl Sim {
                 }
             }
         }
-        let state = if reached(self.busy_until, now) {
+        let state = if reached(self.busy_until, now) && !held {
             "idle"
         } else {
             "waiting"
@@ -950,7 +1015,7 @@ impl Sim {
                     "axesRelative": i == 0 && fw.is_relative(),
                     "compatibility": if *name == "USB" { "Marlin" } else { "RepRapFirmware" },
                     "inMacro": false,
-                    "lineNumber": if i == 0 { self.line_number } else { 0 },
+                    "lineNumber": if i == 0 { self.line_number - i64::from(held) } else { 0 },
                     "name": name,
                     "stackDepth": 0,
                     "state": if i == 0 { state } else { "idle" },
@@ -1036,10 +1101,13 @@ impl Sim {
             }
         }
         match b.operator_step(action) {
-            Ok(()) => Out::Json(
-                200,
-                json!({ "err": 0, "step": step, "kind": action.kind() }).to_string(),
-            ),
+            Ok(()) => {
+                self.operated = true;
+                Out::Json(
+                    200,
+                    json!({ "err": 0, "step": step, "kind": action.kind() }).to_string(),
+                )
+            }
             Err(why) => Out::sim_error(422, &why),
         }
     }

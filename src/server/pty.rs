@@ -13,10 +13,10 @@
 //! OK, a fill, a place), so that a run over the pty keeps the simulated world in step with
 //! what the operator does.
 //!
-//! A [`PtyServer::break_at`] breakpoint stops the board at an exact line: it runs the line,
-//! then holds its reply and reads nothing more until released, like a board whose host went
-//! quiet. The crash test kills a host there, so that where the kill lands does not depend
-//! on timing.
+//! [`PtyServer::breakpoints`] stop the board at an exact line (it runs the line, then holds
+//! its reply and reads nothing more until released, like a board whose host went quiet) or
+//! an exact operator request (carried out on the side door, its answer held). The crash
+//! test kills a host there, so that where the kill lands does not depend on timing.
 
 use std::collections::VecDeque;
 use std::fs;
@@ -41,6 +41,8 @@ use crate::plan::Plan;
 use crate::sim::link::{Link, LinkFaults, LinkStats};
 use crate::sim::ReplyKind;
 
+use super::Breakpoints;
+
 /// How the pty server runs.
 #[derive(Debug, Clone)]
 pub struct PtyOptions {
@@ -62,30 +64,8 @@ pub struct PtyServer {
     link: PathBuf,
     device: PathBuf,
     stop: Arc<AtomicBool>,
-    brk: Arc<Mutex<Breakpoint>>,
+    brk: Breakpoints,
     thread: Option<JoinHandle<io::Result<LinkStats>>>,
-}
-
-/// Where the board stops: after the `nth` line whose command is `command`.
-#[derive(Debug, Default)]
-struct Breakpoint {
-    command: Option<String>,
-    /// Matching lines still to come before the board stops.
-    left: usize,
-    /// The board has stopped there.
-    hit: bool,
-}
-
-impl Breakpoint {
-    /// The board has run `command` (as its firmware read it: no line number, checksum or
-    /// comment); whether it stops now.
-    fn after(&mut self, command: &str) -> bool {
-        if !self.hit && self.command.as_deref() == Some(command) {
-            self.left = self.left.saturating_sub(1);
-            self.hit = self.left == 0;
-        }
-        self.hit
-    }
 }
 
 impl PtyServer {
@@ -122,25 +102,10 @@ impl PtyServer {
         r
     }
 
-    /// Stops the board after it has run the `nth` (from 1) line whose command is `command`:
-    /// its reply is held, and nothing more is read, until [`PtyServer::release`]. Replaces
-    /// any breakpoint set before.
-    pub fn break_at(&self, command: &str, nth: usize) {
-        *lock(&self.brk) = Breakpoint {
-            command: Some(command.to_owned()),
-            left: nth.max(1),
-            hit: false,
-        };
-    }
-
-    /// Whether the board has stopped at its breakpoint.
-    pub fn at_break(&self) -> bool {
-        lock(&self.brk).hit
-    }
-
-    /// Clears the breakpoint: the held reply goes out, and the board reads on.
-    pub fn release(&self) {
-        *lock(&self.brk) = Breakpoint::default();
+    /// The board's breakpoints ([`Breakpoints`]): set one, see whether the board stopped
+    /// there, release it.
+    pub fn breakpoints(&self) -> &Breakpoints {
+        &self.brk
     }
 
     /// Whether the server is still running (it stops by itself only on an I/O error).
@@ -184,7 +149,7 @@ pub fn serve(bench: Arc<Mutex<Bench>>, opts: PtyOptions) -> io::Result<PtyServer
     door.set_nonblocking(true)?;
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
-    let brk = Arc::new(Mutex::new(Breakpoint::default()));
+    let brk = Breakpoints::default();
     let held = brk.clone();
     let link = opts.link.clone();
     let thread = std::thread::Builder::new()
@@ -227,7 +192,7 @@ fn run(
     bench: &Mutex<Bench>,
     opts: &PtyOptions,
     stop: &AtomicBool,
-    brk: &Mutex<Breakpoint>,
+    brk: &Breakpoints,
 ) -> io::Result<LinkStats> {
     let mut link = Link::new(opts.faults, opts.seed);
     let delay = Duration::from_secs_f64(opts.faults.delay_ms / 1000.0);
@@ -238,8 +203,10 @@ fn run(
     let mut incoming: VecDeque<Vec<u8>> = VecDeque::new();
     let mut buf = vec![0u8; 4096];
     let mut marlin = Marlin::default();
+    // An operator request's answer held at a breakpoint.
+    let mut held_answer: Option<(UnixStream, Vec<u8>)> = None;
     while !stop.load(Ordering::SeqCst) {
-        let held = lock(brk).hit;
+        let held = brk.hit();
         let wait_ms = outgoing.front().map_or(5, |(due, _)| {
             due.saturating_duration_since(Instant::now())
                 .as_millis()
@@ -262,7 +229,7 @@ fn run(
                 Err(e) => return Err(e.into()),
             }
         }
-        while !lock(brk).hit {
+        while !brk.hit() {
             let Some(line) = incoming.pop_front() else {
                 break;
             };
@@ -289,7 +256,7 @@ fn run(
             let ran = b.firmware.executed().len();
             let reply = b.line_at(&text, arrival);
             if let Some(e) = b.firmware.executed().get(ran) {
-                lock(brk).after(&e.command);
+                brk.after_line(&e.command);
             }
             drop(b);
             if reply.kind == ReplyKind::Silent || !link.deliver() {
@@ -307,7 +274,7 @@ fn run(
             };
             outgoing.push_back((at + delay, text.into_bytes()));
         }
-        while !lock(brk).hit
+        while !brk.hit()
             && outgoing
                 .front()
                 .is_some_and(|(due, _)| *due <= Instant::now())
@@ -316,8 +283,26 @@ fn run(
                 write_all(master, &bytes, stop)?;
             }
         }
+        if !brk.hit() {
+            if let Some((mut conn, answer)) = held_answer.take() {
+                let _ = conn.write_all(&answer);
+            }
+        }
+        if held_answer.is_some() {
+            continue;
+        }
         match door.accept() {
-            Ok((conn, _)) => side_door_request(conn, bench, opts.plan.as_ref()),
+            Ok((conn, _)) => {
+                if let Some((mut conn, answer, operated)) =
+                    side_door_request(conn, bench, opts.plan.as_ref())
+                {
+                    if operated && brk.after_operator() {
+                        held_answer = Some((conn, answer));
+                    } else {
+                        let _ = conn.write_all(&answer);
+                    }
+                }
+            }
             Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
             Err(e) => return Err(e),
         }
@@ -402,16 +387,23 @@ fn write_all(fd: &OwnedFd, mut bytes: &[u8], stop: &AtomicBool) -> io::Result<()
     Ok(())
 }
 
-/// One request on the side door: `capture`, or `operator N`.
-fn side_door_request(conn: UnixStream, bench: &Mutex<Bench>, plan: Option<&Plan>) {
+/// One request on the side door: `capture`, or `operator N`. Returns the connection, the
+/// answer to write on it, and whether the operator carried out a step; `None` if no request
+/// could be read.
+fn side_door_request(
+    conn: UnixStream,
+    bench: &Mutex<Bench>,
+    plan: Option<&Plan>,
+) -> Option<(UnixStream, Vec<u8>, bool)> {
     let _ = conn.set_nonblocking(false);
     let _ = conn.set_read_timeout(Some(Duration::from_secs(2)));
     let mut reader = BufReader::new(conn.take(64 * 1024));
     let mut req = String::new();
     if reader.read_line(&mut req).is_err() {
-        return;
+        return None;
     }
-    let mut conn = reader.into_inner().into_inner();
+    let conn = reader.into_inner().into_inner();
+    let mut operated = false;
     let answer: Vec<u8> = match req.trim().split_once(' ').unwrap_or((req.trim(), "")) {
         ("capture", _) => match lock(bench).capture_with_truth() {
             Ok((img, _)) => {
@@ -438,7 +430,10 @@ fn side_door_request(conn: UnixStream, bench: &Mutex<Bench>, plan: Option<&Plan>
             });
             match step {
                 Some(s) => match lock(bench).operator_step(&s.action) {
-                    Ok(()) => b"ok\n".to_vec(),
+                    Ok(()) => {
+                        operated = true;
+                        b"ok\n".to_vec()
+                    }
                     Err(e) => format!("error {}\n", e.replace('\n', " ")).into_bytes(),
                 },
                 None => b"error no such operator step in this server's plan\n".to_vec(),
@@ -446,26 +441,5 @@ fn side_door_request(conn: UnixStream, bench: &Mutex<Bench>, plan: Option<&Plan>
         }
         (other, _) => format!("error unknown request `{}`\n", other.escape_debug()).into_bytes(),
     };
-    let _ = conn.write_all(&answer);
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_breakpoint_stops_at_the_nth_line_of_its_command() {
-        let mut b = Breakpoint {
-            command: Some("G4 S12".into()),
-            left: 2,
-            hit: false,
-        };
-        assert!(!b.after("G4 S124"));
-        assert!(!b.after("G4 S12"));
-        assert!(!b.after("M400"));
-        assert!(b.after("G4 S12"));
-        // It stays stopped until released.
-        assert!(b.after("M400"));
-        assert!(!Breakpoint::default().after("G4 S12"));
-    }
+    Some((conn, answer, operated))
 }

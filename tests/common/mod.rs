@@ -194,12 +194,22 @@ pub fn bench_for_protocol(
     labrun::driver::Compiled,
     std::sync::Arc<std::sync::Mutex<labrun::backend::Bench>>,
 ) {
+    bench_in(protocol, seed, labrun::vision::render::Conditions::Hard)
+}
+
+/// `protocol` compiled, and a simulated bench for it whose camera draws frames in
+/// `conditions`.
+pub fn bench_in(
+    protocol: &str,
+    seed: u64,
+    conditions: labrun::vision::render::Conditions,
+) -> (
+    labrun::driver::Compiled,
+    std::sync::Arc<std::sync::Mutex<labrun::backend::Bench>>,
+) {
     let c = labrun::driver::compile_file(&root().join(protocol), None).expect("it compiles");
     let bench = std::sync::Arc::new(std::sync::Mutex::new(labrun::backend::Bench::for_plan(
-        &c.machine,
-        &c.plan,
-        labrun::vision::render::Conditions::Hard,
-        seed,
+        &c.machine, &c.plan, conditions, seed,
     )));
     (c, bench)
 }
@@ -219,7 +229,21 @@ pub fn serve_protocol(
     labrun::server::pty::PtyServer,
 ) {
     let (c, bench) = bench_for_protocol(protocol, seed);
-    let server = labrun::server::pty::serve(
+    let server = serve_bench(&c, &bench, link, seed, faults, marlin);
+    (c, bench, server)
+}
+
+/// `bench`, for the compiled protocol `c`, served on a pty at `link` as [`serve_protocol`]
+/// serves it.
+pub fn serve_bench(
+    c: &labrun::driver::Compiled,
+    bench: &std::sync::Arc<std::sync::Mutex<labrun::backend::Bench>>,
+    link: PathBuf,
+    seed: u64,
+    faults: labrun::sim::link::LinkFaults,
+    marlin: bool,
+) -> labrun::server::pty::PtyServer {
+    labrun::server::pty::serve(
         bench.clone(),
         labrun::server::pty::PtyOptions {
             link,
@@ -230,8 +254,7 @@ pub fn serve_protocol(
             marlin,
         },
     )
-    .expect("the pty server starts");
-    (c, bench, server)
+    .expect("the pty server starts")
 }
 
 /// Each tube and its place.
