@@ -187,3 +187,159 @@ fn tubes_that_look_alike_check_and_run_on_a_marked_rotor() {
         assert_eq!(code, 0, "{protocol} on {name}:\n{out}\n{err}");
     }
 }
+
+/// Hard frames of one bench (the first renderer's look) drawn with the mark of `m`, its
+/// buckets holding red tubes or none. One bench: the camera stands where the gantry puts it
+/// every time, so the pose error is the same in every frame.
+fn bench_frames(m: &Machine, seed: u64, n: usize) -> Vec<(opencv::core::Mat, FrameTruth)> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let buckets = m.centrifuge.buckets as usize;
+    (0..n)
+        .map(|i| {
+            let rotor_deg = rand::Rng::gen_range(&mut rng, 0.0..360.0);
+            let tubes: Vec<Option<String>> = (0..buckets)
+                .map(|k| ((i + k) % 3 != 0).then(|| "red".to_owned()))
+                .collect();
+            let mut scene =
+                render::random_conditions(m, &mut rng, Conditions::Hard, rotor_deg, tubes);
+            scene.camera_offset_mm = [0.8, -0.5];
+            scene.height_error_mm = 1.0;
+            let (img, truth) = render::render(m, &scene).unwrap();
+            (img, FrameTruth::from(&truth))
+        })
+        .collect()
+}
+
+/// How the mark is read on `frames` by the default preset with machine `m`.
+fn reads_on(m: &Machine, frames: &[(opencv::core::Mat, FrameTruth)]) -> Reads {
+    let d = Detector::new(m, labrun::machine::Preset::Default);
+    let mut r = Reads::default();
+    for (img, truth) in frames {
+        tally(&mut r, &d.detect(img, "bench").unwrap(), truth);
+    }
+    r
+}
+
+/// `calibrate vision` learns the mark: on each rotor the machine file puts it a few mm and
+/// degrees from where it is, and on one calls a light sticker dark. Read with the file as
+/// written the mark is missed on some frames; learned from sixteen frames, and written back, it is read on
+/// held-out frames as well as with the truth. The learned place is where this camera's
+/// model sees the mark, which the lens's distortion and the pose error move a little from
+/// where it is drawn.
+#[test]
+fn calibrate_vision_learns_where_the_mark_stands_and_how_it_looks() {
+    use labrun::vision::{calibrate::write_fiducial, learn::learn_bench};
+    let six = std::fs::read_to_string(root().join("examples/machines/six_bucket.yaml")).unwrap();
+    for (name, plain, mark, said_mark, seed) in [
+        (
+            "benchtop",
+            builtin("benchtop").unwrap(),
+            MARK,
+            "  fiducial: {radius: 19, angle_deg: 12, size: 2.5, look: light}\n",
+            31,
+        ),
+        (
+            "six_bucket",
+            six.as_str(),
+            MARK_SIX,
+            "  fiducial:\n    radius: 27.5\n    angle_deg: -9\n    size: 2.5\n    look: dark\n",
+            32,
+        ),
+    ] {
+        let truth_m = load_machine(&marked_text(plain, mark)).unwrap();
+        let said_text = marked_text(plain, said_mark);
+        let said = load_machine(&said_text).unwrap();
+        let teach: Vec<(String, opencv::core::Mat)> = bench_frames(&truth_m, seed, 16)
+            .into_iter()
+            .enumerate()
+            .map(|(i, (img, _))| (format!("frame{i}"), img))
+            .collect();
+        let held = bench_frames(&truth_m, seed + 100, 24);
+        let before = reads_on(&said, &held);
+        let fit = learn_bench(&said, &teach, &[]).unwrap();
+        let mark = fit.mark.clone().expect("a declared mark is learned");
+        let want = truth_m.centrifuge.fiducial.unwrap();
+        eprintln!(
+            "{name}: learned {mark:?}; read before: {before:?}; set aside: {:?}",
+            fit.rejected
+        );
+        assert_eq!(mark.fiducial.look, want.look, "{name}");
+        // Within half the mark's radius of where it is drawn (vision's disc is 0.6 of it).
+        let at = |f: &labrun::machine::Fiducial| {
+            let a = f.angle_deg.to_radians();
+            nalgebra::Vector2::new(a.cos(), a.sin()) * f.radius
+        };
+        let off = (at(&mark.fiducial) - at(&want)).norm();
+        assert!(off <= 0.5 * want.size, "{name}: learned {off:.2} mm off");
+        let learned = load_machine(&write_fiducial(&said_text, &mark.fiducial).unwrap()).unwrap();
+        assert_eq!(learned.centrifuge.fiducial, Some(mark.fiducial), "{name}");
+        let after = reads_on(&learned, &held);
+        let with_truth = reads_on(&truth_m, &held);
+        eprintln!("{name}: read after: {after:?}, with the truth: {with_truth:?}");
+        assert!(
+            before.wrong > 0 || before.right < with_truth.right,
+            "{name}: the file's error did not matter: {before:?}, {with_truth:?}"
+        );
+        assert_eq!(after.wrong, 0, "{name}: {after:?}");
+        assert!(
+            after.right >= with_truth.right.saturating_sub(1),
+            "{name}: {after:?}, {with_truth:?}"
+        );
+    }
+}
+
+/// A mark the machine file declares and the frames do not show is refused, with the
+/// reason.
+#[test]
+fn calibrate_vision_refuses_a_mark_the_frames_do_not_show() {
+    use labrun::vision::learn::learn_bench;
+    let plain = load_machine(builtin("benchtop").unwrap()).unwrap();
+    let said = load_machine(&benchtop_marked()).unwrap();
+    let teach: Vec<(String, opencv::core::Mat)> = bench_frames(&plain, 33, 8)
+        .into_iter()
+        .enumerate()
+        .map(|(i, (img, _))| (format!("frame{i}"), img))
+        .collect();
+    let err = learn_bench(&said, &teach, &[]).unwrap_err().to_string();
+    assert!(err.contains("no mark of 2.5 mm stands out"), "{err}");
+}
+
+/// Through the binary: `labrun calibrate vision` says what it learned of the mark and writes
+/// it into the machine file, whose every other line stays as it was.
+#[test]
+fn the_cli_writes_the_learned_mark_into_the_machine_file() {
+    let plain = builtin("benchtop").unwrap();
+    let truth_m = load_machine(&marked_text(plain, MARK)).unwrap();
+    let said = marked_text(
+        plain,
+        "  fiducial: {radius: 19, angle_deg: 12, size: 2.5, look: light}\n",
+    );
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("fiducial-cli");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let machine = dir.join("bench.yaml");
+    std::fs::write(&machine, &said).unwrap();
+    let mut args: Vec<std::ffi::OsString> = vec!["calibrate".into(), "vision".into()];
+    for (i, (img, _)) in bench_frames(&truth_m, 34, 12).iter().enumerate() {
+        let path = dir.join(format!("frame{i}.png"));
+        opencv::imgcodecs::imwrite(path.to_str().unwrap(), img, &opencv::core::Vector::new())
+            .unwrap();
+        args.push(path.into());
+    }
+    args.push("--machine".into());
+    args.push(machine.clone().into());
+    let refs: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+    let (code, _, err) = labrun_in(&refs);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("the rotor's mark:"), "{err}");
+    let text = std::fs::read_to_string(&machine).unwrap();
+    let m = load_machine(&text).unwrap();
+    let f = m.centrifuge.fiducial.unwrap();
+    assert!(
+        (f.radius - 19.0).abs() > 1.0 || (f.angle_deg - 12.0).abs() > 5.0,
+        "{f:?}"
+    );
+    for line in said.lines().filter(|l| !l.starts_with("  fiducial:")) {
+        assert!(text.lines().any(|l| l == line), "lost {line:?}:\n{text}");
+    }
+}

@@ -612,10 +612,29 @@ fn learn(
             c.hue, c.chroma, c.samples
         );
     }
+    if let (Some(mark), Some(said)) = (&fit.mark, machine.centrifuge.fiducial) {
+        let f = &mark.fiducial;
+        eprintln!(
+            "  the rotor's mark: {} mm from the axis, {}° from bucket 1, {} (the machine file said {} mm, {}°, {}); it stood out in {} of {} frames, at a mean contrast of {:.0} gray levels",
+            f.radius,
+            f.angle_deg,
+            f.look.as_str(),
+            said.radius,
+            said.angle_deg,
+            said.look.as_str(),
+            mark.stood_out,
+            mark.frames,
+            mark.contrast
+        );
+    }
     for (img, why) in unreadable.iter().chain(&fit.rejected) {
         eprintln!("  set aside {img}: {why}");
     }
-    match learn::write_bench(&text, l) {
+    let updated = learn::write_bench(&text, l).and_then(|t| match &fit.mark {
+        Some(mark) => calibrate::write_fiducial(&t, &mark.fiducial),
+        None => Ok(t),
+    });
+    match updated {
         Ok(updated) => write_machine(&updated, to.as_deref()),
         Err(e) => {
             eprintln!("{:?}", miette::Report::new(e));

@@ -583,22 +583,15 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
     }
 
     if let Some(f) = m.centrifuge.fiducial {
-        let c = &m.centrifuge;
         let sane = finite(f.radius) && finite(f.angle_deg) && finite(f.size) && f.size >= 0.5;
-        // Clear of every bucket's collar (1.7 hole radii, as vision's search treats it) and
-        // on the rotor's face, inside the bucket circle's outer edge.
-        let clear = m.fiducial_xy(0.0).is_some_and(|at| {
-            (0..c.buckets as usize)
-                .all(|i| (m.bucket_xy(i, 0.0) - at).norm() >= 1.7 * c.hole_radius + f.size)
-        });
-        if !sane || f.radius < 0.0 || f.radius + f.size > c.bucket_radius + c.hole_radius {
+        if !sane || !m.mark_on_face(&f) {
             err(
                 MachineCode::Value,
                 &["centrifuge", "fiducial"],
                 "the fiducial must be a mark at least 0.5 mm across on the rotor's face".into(),
                 "radius (mm from the axis), angle_deg (from bucket 1), size (the mark's radius, mm), look (dark or light)",
             );
-        } else if !clear {
+        } else if !m.mark_clear_of_buckets(&f) {
             err(
                 MachineCode::Value,
                 &["centrifuge", "fiducial"],

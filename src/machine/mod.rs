@@ -235,6 +235,16 @@ pub enum MarkLook {
     Light,
 }
 
+impl MarkLook {
+    /// As the machine file spells it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MarkLook::Dark => "dark",
+            MarkLook::Light => "light",
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Rack {
@@ -451,6 +461,23 @@ impl Machine {
         let a = f.angle_deg.to_radians();
         let local = Point2::new(a.cos(), a.sin()) * f.radius;
         Some(self.rotor_frame(rotor_deg) * local)
+    }
+
+    /// Whether mark `f` lies on the rotor's face: inside the bucket circle's outer edge.
+    pub fn mark_on_face(&self, f: &Fiducial) -> bool {
+        let c = &self.centrifuge;
+        f.radius >= 0.0 && f.radius + f.size <= c.bucket_radius + c.hole_radius
+    }
+
+    /// Whether mark `f` is clear of every bucket's collar (1.7 hole radii, as vision's
+    /// search treats it).
+    pub fn mark_clear_of_buckets(&self, f: &Fiducial) -> bool {
+        let c = &self.centrifuge;
+        let a = f.angle_deg.to_radians();
+        let at = Vector2::new(a.cos(), a.sin()) * f.radius;
+        (0..c.buckets as usize).all(|i| {
+            (self.bucket_dir(i) * c.bucket_radius - at).norm() >= 1.7 * c.hole_radius + f.size
+        })
     }
 
     /// The bucket across the rotor from `i`, when the bucket count is even.

@@ -538,6 +538,74 @@ pub fn write_rotor_center(machine_yaml: &str, center: [f64; 2]) -> Result<String
     Ok(out)
 }
 
+/// Returns `machine_yaml` with `centrifuge.fiducial` set to `f`: a flow mapping (`{radius:
+/// 22, ...}`) is rewritten whole where it stands, a block one has its `radius`, `angle_deg`,
+/// `size` and `look` values replaced. Every other byte is unchanged; the result must load
+/// and give back `f`.
+///
+/// Errors ([`VisionError::MachineEdit`]): no `centrifuge.fiducial` to edit, a value that is
+/// not a plain number or word where one is replaced, or a result that does not load or
+/// reads back differently.
+pub fn write_fiducial(
+    machine_yaml: &str,
+    f: &crate::machine::Fiducial,
+) -> Result<String, VisionError> {
+    let field = "centrifuge.fiducial";
+    let idx = YamlIndex::new(machine_yaml);
+    let look = f.look.as_str();
+    let (radius, angle, size) = (
+        fmt_num(f.radius, 2)?,
+        fmt_num(f.angle_deg, 2)?,
+        fmt_num(f.size, 2)?,
+    );
+    let (start, end, _) = locate(machine_yaml, &idx, &["centrifuge", "fiducial"])?;
+    let old = &machine_yaml[start..end];
+    let edits = if old.starts_with('{') && old.ends_with('}') {
+        vec![Edit {
+            start,
+            end,
+            text: format!("{{radius: {radius}, angle_deg: {angle}, size: {size}, look: {look}}}"),
+        }]
+    } else {
+        let at = |key: &'static str| ["centrifuge", "fiducial", key];
+        let (ls, le, _) = locate(machine_yaml, &idx, &at("look"))?;
+        let word = machine_yaml[ls..le].trim_matches(['"', '\'']);
+        if word != "dark" && word != "light" {
+            return Err(VisionError::MachineEdit {
+                field: format!("{field}.look"),
+                why: format!("`{}` is not `dark` or `light`", &machine_yaml[ls..le]),
+            });
+        }
+        vec![
+            scalar_edit(machine_yaml, &idx, &at("radius"), radius.clone())?,
+            scalar_edit(machine_yaml, &idx, &at("angle_deg"), angle.clone())?,
+            scalar_edit(machine_yaml, &idx, &at("size"), size.clone())?,
+            Edit {
+                start: ls,
+                end: le,
+                text: look.to_owned(),
+            },
+        ]
+    };
+    let out = apply(machine_yaml, edits);
+    let m = loads(&out, field)?;
+    let back = m.centrifuge.fiducial;
+    let same = back.is_some_and(|b| {
+        b.look == f.look
+            && [b.radius, b.angle_deg, b.size]
+                .iter()
+                .zip([&radius, &angle, &size])
+                .all(|(v, t)| t.parse::<f64>() == Ok(*v))
+    });
+    if !same {
+        return Err(VisionError::MachineEdit {
+            field: field.into(),
+            why: "the edited file does not read back with the learned mark (a duplicate key or an anchor?)".into(),
+        });
+    }
+    Ok(out)
+}
+
 /// Loads the edited text as a machine, or says why it does not load.
 pub(super) fn loads(text: &str, field: &str) -> Result<crate::machine::Machine, VisionError> {
     load_machine(text).map_err(|errors| {
@@ -724,6 +792,47 @@ mod tests {
     use crate::machine::builtin;
     use rand::{Rng, SeedableRng};
     use rand_distr::{Distribution, Normal};
+
+    /// The built-in benchtop with `mark` (lines indented under `centrifuge`) after its
+    /// keep-out radius.
+    fn with_mark(mark: &str) -> String {
+        let text = builtin("benchtop").unwrap();
+        let at = text.find("  keep_out_radius:").unwrap();
+        let end = at + text[at..].find('\n').unwrap() + 1;
+        format!("{}{mark}{}", &text[..end], &text[end..])
+    }
+
+    #[test]
+    fn the_learned_mark_is_written_in_place_in_flow_or_block_style() {
+        use crate::machine::{Fiducial, MarkLook};
+        let learned = Fiducial {
+            radius: 21.46,
+            angle_deg: -1.8,
+            size: 2.5,
+            look: MarkLook::Light,
+        };
+        for mark in [
+            "  fiducial: {radius: 19, angle_deg: 12, size: 2.5, look: dark}  # a sticker\n",
+            "  fiducial:\n    radius: 19     # by ruler\n    angle_deg: 12\n    size: 2.5\n    look: \"dark\"\n",
+        ] {
+            let text = with_mark(mark);
+            let out = write_fiducial(&text, &learned).unwrap();
+            let m = load_machine(&out).unwrap();
+            assert_eq!(m.centrifuge.fiducial, Some(learned), "{out}");
+            // Only the mark's lines changed, and comments stay.
+            let changed: Vec<(&str, &str)> = text
+                .lines()
+                .zip(out.lines())
+                .filter(|(a, b)| a != b)
+                .collect();
+            assert!(!changed.is_empty() && changed.len() <= 4, "{changed:?}");
+            assert!(changed.iter().all(|(a, _)| mark.contains(a)), "{changed:?}");
+            assert!(out.contains("# a sticker") || out.contains("# by ruler"), "{out}");
+            assert_eq!(text.lines().count(), out.lines().count());
+        }
+        let err = write_fiducial(builtin("benchtop").unwrap(), &learned).unwrap_err();
+        assert!(err.to_string().contains("centrifuge.fiducial"), "{err}");
+    }
 
     fn on_circle(c: [f64; 2], r: f64, degs: &[f64]) -> Vec<[f64; 2]> {
         degs.iter()

@@ -837,7 +837,27 @@ impl RotorModel {
 
 /// How far (8-bit gray levels) the rotor's fiducial must stand out from its surround, more
 /// than at any other place a turn of the rotor could put it, to be read with certainty.
-const MARK_CONTRAST: f64 = 24.0;
+pub(crate) const MARK_CONTRAST: f64 = 24.0;
+
+/// How much darker a round mark of radius `size` px centred at `c` is than its surround: the
+/// mean gray of a ring from 1.6 to 2.4 mark radii less that of the disc within 0.6 (negative
+/// for a light mark). `None` where part of it is off the frame.
+pub(crate) fn mark_contrast(g: &Plane<'_>, c: Point2<f64>, size: f64) -> Option<f64> {
+    let mean = |r0: f64, r1: f64| -> Option<f64> {
+        let mut sum = 0.0;
+        let mut count = 0.0;
+        for j in 0..3 {
+            let r = size * (r0 + (r1 - r0) * (j as f64 + 0.5) / 3.0);
+            for k in 0..16 {
+                let a = TAU * k as f64 / 16.0;
+                sum += g.at(c + Vector2::new(a.cos(), a.sin()) * r, 0)?;
+                count += 1.0;
+            }
+        }
+        Some(sum / count)
+    };
+    Some(mean(1.6, 2.4)? - mean(0.0, 0.6)?)
+}
 
 /// Which turn of the rotor (of n ≥ 1 buckets) by a multiple of 360/n degrees puts its fiducial `f` where the
 /// frame shows it: k such that bucket 1 is at the model's position k, and how sure that is
@@ -851,30 +871,13 @@ fn read_mark(
     px_per_mm: f64,
 ) -> (usize, f64) {
     let size = f.size * px_per_mm;
-    // The mean gray over rings from r0 to r1 mark radii around `c`; None off the frame.
-    let mean = |c: Point2<f64>, r0: f64, r1: f64| -> Option<f64> {
-        let mut sum = 0.0;
-        let mut count = 0.0;
-        for j in 0..3 {
-            let r = size * (r0 + (r1 - r0) * (j as f64 + 0.5) / 3.0);
-            for k in 0..16 {
-                let a = TAU * k as f64 / 16.0;
-                sum += g.at(c + Vector2::new(a.cos(), a.sin()) * r, 0)?;
-                count += 1.0;
-            }
-        }
-        Some(sum / count)
-    };
     let contrast: Vec<f64> = (0..n)
         .map(|k| {
             let a = model.theta + TAU * k as f64 / n as f64 + f.angle_deg.to_radians();
             let c = model.center + Vector2::new(a.cos(), a.sin()) * (f.radius * px_per_mm);
-            match (mean(c, 0.0, 0.6), mean(c, 1.6, 2.4)) {
-                (Some(inside), Some(around)) => match f.look {
-                    MarkLook::Dark => around - inside,
-                    MarkLook::Light => inside - around,
-                },
-                _ => 0.0,
+            match f.look {
+                MarkLook::Dark => mark_contrast(g, c, size).unwrap_or(0.0),
+                MarkLook::Light => -mark_contrast(g, c, size).unwrap_or(0.0),
             }
         })
         .collect();

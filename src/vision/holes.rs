@@ -838,7 +838,7 @@ pub(crate) fn opening(g: &Plane<'_>, start: Point2<f64>, r: f64) -> Option<(Poin
     (c - start).norm().le(&r).then_some((c, share))
 }
 
-fn gray_of(image: &Mat) -> Result<Mat, VisionError> {
+pub(crate) fn gray_of(image: &Mat) -> Result<Mat, VisionError> {
     if image.channels() == 1 {
         return Ok(image.clone());
     }

@@ -23,6 +23,13 @@
 //!    as the radius). The default preset then names a cap by the nearest. Colours that lie
 //!    too near each other for the camera to tell apart are refused, as are buckets taught
 //!    one colour that disagree in hue.
+//! 5. Where the machine file declares the rotor's mark (`centrifuge.fiducial`), its place
+//!    and look as the camera sees them: the radius and angle within [`MARK_REACH`] of the
+//!    declared ones, and whether it is darker or lighter than the face, that make it stand
+//!    out most from every other place a turn of the rotor could put it, over all the frames.
+//!    The search stays near the declaration, so another feature of the rotor is never
+//!    taken for the mark and the operator's bucket 1 stays bucket 1. A mark that stands out
+//!    in too few frames is refused.
 
 use std::collections::BTreeMap;
 
@@ -31,9 +38,12 @@ use opencv::core::{self, Mat};
 use opencv::imgproc;
 use opencv::prelude::*;
 
-use super::detect::{chroma_point, hue_distance, Detector, Measured, LOW_CONFIDENCE};
+use super::detect::{
+    chroma_point, hue_distance, mark_contrast, Detector, Measured, LOW_CONFIDENCE, MARK_CONTRAST,
+};
+use super::holes::{gray_of, Plane};
 use super::{Context, Method, VisionError};
-use crate::machine::{BenchLook, Machine, TaughtColor};
+use crate::machine::{BenchLook, Fiducial, Machine, MarkLook, TaughtColor};
 use crate::yamlspan::{Seg, YamlIndex};
 
 /// Below this variance of the Laplacian (8-bit gray, over the rotor) a frame is too blurred
@@ -84,7 +94,30 @@ pub struct BenchFit {
     pub radius_sd: f64,
     /// The spread of the frames' rotor axes (px, RMS distance from the median).
     pub axis_rms: f64,
+    /// The rotor's mark as the frames show it, where the machine file declares one.
+    pub mark: Option<MarkFit>,
 }
+
+/// What [`learn_mark`] learned of the rotor's mark.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarkFit {
+    /// The declared mark with its radius, angle and look as learned (its size as declared).
+    pub fiducial: Fiducial,
+    /// The frames it was looked for on, and how many of them it stood out in: by at least
+    /// half of [`MARK_CONTRAST`] more than at any other place a turn of the rotor could put
+    /// it.
+    pub frames: usize,
+    pub stood_out: usize,
+    /// Its mean contrast against its surround, 8-bit gray levels.
+    pub contrast: f64,
+}
+
+/// A mark stands out in at least this share of the frames, or it is refused.
+const MARK_SEEN: f64 = 0.8;
+
+/// How far from the declared mark its place is looked for: mm along the radius, degrees
+/// around the axis (a mark measured by hand is off by less).
+pub const MARK_REACH: [f64; 2] = [6.0, 25.0];
 
 /// One frame the detector could read.
 struct Reading {
@@ -318,6 +351,21 @@ pub fn learn_bench(
         }
     }
 
+    // 5. The rotor's mark.
+    let mark = match m.centrifuge.fiducial {
+        Some(declared) => {
+            let seen: Vec<(&Mat, &Reading)> =
+                readings.iter().map(|(i, r)| (&frames[*i].1, r)).collect();
+            Some(
+                learn_mark(m, &declared, &seen).map_err(|why| VisionError::Learn {
+                    why,
+                    frames: rejected.clone(),
+                })?,
+            )
+        }
+        None => None,
+    };
+
     Ok(BenchFit {
         look: BenchLook {
             frames: readings.len() as u32,
@@ -333,6 +381,145 @@ pub fn learn_bench(
         radius_from: radii.len(),
         radius_sd,
         axis_rms,
+        mark,
+    })
+}
+
+/// One frame as the mark is looked for in it: its gray plane's owner, its rotor axis, the
+/// angle of its first located hole (rad) and its px per mm on the bucket circle.
+struct MarkFrame {
+    gray: Mat,
+    axis: Point2<f64>,
+    theta: f64,
+    px_per_mm: f64,
+}
+
+/// Learns where `declared`, the machine file's mark, stands on the rotor and how it looks,
+/// from frames the rotor was read in (each with its reading): see the module
+/// documentation. `Err` says why the mark cannot be learned.
+fn learn_mark(
+    m: &Machine,
+    declared: &Fiducial,
+    frames: &[(&Mat, &Reading)],
+) -> Result<MarkFit, String> {
+    let c = &m.centrifuge;
+    let n = c.buckets.max(1) as usize;
+    let mut seen = Vec::with_capacity(frames.len());
+    for (img, r) in frames {
+        let gray = gray_of(img).map_err(|e| e.to_string())?;
+        // The rotor's angle: the mean of each hole's angle less its place in the polygon.
+        let dir: Vector2<f64> = r
+            .centers
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let d = p - r.axis;
+                let a = d.y.atan2(d.x) - std::f64::consts::TAU * i as f64 / n as f64;
+                Vector2::new(a.cos(), a.sin())
+            })
+            .sum();
+        let radius_px =
+            r.centers.iter().map(|p| (p - r.axis).norm()).sum::<f64>() / r.centers.len() as f64;
+        seen.push(MarkFrame {
+            gray,
+            axis: r.axis,
+            theta: dir.y.atan2(dir.x),
+            px_per_mm: radius_px / c.bucket_radius,
+        });
+    }
+    let planes: Vec<Plane<'_>> = seen
+        .iter()
+        .map(|f| Plane::new(&f.gray))
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.to_string())?;
+    let period = 360.0 / n as f64;
+    // Each frame's contrast (dark positive) at radius `r` mm and angle `psi` degrees from its
+    // first hole, at every turn of the rotor.
+    let at = |k: usize, r: f64, psi: f64| -> Vec<f64> {
+        let f = &seen[k];
+        (0..n)
+            .map(|turn| {
+                let a = f.theta + (psi + period * turn as f64).to_radians();
+                let p = f.axis + Vector2::new(a.cos(), a.sin()) * (r * f.px_per_mm);
+                mark_contrast(&planes[k], p, declared.size * f.px_per_mm).unwrap_or(0.0)
+            })
+            .collect()
+    };
+    // How well a mark at (r, psi) of `look` stands out: the mean over the frames of its
+    // contrast at the turn that shows it best less the best other turn's, its mean contrast
+    // there, and how many frames it stands out in.
+    let score = |r: f64, psi: f64, look: MarkLook| -> (f64, f64, usize) {
+        let sign = if look == MarkLook::Dark { 1.0 } else { -1.0 };
+        let (mut margin, mut contrast, mut out) = (0.0, 0.0, 0);
+        for k in 0..seen.len() {
+            let mut v: Vec<f64> = at(k, r, psi).into_iter().map(|x| sign * x).collect();
+            v.sort_by(|a, b| b.total_cmp(a));
+            let rival = v.get(1).copied().unwrap_or(0.0).max(0.0);
+            margin += v[0] - rival;
+            contrast += v[0];
+            out += usize::from(v[0] - rival >= 0.5 * MARK_CONTRAST);
+        }
+        let frames = seen.len().max(1) as f64;
+        (margin / frames, contrast / frames, out)
+    };
+    type Best = Option<(f64, f64, usize, f64, f64, MarkLook)>;
+    let consider = |r: f64, psi: f64, best: &mut Best| {
+        let f = Fiducial {
+            radius: r,
+            angle_deg: psi,
+            ..*declared
+        };
+        if !(m.mark_on_face(&f) && m.mark_clear_of_buckets(&f)) {
+            return;
+        }
+        for look in [MarkLook::Dark, MarkLook::Light] {
+            let (margin, contrast, out) = score(r, psi, look);
+            if best.as_ref().is_none_or(|b| margin > b.0) {
+                *best = Some((margin, contrast, out, r, psi, look));
+            }
+        }
+    };
+    // Every mm and 2 degrees within reach of the declared place, then every 0.1 mm and 0.2
+    // degrees around the best.
+    let mut best: Best = None;
+    // Within less than half a turn, so that a turn of the rotor cannot alias the angle.
+    let [dr, da] = [MARK_REACH[0], MARK_REACH[1].min(0.45 * period)];
+    for i in -(dr as i32)..=(dr as i32) {
+        for j in -(da as i32 / 2)..=(da as i32 / 2) {
+            let r = declared.radius + i as f64;
+            consider(r, declared.angle_deg + 2.0 * j as f64, &mut best);
+        }
+    }
+    let Some((_, _, _, r0, a0, _)) = best else {
+        return Err(format!(
+            "centrifuge.fiducial: a mark of {} mm fits nowhere on the rotor's face within {dr} mm and {da} degrees of where the machine file puts it",
+            declared.size
+        ));
+    };
+    for i in -10..=10 {
+        for j in -10..=10 {
+            consider(r0 + 0.1 * i as f64, a0 + 0.2 * j as f64, &mut best);
+        }
+    }
+    let (_, contrast, stood_out, r, angle, look) = best.expect("a place was found above");
+    if (stood_out as f64) < MARK_SEEN * seen.len() as f64 {
+        return Err(format!(
+            "centrifuge.fiducial: no mark of {} mm stands out within {dr} mm and {da} degrees of where the machine file puts it, in enough frames (at best in {stood_out} of {}, at a mean contrast of {contrast:.0} gray levels; {:.0} % of the frames needed): check its place, its size and that it is in view, or remove it from the machine file",
+            declared.size,
+            seen.len(),
+            100.0 * MARK_SEEN
+        ));
+    }
+    Ok(MarkFit {
+        fiducial: Fiducial {
+            radius: (r * 10.0).round() / 10.0,
+            angle_deg: (angle * 10.0).round() / 10.0,
+            size: declared.size,
+            look,
+        },
+        frames: seen.len(),
+        stood_out,
+        contrast,
     })
 }
 
