@@ -591,21 +591,6 @@ mod display {
     }
 }
 
-/// Edit distance, for "did you mean" help.
-pub fn levenshtein(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut prev: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut cur = vec![i + 1; b.len() + 1];
-        for (j, cb) in b.iter().enumerate() {
-            let cost = usize::from(ca != *cb);
-            cur[j + 1] = (prev[j] + cost).min(prev[j + 1] + 1).min(cur[j] + 1);
-        }
-        prev = cur;
-    }
-    prev[b.len()]
-}
-
 /// The closest of `candidates` to `word`, if it is close enough to be a likely typo.
 pub fn closest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
     /// Longer words are not typos of anything labrun knows (and the distance is quadratic).
@@ -618,7 +603,12 @@ pub fn closest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) ->
     candidates
         .into_iter()
         .filter(|c| c.chars().count().abs_diff(len) <= limit)
-        .map(|c| (levenshtein(&word.to_lowercase(), &c.to_lowercase()), c))
+        .map(|c| {
+            (
+                strsim::levenshtein(&word.to_lowercase(), &c.to_lowercase()),
+                c,
+            )
+        })
         .filter(|(d, _)| *d <= limit)
         .min_by_key(|(d, _)| *d)
         .map(|(_, c)| c)
@@ -638,9 +628,8 @@ mod tests {
 
     #[test]
     fn edit_distance() {
-        assert_eq!(levenshtein("lysate", "lysate"), 0);
-        assert_eq!(levenshtein("lysat", "lysate"), 1);
-        assert_eq!(levenshtein("balnce", "balance"), 1);
+        assert_eq!(closest("lysate", ["balance", "lysate"]), Some("lysate"));
+        assert_eq!(closest("Balnce", ["balance", "lysate"]), Some("balance"));
         assert_eq!(closest("lysat", ["balance", "lysate"]), Some("lysate"));
         assert_eq!(closest("zzz", ["balance", "lysate"]), None);
     }

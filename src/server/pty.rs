@@ -141,7 +141,7 @@ pub fn serve(bench: Arc<Mutex<Bench>>, opts: PtyOptions) -> io::Result<PtyServer
         FcntlArg::F_SETFL(OFlag::from_bits_truncate(flags) | OFlag::O_NONBLOCK),
     )
     .map_err(io::Error::from)?;
-    let device = fs::read_link(format!("/proc/self/fd/{}", pty.slave.as_raw_fd()))?;
+    let device = nix::unistd::ttyname(pty.slave.as_fd()).map_err(io::Error::from)?;
     make_link(&device, &opts.link)?;
     let door_path = side_door(&opts.link);
     let _ = fs::remove_file(&door_path);
