@@ -127,3 +127,102 @@ fn a_settlement_that_cannot_be_true_is_refused_and_the_folder_is_left_as_it_was(
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("labrun::resume::finished"), "{err}");
 }
+
+/// On a served bench the world outlives the host, so the camera can contradict the operator.
+/// A run on the pty is killed with the gripper just closed on its first tube, and the board
+/// then restarts (M999: every output low, the magnet lets the tool go). The resume refuses
+/// to guess; told that the tube went into bucket 1, it looks, sees bucket 1 empty, and stops
+/// before it grips anything. The journal records who said what.
+#[test]
+fn a_settlement_the_camera_contradicts_is_refused() {
+    use labrun::vision::render::Conditions;
+    let tmp = tempfile::tempdir().unwrap();
+    let protocol = "protocols/minimal.proto";
+    let link = tmp.path().join("link");
+    let (c, bench) = common::bench_in(protocol, 7, Conditions::Clean);
+    let server = common::serve_bench(
+        &c,
+        &bench,
+        link.clone(),
+        7,
+        labrun::sim::link::LinkFaults::default(),
+        false,
+    );
+    let brk = server.breakpoints().clone();
+    brk.line("M280 P0 S20", 1);
+    let runs = tmp.path().join("runs");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_labrun"))
+        .current_dir(common::root())
+        .args([protocol, "--port", link.to_str().unwrap(), "--runs"])
+        .arg(&runs)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while !brk.hit() {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended first");
+        assert!(start.elapsed().as_secs() < 120, "the run never gripped");
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    brk.release();
+    let dir = common::run_dir(&runs).unwrap();
+    {
+        let mut b = bench.lock().unwrap();
+        let t = b.firmware.clock();
+        // The run asked for checksummed lines (M575), so the reset is framed as a host
+        // frames it.
+        b.line_at(&labrun::sim::with_line_number(1, "M999"), t);
+        assert_eq!(b.firmware.resets(), 1);
+    }
+    let held = |b: &labrun::backend::Bench| {
+        b.world
+            .ledger()
+            .into_iter()
+            .find(|(t, _)| t == "sample")
+            .map(|(_, at)| at)
+    };
+    let sample_before = held(&bench.lock().unwrap());
+    assert_ne!(sample_before, Some(labrun::sim::Location::Bucket(0)));
+
+    let (code, _, err) = common::labrun_in(&["resume".as_ref(), dir.as_os_str()]);
+    assert!(code != 0, "{err}");
+    assert!(err.contains("labrun::resume::in_doubt"), "{err}");
+    let faults = bench.lock().unwrap().world.faults().len();
+    let (code, out, err) = common::labrun_in(&[
+        "resume".as_ref(),
+        dir.as_os_str(),
+        "--tube".as_ref(),
+        "sample=bucket 1".as_ref(),
+    ]);
+    assert_ne!(
+        code, 0,
+        "a settlement the camera contradicts ran on:\n{out}{err}"
+    );
+    assert!(err.contains("bucket 1"), "{err}");
+    let after = records(&dir);
+    let settle = after
+        .iter()
+        .position(|r| r["ev"] == "settle")
+        .expect("the journal records who said what");
+    assert_eq!(after[settle]["at"], "bucket 1");
+    // Nothing was gripped after the settlement, the world saw no new fault, and the tube is
+    // where the restart left it.
+    assert!(
+        !after[settle..]
+            .iter()
+            .any(|r| r["ev"] == "sent" && r["gcode"] == "M280 P0 S20"),
+        "the gripper closed after a settlement the camera contradicts"
+    );
+    // The restart let the tool fall where the arm was, so putting the tool back on is a fault
+    // of its own (the resume cannot know the tool fell); nothing happened to any tube.
+    let b = bench.lock().unwrap();
+    let new = b.world.faults_since(faults);
+    assert!(new.iter().all(|f| f.tube.is_none()), "{new:?}");
+    assert_eq!(held(&b), sample_before);
+    drop(b);
+    drop(server);
+}
