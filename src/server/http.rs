@@ -830,11 +830,7 @@ impl Sim {
             let before = now.map(|_| (b.firmware.clone(), b.world.clone()));
             let ran = b.firmware.executed().len();
             let r = b.line_at(&q.text, start);
-            let stopped = b
-                .firmware
-                .executed()
-                .get(ran)
-                .is_some_and(|e| self.brk.after_line(&e.command));
+            let stopped = self.brk.after_line_on(b, ran);
             self.line_number += 1;
             self.busy_until = r.at.max(start);
             match r.kind {
@@ -844,11 +840,13 @@ impl Sim {
                     self.reboot();
                     return;
                 }
-                ReplyKind::Ok | ReplyKind::Warning | ReplyKind::Error if stopped => {
-                    self.held_reply = Some((r.at, format!("{}\n", r.message())));
-                }
                 ReplyKind::Ok | ReplyKind::Warning | ReplyKind::Error => {
-                    self.pending.push_back((r.at, format!("{}\n", r.message())));
+                    let reply = (r.at, format!("{}\n", r.message()));
+                    if stopped {
+                        self.held_reply = Some(reply);
+                    } else {
+                        self.pending.push_back(reply);
+                    }
                 }
             }
             self.before = if reached(self.busy_until, now) {

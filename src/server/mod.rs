@@ -75,6 +75,16 @@ impl Breakpoints {
         *self.lock() = Breakpoint::default();
     }
 
+    /// The board has run `line` on `bench` (its firmware had run `ran` commands before);
+    /// whether it stops now. A line the firmware dropped runs nothing and counts for nothing.
+    pub(crate) fn after_line_on(&self, bench: &crate::backend::Bench, ran: usize) -> bool {
+        bench
+            .firmware
+            .executed()
+            .get(ran)
+            .is_some_and(|e| self.after_line(&e.command))
+    }
+
     /// The board has run `command`; whether it stops now.
     pub(crate) fn after_line(&self, command: &str) -> bool {
         self.after(|at| matches!(at, At::Line(c) if c == command))

@@ -255,9 +255,7 @@ fn run(
             };
             let ran = b.firmware.executed().len();
             let reply = b.line_at(&text, arrival);
-            if let Some(e) = b.firmware.executed().get(ran) {
-                brk.after_line(&e.command);
-            }
+            brk.after_line_on(&b, ran);
             drop(b);
             if reply.kind == ReplyKind::Silent || !link.deliver() {
                 continue;

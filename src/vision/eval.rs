@@ -311,8 +311,7 @@ pub fn evaluate(m: &Machine, preset: Preset, dir: &Path) -> Result<Report, Visio
         let img = load_image(&name, m)?;
         let d = detector.detect(&img, &name)?;
         let mut r = score(&d, &truth, hole_px);
-        r.gantry_errors_mm = gantry_errors(m, &d, &truth, &plane, hole_px);
-        r.confident_misplaced = misplaced(m, &d, &truth, hole_px);
+        (r.gantry_errors_mm, r.confident_misplaced) = gantry_errors(m, &d, &truth, &plane, hole_px);
         if family.is_none() {
             family = truth.family.clone();
         }
@@ -347,19 +346,22 @@ pub fn calibrated_plane(m: &Machine) -> Result<PlaneMap, VisionError> {
         })
 }
 
-/// Gantry errors of the matched buckets, by the three methods (see [`FrameResult`]).
+/// Gantry errors of the matched buckets, by the three methods (see [`FrameResult`]), and
+/// how many of them a run would act on and reach for further off than the removal
+/// tolerance.
 fn gantry_errors(
     m: &Machine,
     d: &Detection,
     t: &FrameTruth,
     plane: &PlaneMap,
     hole_px: f64,
-) -> [Vec<f64>; 3] {
+) -> ([Vec<f64>; 3], usize) {
     let mut out: [Vec<f64>; 3] = Default::default();
+    let mut misplaced = 0;
     let nominal = PlaneCamera::at_capture(m)
         .to_px(Point2::new(m.centrifuge.center[0], m.centrifuge.center[1]));
     let Some(rotor_deg) = t.rotor_deg() else {
-        return out;
+        return (out, misplaced);
     };
     for (i, found) in match_buckets(d, t, hole_px).into_iter().enumerate() {
         let Some((j, _)) = found else { continue };
@@ -367,30 +369,16 @@ fn gantry_errors(
         let truth = m.bucket_xy(i, rotor_deg);
         let px = Point2::new(b.center_px[0], b.center_px[1]);
         let err = |g: [f64; 2]| (Point2::new(g[0], g[1]) - truth).norm();
-        out[0].push(err(b.gantry_mm));
+        let reported = err(b.gantry_mm);
+        if b.confidence >= LOW_CONFIDENCE && reported > crate::sim::world::REMOVAL_MM {
+            misplaced += 1;
+        }
+        out[0].push(reported);
         out[1].push(err(angle_radius_to_gantry(m, nominal, px)));
         let p = plane.to_plane(px);
         out[2].push(err([p.x, p.y]));
     }
-    out
-}
-
-/// How many matched buckets are given with a confidence a run acts on and a reported gantry
-/// position further off than the removal tolerance.
-fn misplaced(m: &Machine, d: &Detection, t: &FrameTruth, hole_px: f64) -> usize {
-    let Some(rotor_deg) = t.rotor_deg() else {
-        return 0;
-    };
-    match_buckets(d, t, hole_px)
-        .into_iter()
-        .enumerate()
-        .filter_map(|(i, found)| found.map(|(j, _)| (i, &d.buckets[j])))
-        .filter(|(i, b)| {
-            let g = Point2::new(b.gantry_mm[0], b.gantry_mm[1]);
-            b.confidence >= LOW_CONFIDENCE
-                && (g - m.bucket_xy(*i, rotor_deg)).norm() > crate::sim::world::REMOVAL_MM
-        })
-        .count()
+    (out, misplaced)
 }
 
 /// One bin of the reliability table.
