@@ -11,11 +11,12 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use labrun::backend::serial::{SerialGantry, SerialOptions};
-use labrun::backend::{Bench, Gantry};
+use labrun::backend::Gantry;
 use labrun::codegen::{self, Options};
 use labrun::driver::{compile_file, Compiled};
 use labrun::server::pty::{self, PtyOptions, PtyServer};
 use labrun::sim::link::LinkFaults;
+use labrun::sim::Bench;
 use labrun::sim::{Config, Firmware};
 use labrun::vision::render::Conditions;
 

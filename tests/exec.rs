@@ -3,10 +3,10 @@
 
 mod common;
 
-use labrun::backend::SimBench;
 use labrun::driver::compile_file;
 use labrun::exec::Executor;
 use labrun::plan::StepAction;
+use labrun::sim::SimBench;
 use labrun::sim::{Config, Firmware, World, WorldConfig};
 use labrun::vision::render::Conditions;
 

@@ -7,11 +7,11 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use labrun::backend::{Injection, SimBench};
 use labrun::driver::compile_file;
 use labrun::exec::{journal, Executor, Journal};
 use labrun::machine::Preset;
 use labrun::sim::FaultKind;
+use labrun::sim::{Injection, SimBench};
 use labrun::vision::render::Conditions;
 use serde_json::Value;
 

@@ -6,9 +6,9 @@ mod common;
 use labrun::codegen::Options;
 use labrun::driver::{compile_file, gcode};
 use labrun::machine::{builtin, load_machine, Machine};
+use labrun::rrf::with_line_number;
 use labrun::sim::{
-    checksum, trapezoid_time, with_line_number, Config, EventKind, Firmware, ReplyKind, MAX_LINE,
-    QUEUE_MOVES,
+    checksum, trapezoid_time, Config, EventKind, Firmware, ReplyKind, MAX_LINE, QUEUE_MOVES,
 };
 use proptest::prelude::*;
 use serde_json::Value;
@@ -610,8 +610,13 @@ fn the_dna_extraction_dry_run_runs_without_an_error() {
 }
 
 #[test]
-fn checksum_helpers_agree_with_the_firmware() {
-    assert_eq!(checksum("N1 G28"), b"N1 G28".iter().fold(0, |a, b| a ^ b));
+fn the_hosts_framing_is_what_the_firmware_checks() {
+    // Two checksums written apart, the host's and the board's, over every byte value.
+    let all: String = (1u8..128).map(char::from).collect();
+    for text in ["", "N1 G28", "M291 P\"a;b\" S2", all.as_str()] {
+        assert_eq!(labrun::rrf::checksum(text), checksum(text), "{text:?}");
+    }
+    assert_eq!(checksum("N1 G28"), 18, "worked out apart from both");
     let mut fw = exact();
     for n in [0, 1, 99, u64::MAX] {
         let l = with_line_number(n, "M115");

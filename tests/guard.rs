@@ -6,18 +6,11 @@
 
 mod common;
 
-use std::sync::{Arc, Mutex};
-use std::time::Duration;
-
-use labrun::backend::Bench;
-use labrun::codegen::guard::{Guard, GuardCode, Rotor};
 use labrun::codegen::{self, Options};
 use labrun::driver::{compile_file, gcode};
+use labrun::guard::{Guard, GuardCode, Rotor};
 use labrun::machine::{builtin, load_machine, Machine, MachineCode};
-use labrun::server::pty::{self, PtyOptions};
-use labrun::sim::firmware::with_line_number;
-use labrun::sim::link::LinkFaults;
-use labrun::vision::render::Conditions;
+use labrun::rrf::with_line_number;
 
 fn benchtop() -> Machine {
     load_machine(builtin("benchtop").unwrap()).unwrap()
@@ -285,6 +278,13 @@ fn the_loader_checks_the_keep_out() {
 
 #[test]
 fn send_refuses_a_hostile_file_before_it_sends_the_line() {
+    use labrun::server::pty::{self, PtyOptions};
+    use labrun::sim::link::LinkFaults;
+    use labrun::sim::Bench;
+    use labrun::vision::render::Conditions;
+    use std::sync::{Arc, Mutex};
+    use std::time::Duration;
+
     std::env::set_current_dir(common::root()).unwrap();
     let c = compile_file(std::path::Path::new("protocols/minimal.proto"), None).unwrap();
     let bench = Arc::new(Mutex::new(Bench::for_plan(

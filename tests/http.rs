@@ -13,13 +13,13 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use labrun::backend::http::Timeouts;
-use labrun::backend::{
-    BackendError, Bench, ErrorKind, Gantry, HttpCamera, HttpGantry, HttpOperator,
-};
+use labrun::backend::{BackendError, ErrorKind, Gantry, HttpGantry};
 use labrun::driver::{compile_file, Compiled};
 use labrun::exec::{ExecError, Executor, Ledger, Observer, Part, RunReport};
 use labrun::plan::StepAction;
+use labrun::server::client::{HttpCamera, HttpOperator};
 use labrun::server::http::{serve, HttpOptions, HttpServer};
+use labrun::sim::Bench;
 use labrun::vision::render::Conditions;
 
 fn compile(protocol: &str) -> Compiled {

@@ -10,11 +10,13 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use labrun::backend::serial::{SerialGantry, SerialOptions};
-use labrun::backend::{side_door_operator, Bench, ErrorKind, Gantry, SideDoorCamera};
+use labrun::backend::{ErrorKind, Gantry};
 use labrun::driver::compile_file;
 use labrun::exec::Executor;
+use labrun::server::client::{side_door_operator, SideDoorCamera};
 use labrun::server::pty::{self, PtyOptions, PtyServer};
 use labrun::sim::link::LinkFaults;
+use labrun::sim::Bench;
 use labrun::vision::render::Conditions;
 use rand::{Rng, SeedableRng};
 

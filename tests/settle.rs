@@ -175,10 +175,10 @@ fn a_settlement_the_camera_contradicts_is_refused() {
         let t = b.firmware.clock();
         // The run asked for checksummed lines (M575), so the reset is framed as a host
         // frames it.
-        b.line_at(&labrun::sim::with_line_number(1, "M999"), t);
+        b.line_at(&labrun::rrf::with_line_number(1, "M999"), t);
         assert_eq!(b.firmware.resets(), 1);
     }
-    let held = |b: &labrun::backend::Bench| {
+    let held = |b: &labrun::sim::Bench| {
         b.world
             .ledger()
             .into_iter()

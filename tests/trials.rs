@@ -377,7 +377,7 @@ fn a_simulated_bench_draws_its_frames_with_the_family_it_is_given() {
         (labrun::sim::Family::Labrun, "labrun"),
         (labrun::sim::Family::Varied, "varied"),
     ] {
-        let bench = labrun::backend::SimBench::for_plan(&c.machine, &c.plan, Conditions::Hard, 3);
+        let bench = labrun::sim::SimBench::for_plan(&c.machine, &c.plan, Conditions::Hard, 3);
         bench.0.borrow_mut().family = family;
         let (img, truth) = bench.capture_with_truth().unwrap();
         assert_eq!(truth.family.as_deref(), Some(name));

@@ -12,7 +12,7 @@
 
 use std::sync::OnceLock;
 
-use labrun::codegen::guard::Guard;
+use labrun::guard::Guard;
 use labrun::machine::{builtin, load_machine, Machine};
 use libfuzzer_sys::fuzz_target;
 

@@ -1,8 +1,7 @@
 //! A Duet on the network: [`HttpGantry`] drives a board running RepRapFirmware 3 in
 //! standalone mode through its HTTP API (`rr_connect`, `rr_gcode`, `rr_model`, `rr_reply`,
-//! `rr_disconnect`), the way Duet Web Control does. [`HttpCamera`] and [`HttpOperator`]
-//! reach the simulator's own endpoints (`labrun::server::http`), which a real Duet does not
-//! have: the simulated camera and the simulated person at the bench.
+//! `rr_disconnect`), the way Duet Web Control does. The served simulator's camera and
+//! operator, which a real Duet does not have, are reached from `server::client`.
 //!
 //! # How `send` knows a line has run
 //!
@@ -27,7 +26,7 @@
 //! channel RRF sends a reply for every command, an empty one included
 //! (`GCodes::HandleReplyPreserveResult`: "DWC expects a reply from every code"), and an
 //! error reads `Error: G1: insufficient axes homed`. The reply is judged as the USB
-//! transport's (`classify`): `Error:` is [`ErrorKind::Rejected`], as is a warning that a
+//! transport's (`super::interpret`): `Error:` is [`ErrorKind::Rejected`], as is a warning that a
 //! command is not supported. How long to wait depends on the command ([`Timeouts`]): G28,
 //! M400 and G4 (its dwell plus a margin) may take long, anything else should not. No answer
 //! in time is [`ErrorKind::Timeout`], a refused or reset connection
@@ -75,27 +74,15 @@
 //! labrun's serial transport writes one line and waits for its `ok`, so it has no way to
 //! send M112 while a long command runs.
 
-use std::io::Read;
 use std::time::{Duration, Instant};
 
-use opencv::core::{Mat, Vector};
-use opencv::imgcodecs;
-use opencv::prelude::*;
 use serde_json::Value;
 
-use super::{classify, BackendError, Camera, ErrorKind, Gantry};
-use crate::plan::{Plan, StepAction};
-use crate::sim::{Reply, ReplyKind};
-
-/// RRF's HTTP input buffer (`GCodeInputBufferSize`): `rr_gcode` takes a text only if its
-/// length plus one fits into what is free of it.
-pub const INPUT_BUFFER: usize = 256;
+use super::{interpret, BackendError, ErrorKind, Gantry};
+use crate::rrf::{gcode, is_emergency_stop, INPUT_BUFFER};
 
 /// RRF's session timeout when the board does not say (`HttpSessionTimeout`).
 pub const DEFAULT_SESSION_TIMEOUT: Duration = Duration::from_secs(8);
-
-/// The longest frame the camera endpoint may send, bytes.
-const MAX_FRAME_BYTES: u64 = 64 << 20;
 
 /// Longest wait between two polls while a line runs.
 const MAX_POLL_INTERVAL: Duration = Duration::from_millis(50);
@@ -132,14 +119,14 @@ impl Default for Timeouts {
 impl Timeouts {
     /// How long `line` may take, from when it is sent until it has run.
     pub fn for_line(&self, line: &str) -> Duration {
-        let code = super::gcode::strip_comment(line);
+        let code = gcode::strip_comment(line);
         let mut words = code.split_whitespace();
-        match words.next().and_then(super::gcode::command) {
+        match words.next().and_then(gcode::command) {
             Some(('G', 28)) => self.homing,
             Some(('M', 400)) => self.wait,
             Some(('G', 4)) => self
                 .wait
-                .saturating_add(super::gcode::dwell(words))
+                .saturating_add(gcode::dwell(words))
                 .saturating_add(self.dwell_margin),
             _ => self.line,
         }
@@ -151,16 +138,6 @@ fn deadline_after(d: Duration) -> Instant {
     let now = Instant::now();
     now.checked_add(d)
         .unwrap_or_else(|| now + Duration::from_secs(365 * 24 * 3600))
-}
-
-/// Is this line an M112 as RRF's input scan sees one: after leading blanks, `M112` (either
-/// case of M), then the end, a blank, a control character or `;`.
-pub(crate) fn is_emergency_stop(line: &str) -> bool {
-    let b = line.trim_start_matches(|c: char| c <= ' ').as_bytes();
-    b.len() >= 4
-        && b[0].eq_ignore_ascii_case(&b'M')
-        && &b[1..4] == b"112"
-        && b.get(4).is_none_or(|&c| c <= b' ' || c == b';')
 }
 
 /// Percent-encodes a query value. RRF decodes only upper-case hex digits (`%3B`, not `%3b`)
@@ -177,7 +154,7 @@ pub(crate) fn encode(text: &str) -> String {
 
 /// `http://host[:port]` from what the user typed (`host`, `host:port`, with or without the
 /// scheme and a trailing slash).
-fn base_url(url: &str) -> Result<String, BackendError> {
+pub(crate) fn base_url(url: &str) -> Result<String, BackendError> {
     let url = url.trim().trim_end_matches('/');
     if url.is_empty() {
         return Err(BackendError::new(
@@ -201,7 +178,7 @@ fn base_url(url: &str) -> Result<String, BackendError> {
     Ok(format!("http://{bare}"))
 }
 
-fn agent(timeout: Duration) -> ureq::Agent {
+pub(crate) fn agent(timeout: Duration) -> ureq::Agent {
     ureq::AgentBuilder::new()
         .timeout_connect(timeout)
         .timeout_read(timeout)
@@ -215,7 +192,7 @@ fn agent(timeout: Duration) -> ureq::Agent {
 
 /// A failure below HTTP: a timeout is [`ErrorKind::Timeout`], anything else (refused, reset,
 /// no route) [`ErrorKind::Disconnected`].
-fn transport_error(what: &str, t: &ureq::Transport) -> BackendError {
+pub(crate) fn transport_error(what: &str, t: &ureq::Transport) -> BackendError {
     let mut timed_out = false;
     let mut source = std::error::Error::source(t);
     while let Some(e) = source {
@@ -235,7 +212,7 @@ fn transport_error(what: &str, t: &ureq::Transport) -> BackendError {
     BackendError::new(kind, format!("{what} failed: {t}"))
 }
 
-fn read_error(what: &str, e: &std::io::Error) -> BackendError {
+pub(crate) fn read_error(what: &str, e: &std::io::Error) -> BackendError {
     let kind = if matches!(
         e.kind(),
         std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
@@ -537,20 +514,7 @@ impl HttpGantry {
             std::thread::sleep(delay);
             delay = (delay * 2).min(MAX_POLL_INTERVAL);
         }
-        let kind = if text.lines().any(|l| l.starts_with("Error:")) {
-            ReplyKind::Error
-        } else if text.lines().any(|l| l.starts_with("Warning:")) {
-            ReplyKind::Warning
-        } else {
-            ReplyKind::Ok
-        };
-        let reply = Reply {
-            kind,
-            text,
-            at: self.clock(),
-            waited: 0.0,
-        };
-        classify(&reply, line).map_err(|mut e| {
+        interpret(text.trim_matches('\n'), line).map_err(|mut e| {
             e.message = format!("{} (the board at {})", e.message, self.base);
             e
         })
@@ -841,135 +805,6 @@ impl Gantry for HttpGantry {
     }
 }
 
-/// The simulated bench's camera, served by `labrun::server::http` at `GET /labrun/capture`
-/// (a PNG). A real Duet has no camera; this is for running the HTTP backend end to end on
-/// the simulator.
-pub struct HttpCamera {
-    url: String,
-    agent: ureq::Agent,
-}
-
-impl HttpCamera {
-    /// The camera of the simulator at `url` (`http://host:port`).
-    pub fn new(url: &str) -> Result<HttpCamera, BackendError> {
-        Ok(HttpCamera {
-            url: format!("{}/labrun/capture", base_url(url)?),
-            agent: agent(Duration::from_secs(30)),
-        })
-    }
-}
-
-impl Camera for HttpCamera {
-    fn capture(&mut self) -> Result<Mat, BackendError> {
-        let what = format!("GET {}", self.url);
-        let resp = match self.agent.get(&self.url).call() {
-            Ok(r) => r,
-            Err(ureq::Error::Status(code, r)) => {
-                let why = r
-                    .into_string()
-                    .ok()
-                    .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-                    .and_then(|v| v["err"].as_str().map(str::to_owned))
-                    .unwrap_or_else(|| "no simulated camera there".to_owned());
-                return Err(BackendError::new(
-                    ErrorKind::Fault,
-                    format!("{what}: the server answered {code}: {why}"),
-                ));
-            }
-            Err(ureq::Error::Transport(t)) => return Err(transport_error(&what, &t)),
-        };
-        let mut bytes = Vec::new();
-        resp.into_reader()
-            .take(MAX_FRAME_BYTES + 1)
-            .read_to_end(&mut bytes)
-            .map_err(|e| read_error(&what, &e))?;
-        if bytes.len() as u64 > MAX_FRAME_BYTES {
-            return Err(BackendError::new(
-                ErrorKind::Fault,
-                format!(
-                    "{what}: the frame is larger than {} MiB",
-                    MAX_FRAME_BYTES >> 20
-                ),
-            ));
-        }
-        let buf = Vector::<u8>::from_slice(&bytes);
-        let img = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_COLOR).map_err(|e| {
-            BackendError::new(
-                ErrorKind::Fault,
-                format!("{what}: the frame does not decode: {}", e.message),
-            )
-        })?;
-        if img.empty() {
-            return Err(BackendError::new(
-                ErrorKind::Fault,
-                format!("{what}: the answer ({} bytes) is not an image", bytes.len()),
-            ));
-        }
-        Ok(img)
-    }
-}
-
-/// The simulated operator, served by `labrun::server::http` at `POST /labrun/operator`: for
-/// each pause, fill and place step the executor hands it, it posts `{"step": N, "kind":
-/// "pause"}` (N counts the plan's steps from 1), and the server does what that step of its
-/// plan says to the simulated world (and presses OK on a pause's message box).
-pub struct HttpOperator {
-    url: String,
-    agent: ureq::Agent,
-    steps: Vec<StepAction>,
-    next: usize,
-}
-
-impl HttpOperator {
-    /// The operator of the simulator at `url`, for `plan` (the plan the server was given).
-    pub fn new(url: &str, plan: &Plan) -> Result<HttpOperator, BackendError> {
-        Ok(HttpOperator {
-            url: format!("{}/labrun/operator", base_url(url)?),
-            agent: agent(Duration::from_secs(10)),
-            steps: plan.steps.iter().map(|s| s.action.clone()).collect(),
-            next: 0,
-        })
-    }
-
-    /// Carries out `action`, the operator's part of the next plan step that has it (the
-    /// executor hands them over in order). For [`crate::exec::Executor::new`]'s operator.
-    pub fn step(&mut self, action: &StepAction) -> Result<(), String> {
-        let Some(i) = (self.next..self.steps.len()).find(|&i| self.steps[i] == *action) else {
-            return Err(format!(
-                "no step from step {} on does `{}` in the plan",
-                self.next + 1,
-                action.kind()
-            ));
-        };
-        self.next = i + 1;
-        self.post(i + 1, action.kind())
-    }
-
-    /// Posts step `step` (from 1) of the server's plan, which must be a `kind` step.
-    pub fn post(&self, step: usize, kind: &str) -> Result<(), String> {
-        let body = serde_json::json!({ "step": step, "kind": kind }).to_string();
-        let what = format!("POST {} (step {step}, {kind})", self.url);
-        match self
-            .agent
-            .post(&self.url)
-            .set("Content-Type", "application/json")
-            .send_string(&body)
-        {
-            Ok(_) => Ok(()),
-            Err(ureq::Error::Status(code, r)) => {
-                let why = r
-                    .into_string()
-                    .ok()
-                    .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-                    .and_then(|v| v["err"].as_str().map(str::to_owned))
-                    .unwrap_or_default();
-                Err(format!("{what}: the server answered {code}: {why}"))
-            }
-            Err(ureq::Error::Transport(t)) => Err(format!("{what} failed: {t}")),
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -996,16 +831,6 @@ mod tests {
         assert_eq!(t.for_line("M4000"), t.line);
         assert_eq!(t.for_line(""), t.line);
         assert_eq!(t.for_line("; G28"), t.line);
-    }
-
-    #[test]
-    fn emergency_stops_are_found_as_rrf_finds_them() {
-        for l in ["M112", "m112", "  M112", "M112 ; stop", "M112;", "\tM112\t"] {
-            assert!(is_emergency_stop(l), "{l:?}");
-        }
-        for l in ["M1120", "M11", "G112", "M 112", "; M112", "M112X"] {
-            assert!(!is_emergency_stop(l), "{l:?}");
-        }
     }
 
     #[test]

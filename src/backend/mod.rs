@@ -2,30 +2,25 @@
 //! and acknowledges them, and a [`Camera`] that gives frames. Every failure carries an
 //! [`ErrorKind`], and the executor decides from the kind whether to retry or stop safely.
 //!
-//! Backends: [`SimGantry`] and [`SimBench`] (the simulated firmware and bench, in process),
-//! [`Recorder`] (a dry run that only writes lines down), [`serial::SerialGantry`] (a Duet over
-//! USB serial), [`HttpGantry`] (a Duet over its HTTP API), [`FileCamera`] (frames from image
-//! files), [`DeviceCamera`] (a V4L2 device through OpenCV videoio), and the served
-//! simulator's cameras ([`SideDoorCamera`], [`HttpCamera`]). Only this module touches video
-//! capture, serial ports and the network on the host's side.
+//! Backends: [`Recorder`] (a dry run that only writes lines down), [`serial::SerialGantry`]
+//! (a Duet over USB serial), [`HttpGantry`] (a Duet over its HTTP API), [`FileCamera`]
+//! (frames from image files) and [`DeviceCamera`] (a V4L2 device through OpenCV videoio).
+//! The simulator's own backends implement the same traits beside it (`sim::host`, and the
+//! served simulator's clients in `server::client`). Only this module touches video capture,
+//! serial ports and the network on the host's side. What the board's words mean comes from
+//! [`crate::rrf`]; nothing here imports the simulator.
 
 mod camera;
-pub(crate) mod gcode;
 pub mod http;
 pub mod serial;
-mod sidedoor;
-mod sim;
 
 pub use camera::{Camera, DeviceCamera, FileCamera};
-pub(crate) use gcode::strip_comment;
-pub use http::{HttpCamera, HttpGantry, HttpOperator};
-pub use sidedoor::{side_door_operator, SideDoorCamera};
-pub use sim::{Bench, Injection, SimBench};
+pub use http::HttpGantry;
 
 use miette::Diagnostic;
 use thiserror::Error;
 
-use crate::sim::{Firmware, Reply, ReplyKind};
+use crate::rrf::{read_reply, Answer};
 
 /// What went wrong, as far as the executor needs to know.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -127,58 +122,6 @@ impl<G: Gantry + ?Sized> Gantry for Box<G> {
     }
 }
 
-/// The simulated firmware as a gantry, in process.
-pub struct SimGantry {
-    pub firmware: Firmware,
-}
-
-impl SimGantry {
-    pub fn new(firmware: Firmware) -> Self {
-        SimGantry { firmware }
-    }
-}
-
-impl Gantry for SimGantry {
-    fn send(&mut self, line: &str) -> Result<String, BackendError> {
-        let reply = self.firmware.line(line);
-        classify(&reply, line)
-    }
-
-    fn clock(&self) -> f64 {
-        self.firmware.clock()
-    }
-}
-
-/// What an RRF reply means for the executor. Public for the `reply` fuzz target.
-#[doc(hidden)]
-pub fn classify(reply: &Reply, line: &str) -> Result<String, BackendError> {
-    let text = reply.message().to_owned();
-    match reply.kind {
-        ReplyKind::Ok => Ok(text),
-        // RRF answers a command it does not know with a warning and goes on; labrun sends
-        // only commands it means, so one the board ignores is a refusal.
-        ReplyKind::Warning if text.contains("not supported") => Err(BackendError::new(
-            ErrorKind::Rejected,
-            format!("the board ignored `{line}`: {text}"),
-        )
-        .on_line(line)),
-        ReplyKind::Warning => Ok(text),
-        ReplyKind::Error => Err(BackendError::new(
-            ErrorKind::Rejected,
-            format!("the board refused `{line}`: {text}"),
-        )
-        .on_line(line)),
-        ReplyKind::Silent => Err(BackendError::new(
-            ErrorKind::Timeout,
-            format!("no answer to `{line}`"),
-        )
-        .on_line(line)),
-        ReplyKind::Reset => {
-            Err(BackendError::new(ErrorKind::Disconnected, "the board reset").on_line(line))
-        }
-    }
-}
-
 /// A gantry paced to the wall clock: after each line, it waits until as much real time has
 /// passed as machine time has (`labrun FILE --realtime`). A simulated run is fast-forward
 /// without it.
@@ -231,37 +174,31 @@ impl<G: Gantry> Gantry for Paced<G> {
     }
 }
 
-/// What a board's reply text (everything before its `ok`) means, for a transport that sees
-/// only text: `Error:` is a refusal; a warning that a command is not supported is one too
-/// (labrun sends only commands it means); anything else is the command's answer. Public for
-/// the `reply` fuzz target.
+/// What a board's reply text (everything before its `ok`) means to the executor, for a
+/// transport that sees only text ([`read_reply`]): a refusal or an ignored command is
+/// [`ErrorKind::Rejected`]; anything else is the command's answer. Public for the `reply`
+/// fuzz target.
 #[doc(hidden)]
 pub fn interpret(text: &str, line: &str) -> Result<String, BackendError> {
-    if let Some(e) = text.lines().find(|l| l.trim_start().starts_with("Error:")) {
-        let why = match e.trim() {
-            "Error:" => "(it gave no reason: `Error:` alone)".to_owned(),
-            e => crate::diag::shown(e, 400),
-        };
-        return Err(BackendError::new(
+    match read_reply(text) {
+        Answer::Done(answer) => Ok(answer.to_owned()),
+        Answer::Refused(e) => {
+            let why = match e {
+                "Error:" => "(it gave no reason: `Error:` alone)".to_owned(),
+                e => crate::diag::shown(e, 400),
+            };
+            Err(BackendError::new(
+                ErrorKind::Rejected,
+                format!("the board refused `{line}`: {why}"),
+            )
+            .on_line(line))
+        }
+        Answer::Ignored(w) => Err(BackendError::new(
             ErrorKind::Rejected,
-            format!("the board refused `{line}`: {why}"),
+            format!("the board ignored `{line}`: {}", crate::diag::shown(w, 400)),
         )
-        .on_line(line));
+        .on_line(line)),
     }
-    if let Some(w) = text
-        .lines()
-        .find(|l| l.trim_start().starts_with("Warning:") && l.contains("not supported"))
-    {
-        return Err(BackendError::new(
-            ErrorKind::Rejected,
-            format!(
-                "the board ignored `{line}`: {}",
-                crate::diag::shown(w.trim(), 400)
-            ),
-        )
-        .on_line(line));
-    }
-    Ok(text.to_owned())
 }
 
 /// A dry-run gantry: every line is acknowledged and written down; nothing moves.
@@ -284,31 +221,25 @@ impl Gantry for Recorder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::machine::{builtin, load_machine};
-    use crate::sim::Config;
-
-    fn sim() -> SimGantry {
-        let m = load_machine(builtin("benchtop").unwrap()).unwrap();
-        SimGantry::new(Firmware::with_config(&m, Config::exact(1)))
-    }
 
     #[test]
-    fn replies_map_to_kinds_the_executor_can_act_on() {
-        let mut g = sim();
-        assert_eq!(g.send("G90").unwrap(), "");
-        assert!(g.send("M115").unwrap().contains("RepRapFirmware"));
-        // Moving before homing under M564 H1 is refused.
-        g.send("M564 S1 H1").unwrap();
-        let e = g.send("G1 X10 F6000").unwrap_err();
+    fn replies_are_read_into_kinds_the_executor_can_act_on() {
+        assert_eq!(interpret("X:1 Y:2", "M114").unwrap(), "X:1 Y:2");
+        let e = interpret("Error: G1: insufficient axes homed", "G1 X10").unwrap_err();
         assert_eq!(e.kind, ErrorKind::Rejected);
-        assert!(!e.kind.retryable());
-        // A command the board does not know.
-        assert_eq!(g.send("M5555").unwrap_err().kind, ErrorKind::Rejected);
-        // A corrupted line is dropped in silence: a timeout, worth a retry after a query.
-        let e = g.send("N5 G28*1").unwrap_err();
-        assert_eq!(e.kind, ErrorKind::Timeout);
-        assert!(e.kind.retryable());
-        assert!(g.clock() >= 0.0);
+        assert_eq!(e.line.as_deref(), Some("G1 X10"));
+        assert!(
+            e.message.contains("insufficient axes homed"),
+            "{}",
+            e.message
+        );
+        let e = interpret("Warning: M5555: command is not supported", "M5555").unwrap_err();
+        assert_eq!(e.kind, ErrorKind::Rejected);
+        assert!(e.message.contains("ignored"), "{}", e.message);
+        assert!(interpret("Error:", "M42 P0 S1")
+            .unwrap_err()
+            .message
+            .contains("no reason"));
     }
 
     #[test]

@@ -19,7 +19,7 @@
 //! as for a lost `ok`.
 //!
 //! **What the board says is not trusted.** Reply lines are split in bounded memory: a line
-//! longer than [`MAX_LINE`] is a fault (no Duet sends one) and the rest of it is dropped as
+//! longer than [`MAX_REPLY_LINE`] is a fault (no Duet sends one) and the rest of it is dropped as
 //! it comes. A line that is not text (invalid UTF-8, NULs, control bytes) is dropped and
 //! counted, and a timeout says that garbage came. An answer's text is bounded, but a flood
 //! of messages cannot push an `Error:` out of it. In RRF mode a `Resend:` is a fault (RRF
@@ -41,7 +41,7 @@ use std::io::{self, Read, Write};
 use std::time::{Duration, Instant};
 
 use super::{BackendError, ErrorKind, Gantry};
-use crate::sim::with_line_number;
+use crate::rrf::{gcode, parse_m114, parse_model_number, with_line_number};
 
 /// How long to wait for each kind of command's `ok`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,12 +67,12 @@ impl Default for Timeouts {
 impl Timeouts {
     /// The timeout for one command. A G4's dwell is added to the wait.
     pub fn for_command(&self, cmd: &str) -> Duration {
-        let code = super::gcode::strip_comment(cmd);
+        let code = gcode::strip_comment(cmd);
         let mut words = code.split_ascii_whitespace();
-        match words.next().and_then(super::gcode::command) {
+        match words.next().and_then(gcode::command) {
             Some(('G', 0 | 1)) => self.motion,
             Some(('G', 28) | ('M', 400)) => self.wait,
-            Some(('G', 4)) => self.wait.saturating_add(super::gcode::dwell(words)),
+            Some(('G', 4)) => self.wait.saturating_add(gcode::dwell(words)),
             _ => self.base,
         }
     }
@@ -131,14 +131,14 @@ pub struct LinkCounters {
 
 /// The longest reply line accepted. RRF's longest (an M409 of the whole object model over
 /// USB) is a few kilobytes; a longer one is not a Duet talking, and is not buffered.
-pub const MAX_LINE: usize = 64 * 1024;
+pub const MAX_REPLY_LINE: usize = 64 * 1024;
 
 /// The bytes from the board, split into lines as they come, in bounded memory: a line that
-/// grows past [`MAX_LINE`] is reported once and dropped up to its end. A line ends at LF or
+/// grows past [`MAX_REPLY_LINE`] is reported once and dropped up to its end. A line ends at LF or
 /// CR (RRF ends its lines with LF; CR LF gives an empty line, which is ignored).
 #[derive(Debug, Default)]
 struct LineBuffer {
-    /// Bytes not yet split into lines: at most [`MAX_LINE`] and one read.
+    /// Bytes not yet split into lines: at most [`MAX_REPLY_LINE`] and one read.
     buf: Vec<u8>,
     /// The line under way is too long and is being dropped up to its end.
     skipping: bool,
@@ -155,7 +155,7 @@ impl LineBuffer {
             let Some(i) = self.buf.iter().position(|&b| matches!(b, b'\n' | b'\r')) else {
                 if self.skipping {
                     self.buf.clear();
-                } else if self.buf.len() > MAX_LINE {
+                } else if self.buf.len() > MAX_REPLY_LINE {
                     self.buf.clear();
                     self.skipping = true;
                     return Some(Piece::Overlong);
@@ -188,7 +188,7 @@ impl LineBuffer {
 enum Piece {
     /// A line, without its line end.
     Line(Vec<u8>),
-    /// A line grew past [`MAX_LINE`]; the rest of it is dropped as it comes.
+    /// A line grew past [`MAX_REPLY_LINE`]; the rest of it is dropped as it comes.
     Overlong,
 }
 
@@ -383,9 +383,9 @@ impl SerialGantry {
     }
 
     /// Reads lines until `ok` (or a resend request) or the timeout. The answer's text is
-    /// bounded ([`MAX_LINE`]; past that, only a few `Error:` lines and warnings that a
+    /// bounded ([`MAX_REPLY_LINE`]; past that, only a few `Error:` lines and warnings that a
     /// command is not supported are kept, so a flood of messages cannot hide a refusal); a
-    /// line longer than [`MAX_LINE`] is a fault, and lines that are not text are dropped and
+    /// line longer than [`MAX_REPLY_LINE`] is a fault, and lines that are not text are dropped and
     /// counted.
     fn read_answer(&mut self, timeout: Duration) -> Result<Answer, BackendError> {
         let end = Instant::now() + timeout;
@@ -402,7 +402,7 @@ impl SerialGantry {
                             format!(
                                 "serial port {}: the board sent a line longer than {} KiB; a Duet never does (is this the right port?)",
                                 self.path,
-                                MAX_LINE / 1024
+                                MAX_REPLY_LINE / 1024
                             ),
                         ))
                     }
@@ -439,9 +439,9 @@ impl SerialGantry {
                 // much of it.
                 let refusal = line.starts_with("Error:")
                     || (line.starts_with("Warning:") && line.contains("not supported"));
-                let keep = text.len() + line.len() < MAX_LINE || (refusal && kept_past < 16);
+                let keep = text.len() + line.len() < MAX_REPLY_LINE || (refusal && kept_past < 16);
                 if !line.is_empty() && keep {
-                    if text.len() + line.len() >= MAX_LINE {
+                    if text.len() + line.len() >= MAX_REPLY_LINE {
                         kept_past += 1;
                     }
                     if !text.is_empty() {
@@ -641,36 +641,6 @@ fn word_value(words: &[&str], letter: char) -> Option<f64> {
     })
 }
 
-/// The user position from an M114 reply: `X:1.000 Y:2.000 Z:3.000 A:0.000 E:0.000 Count …`.
-#[doc(hidden)]
-pub fn parse_m114(text: &str) -> Option<[f64; 4]> {
-    let mut at = [None; 4];
-    for w in text.split_ascii_whitespace() {
-        if w.starts_with("Count") {
-            break;
-        }
-        let Some((k, v)) = w.split_once(':') else {
-            continue;
-        };
-        let i = match k {
-            "X" => 0,
-            "Y" => 1,
-            "Z" => 2,
-            "A" => 3,
-            _ => continue,
-        };
-        at[i] = v.parse::<f64>().ok();
-    }
-    Some([at[0]?, at[1]?, at[2]?, at[3].unwrap_or(0.0)])
-}
-
-/// The number in an M409 reply's `result`.
-#[doc(hidden)]
-pub fn parse_model_number(text: &str) -> Option<f64> {
-    let v: serde_json::Value = serde_json::from_str(text.trim()).ok()?;
-    v.get("result")?.as_f64()
-}
-
 impl Gantry for SerialGantry {
     fn send(&mut self, line: &str) -> Result<String, BackendError> {
         let timeout = self.opts.timeouts.for_command(line);
@@ -803,7 +773,7 @@ mod tests {
                 assert_eq!(p, Piece::Overlong);
                 overlong += 1;
             }
-            assert!(b.buf.len() <= MAX_LINE + chunk.len());
+            assert!(b.buf.len() <= MAX_REPLY_LINE + chunk.len());
         }
         assert_eq!(overlong, 1);
         assert!(b.partial());
@@ -818,17 +788,7 @@ mod tests {
     }
 
     #[test]
-    fn replies_parse() {
-        assert_eq!(
-            parse_m114("X:1.500 Y:2.000 Z:160.000 A:0.000 E:0.000 Count 1 2 3 4 Machine 9 9 9 9"),
-            Some([1.5, 2.0, 160.0, 0.0])
-        );
-        assert_eq!(parse_m114("garbage"), None);
-        assert_eq!(
-            parse_model_number("{\"key\":\"state.gpOut[0].pwm\",\"flags\":\"\",\"result\":1}"),
-            Some(1.0)
-        );
-        assert_eq!(parse_model_number("{\"result\":null}"), None);
+    fn axis_targets_are_read_from_a_move() {
         assert_eq!(
             axis_targets(&["X10", "Z160", "F3000"]),
             [Some(10.0), None, Some(160.0), None]

@@ -15,12 +15,14 @@ use super::{
     compile, stop_flag, MachineArg, EXIT_ABORTED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE,
 };
 use crate::backend::serial::{SerialGantry, SerialOptions};
-use crate::backend::{side_door_operator, Bench, DeviceCamera, Gantry, Injection, SideDoorCamera};
+use crate::backend::{DeviceCamera, Gantry};
 use crate::exec::journal::Backend;
 use crate::exec::{Answerer, Start};
 use crate::plan::StepAction;
+use crate::server::client::{side_door_operator, HttpCamera, HttpOperator, SideDoorCamera};
 use crate::server::pty::{self, PtyOptions};
 use crate::sim::link::LinkFaults;
+use crate::sim::{Bench, Injection};
 use crate::vision::render::Conditions;
 
 /// The largest G-code file `labrun send` reads.
@@ -318,9 +320,8 @@ fn drive<G: Gantry>(
             start,
         ),
         SimDoor::Http(url) => {
-            let sim = crate::backend::HttpCamera::new(url).and_then(|cam| {
-                crate::backend::HttpOperator::new(url, &c.plan).map(|op| (cam, op))
-            });
+            let sim = HttpCamera::new(url)
+                .and_then(|cam| HttpOperator::new(url, &c.plan).map(|op| (cam, op)));
             let (cam, mut op) = match sim {
                 Ok(x) => x,
                 Err(e) => return aborted(e),
@@ -357,7 +358,7 @@ pub(crate) struct SendArgs {
 
 /// The command part of a G-code line: no comment, no surrounding space.
 fn code_of(line: &str) -> &str {
-    crate::backend::strip_comment(line).trim()
+    crate::rrf::gcode::strip_comment(line).trim()
 }
 
 pub(crate) fn send(a: SendArgs) -> u8 {
@@ -395,11 +396,11 @@ pub(crate) fn send(a: SendArgs) -> u8 {
         .map(|(_, l)| code_of(l))
         .filter(|l| !l.is_empty())
         .collect();
-    if let Some(l) = lines.iter().find(|l| l.len() > crate::sim::MAX_LINE) {
+    if let Some(l) = lines.iter().find(|l| l.len() > crate::rrf::MAX_LINE) {
         eprintln!(
             "labrun: a line of {} characters is longer than RRF takes ({}): {}…",
             l.len(),
-            crate::sim::MAX_LINE,
+            crate::rrf::MAX_LINE,
             &l[..40.min(l.len())]
         );
         return EXIT_INPUT;
@@ -420,7 +421,7 @@ pub(crate) fn send(a: SendArgs) -> u8 {
             return EXIT_INPUT;
         }
     };
-    let mut guard = crate::codegen::guard::Guard::new(&machine);
+    let mut guard = crate::guard::Guard::new(&machine);
     for &(at, raw) in &numbered {
         if let Err(e) = guard.check(raw) {
             let mut d = crate::diag::Diagnostics::new();

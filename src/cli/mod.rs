@@ -84,7 +84,7 @@ struct RunArgs {
     /// Inject a fault into the simulated bench (repeatable): grip, spurious-bucket,
     /// stuck-rotor, firmware-error[@N] (the N-th command is refused).
     #[arg(long, value_name = "KIND")]
-    fault: Vec<crate::backend::Injection>,
+    fault: Vec<crate::sim::Injection>,
     #[command(flatten)]
     board: BoardArgs,
     /// Where run folders (journal, annotated frames) are written.

@@ -8,10 +8,11 @@ use std::path::Path;
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use super::{compile, OperatorArg, EXIT_ABORTED, EXIT_INPUT, EXIT_OK};
-use crate::backend::{Gantry, Injection, Paced, SimBench};
+use crate::backend::{Gantry, Paced};
 use crate::exec::journal::{operator_message, Backend, RunRecord};
 use crate::exec::{Answerer, Executor, Journal, Ledger, Observer, Part, RunReport, Start};
 use crate::plan::{PlanStep, StepAction};
+use crate::sim::{Injection, SimBench};
 use crate::units::Duration;
 use crate::vision::render::Conditions;
 

@@ -1,17 +1,19 @@
 //! Stage 3: plan to RepRapFirmware 3 G-code. Every line is absolute (G90 only, no relative
 //! moves, no counters), so any line is safe to send twice: the serial link relies on this
 //! when an `ok` is lost. Every target is checked against the soft limits before it is
-//! written, and [`generate`] runs the whole program through the motion [`guard`], the check
+//! written, and [`generate`] runs the whole program through the motion guard
+//! ([`crate::guard`]), the check
 //! a sender makes of each line before it goes to a board. User text (step names, pause
 //! messages) passes through [`sanitize_text`], so it can never end a comment or a quoted
 //! string. No I/O; never panics.
 
-pub mod guard;
 mod sanitize;
 
 pub use sanitize::sanitize_text;
 
 use miette::Severity;
+
+use crate::guard;
 
 use crate::diag::{Code, StageError};
 use crate::machine::{Machine, Speed};
@@ -19,8 +21,7 @@ use crate::plan::{Plan, PlanStep, SlotRef, StepAction};
 use crate::span::Span;
 use std::fmt::{self, Write as _};
 
-/// RepRapFirmware refuses longer commands.
-pub const MAX_LINE: usize = 255;
+pub use crate::rrf::MAX_LINE;
 /// Longest user text kept in a comment.
 const MAX_TEXT: usize = 120;
 /// Longest operator message kept in an `M291` (the line must stay under [`MAX_LINE`]).

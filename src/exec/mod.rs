@@ -30,8 +30,8 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use thiserror::Error;
 
 use crate::backend::{BackendError, Camera, ErrorKind, Gantry};
-use crate::codegen::guard::{Guard, GuardError};
 use crate::codegen::{self, Options};
+use crate::guard::{Guard, GuardError};
 use crate::machine::Machine;
 use crate::plan::{Plan, PlanStep, StepAction};
 use crate::vision::detect::{check_frame, Detector, LOW_CONFIDENCE};
@@ -612,7 +612,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
         }
         if !r.home {
             let reply = self.send_line("M114", part, report)?;
-            if let Some([x, y, z, _]) = crate::backend::serial::parse_m114(&reply) {
+            if let Some([x, y, z, _]) = crate::rrf::parse_m114(&reply) {
                 self.guard.set_position([x, y, z]);
             }
         }

@@ -27,10 +27,10 @@ use thiserror::Error;
 use super::journal::{self, JournalCode, JournalError, Record, RunRecord};
 use super::ledger::Transfer;
 use super::{Ledger, Part, Where};
-use crate::backend::gcode;
 use crate::codegen::{self, Options};
 use crate::machine::Machine;
 use crate::plan::{Place, Plan, StepAction};
+use crate::rrf::gcode;
 use crate::span::Span;
 
 impl From<JournalError> for ResumeError {

@@ -1,7 +1,9 @@
 //! The simulated bench behind the Duet's HTTP API: what a Duet 2 Ethernet running
 //! RepRapFirmware 3.5 in standalone mode answers, with the firmware model
 //! (`crate::sim::Firmware`, through [`Bench::line_at`]) running the G-code. Built for the
-//! HTTP backend (`crate::backend::http`) to run end to end without a board.
+//! HTTP backend (`crate::backend::http`) to run end to end without a board. It is the
+//! host's test oracle, so it shares no code with the host: the input buffer, the session
+//! timeout and the emergency-stop scan are its own, written from RRF's source.
 //!
 //! # What it follows
 //!
@@ -105,14 +107,18 @@ use opencv::prelude::*;
 use serde_json::{json, Value};
 use tiny_http::{Header, Method, Request, Response, StatusCode};
 
-use crate::backend::http::{is_emergency_stop, DEFAULT_SESSION_TIMEOUT, INPUT_BUFFER};
-use crate::backend::Bench;
 use crate::plan::{Plan, StepAction};
+use crate::sim::bench::Bench;
 use crate::sim::{Firmware, ReplyKind, World};
 
 use super::Breakpoints;
 
 /// `boardType` of a Duet 2 Ethernet v1.02, the board the firmware model is.
+/// The HTTP channel's input buffer (`GCodeInputBufferSize` in `GCodeInput.h`).
+const GCODE_INPUT_BUFFER_SIZE: usize = 256;
+/// How long a session lives without a request (`HttpSessionTimeout`, 8 s).
+const HTTP_SESSION_TIMEOUT: Duration = Duration::from_millis(8000);
+
 pub const BOARD_TYPE: &str = "duetethernet102";
 /// RRF's `ApiLevel` (1: the first with `rr_model`).
 pub const API_LEVEL: u32 = 1;
@@ -164,7 +170,7 @@ impl Default for HttpOptions {
     fn default() -> Self {
         HttpOptions {
             password: String::new(),
-            session_timeout: DEFAULT_SESSION_TIMEOUT,
+            session_timeout: HTTP_SESSION_TIMEOUT,
             sim_endpoints: true,
             plan: None,
             speed: 1.0,
@@ -886,7 +892,7 @@ impl Sim {
 
     /// Room left in the HTTP input buffer.
     fn room(&self) -> usize {
-        (INPUT_BUFFER - 1).saturating_sub(self.input_bytes)
+        (GCODE_INPUT_BUFFER_SIZE - 1).saturating_sub(self.input_bytes)
     }
 
     fn gcode(&mut self, text: &str, b: &mut Bench, now: Option<f64>) -> Out {
@@ -901,7 +907,7 @@ impl Sim {
                 if line.is_empty() {
                     continue;
                 }
-                if is_emergency_stop(line) {
+                if urgent_stop(raw) {
                     self.emergency_stop(b, now);
                     continue;
                 }
@@ -1029,7 +1035,7 @@ impl Sim {
     fn capture(&mut self, b: &mut Bench) -> Out {
         let frame = match b.capture_with_truth() {
             Ok((frame, _truth)) => frame,
-            Err(e) => return Out::sim_error(500, &e.message),
+            Err(e) => return Out::sim_error(500, &format!("the simulated camera failed: {e}")),
         };
         self.clock.catch_up(b.firmware.clock());
         let mut png = Vector::<u8>::new();
@@ -1111,9 +1117,51 @@ impl Sim {
     }
 }
 
+/// Whether the board's urgent-command scan stops the machine on this line, as
+/// `RegularGCodeInput::CheckForUrgentCommand` does: a state machine fed one character at a
+/// time, the line's terminating NUL included. It skips blanks before the first word, and
+/// fires on `M112` (either case of M) followed by a blank, a control character or `;`.
+fn urgent_stop(line: &str) -> bool {
+    #[derive(Clone, Copy, PartialEq)]
+    enum State {
+        Idle,
+        Code,
+        M,
+        M1,
+        M11,
+        M112,
+    }
+    let mut state = State::Idle;
+    for c in line.bytes().chain(std::iter::once(0)) {
+        state = match state {
+            State::Idle if c <= b' ' => State::Idle,
+            State::Idle if c == b'M' || c == b'm' => State::M,
+            State::Idle | State::Code => State::Code,
+            State::M if c == b'1' => State::M1,
+            State::M1 if c == b'1' => State::M11,
+            State::M11 if c == b'2' => State::M112,
+            State::M112 if c <= b' ' || c == b';' => return true,
+            State::M | State::M1 | State::M11 | State::M112 => State::Code,
+        };
+    }
+    false
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_urgent_scan_stops_on_m112_as_the_board_does() {
+        for l in ["M112", "m112", "  M112", "M112 ; stop", "M112;", "\tM112\t"] {
+            assert!(urgent_stop(l), "{l:?}");
+        }
+        for l in [
+            "M1120", "M11", "G112", "M 112", "; M112", "M112X", "N1 M112",
+        ] {
+            assert!(!urgent_stop(l), "{l:?}");
+        }
+    }
 
     #[test]
     fn targets_parse_as_rrf_parses_them() {

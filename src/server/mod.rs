@@ -7,8 +7,11 @@
 //! or operator step, so that a test kills its host at a moment it chose rather than at one
 //! timing happened to give.
 //!
-//! [`Bench`]: crate::backend::Bench
+//! The host's clients of the served simulator's camera and operator are in [`client`].
+//!
+//! [`Bench`]: crate::sim::bench::Bench
 
+pub mod client;
 pub mod http;
 pub mod pty;
 
@@ -77,7 +80,7 @@ impl Breakpoints {
 
     /// The board has run `line` on `bench` (its firmware had run `ran` commands before);
     /// whether it stops now. A line the firmware dropped runs nothing and counts for nothing.
-    pub(crate) fn after_line_on(&self, bench: &crate::backend::Bench, ran: usize) -> bool {
+    pub(crate) fn after_line_on(&self, bench: &crate::sim::bench::Bench, ran: usize) -> bool {
         bench
             .firmware
             .executed()

@@ -36,9 +36,10 @@ use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, SetArg};
 use opencv::core::Vector;
 use opencv::imgcodecs;
 
-use crate::backend::Bench;
 use crate::plan::Plan;
+use crate::sim::bench::Bench;
 use crate::sim::link::{Link, LinkFaults, LinkStats};
+use crate::sim::marlin::Marlin;
 use crate::sim::ReplyKind;
 
 use super::Breakpoints;
@@ -266,7 +267,7 @@ fn run(
                 Instant::now()
             };
             let text = if opts.marlin {
-                marlin_reply(&reply.text)
+                Marlin::reply(&reply.text)
             } else {
                 reply.text
             };
@@ -306,63 +307,6 @@ fn run(
         }
     }
     Ok(link.stats)
-}
-
-/// Marlin's line-number discipline (`GCodeQueue::get_serial_commands`): a numbered line
-/// must carry a good checksum and the next number, or the board asks for the line it wants
-/// with `Resend:`; `M110 N<k>` sets the last number.
-#[derive(Debug, Default)]
-struct Marlin {
-    last: u64,
-}
-
-impl Marlin {
-    /// The command to run, or the answer that refuses the line.
-    fn check(&mut self, line: &str) -> Result<String, String> {
-        let line = line.trim();
-        let Some(rest) = line.strip_prefix('N') else {
-            if let Some(k) = line
-                .strip_prefix("M110 N")
-                .and_then(|k| k.trim().parse().ok())
-            {
-                self.last = k;
-            }
-            return Ok(line.to_owned());
-        };
-        let resend = |last: u64, why: &str| {
-            format!("Error:{why}, Last Line: {last}\nResend: {}\nok\n", last + 1)
-        };
-        let Some((body, sum)) = line.rsplit_once('*') else {
-            return Err(resend(self.last, "No Checksum with line number"));
-        };
-        let good = sum.trim().parse::<u8>().ok() == Some(crate::sim::checksum(body));
-        if !good {
-            return Err(resend(self.last, "checksum mismatch"));
-        }
-        let digits = rest.bytes().take_while(u8::is_ascii_digit).count();
-        let n: u64 = rest[..digits].parse().unwrap_or(0);
-        let cmd = body[1 + digits..].trim();
-        if let Some(k) = cmd.strip_prefix("M110").map(|r| r.trim()) {
-            self.last = k
-                .strip_prefix('N')
-                .and_then(|k| k.parse().ok())
-                .unwrap_or(n);
-            return Ok("M110".to_owned());
-        }
-        if n != self.last + 1 {
-            return Err(resend(self.last, "Line Number is not Last Line Number+1"));
-        }
-        self.last = n;
-        Ok(cmd.to_owned())
-    }
-}
-
-/// The board's answer as Marlin words it: its own M115, `ok` after everything.
-fn marlin_reply(text: &str) -> String {
-    if text.contains("FIRMWARE_NAME: RepRapFirmware") {
-        return "FIRMWARE_NAME:Marlin 2.1.2 (labrun simulator) PROTOCOL_VERSION:1.0 MACHINE_TYPE:labrun\nok\n".to_owned();
-    }
-    text.to_owned()
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -415,7 +359,11 @@ fn side_door_request(
                     _ => b"error the frame could not be encoded\n".to_vec(),
                 }
             }
-            Err(e) => format!("error {}\n", e.message.replace('\n', " ")).into_bytes(),
+            Err(e) => format!(
+                "error the simulated camera failed: {}\n",
+                e.to_string().replace('\n', " ")
+            )
+            .into_bytes(),
         },
         ("operator", json) => {
             // The step is named by its JSON; the server carries out its own plan's step

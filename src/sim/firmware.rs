@@ -409,16 +409,15 @@ enum Outcome {
 
 type Handled = Result<String, String>;
 
-/// The XOR checksum RRF (and every RepRap host) computes over a line before its `*`.
+/// The XOR checksum the board checks a line against (`StringParser`): every byte before
+/// the `*`. The simulator's own, not the host's (`rrf::checksum`), so that a bug in either
+/// shows as a dropped line in a test.
 pub fn checksum(text: &str) -> u8 {
-    text.bytes().fold(0, |a, b| a ^ b)
+    xor(text.as_bytes())
 }
 
-/// A command framed as a careful host sends it: `N<n> <command>*<checksum>`.
-pub fn with_line_number(n: u64, command: &str) -> String {
-    let body = format!("N{n} {command}");
-    let cs = checksum(&body);
-    format!("{body}*{cs}")
+fn xor(bytes: &[u8]) -> u8 {
+    bytes.iter().fold(0, |a, b| a ^ b)
 }
 
 /// Time to travel `distance` from rest to rest with top speed `speed` (units/s) and
@@ -1543,7 +1542,7 @@ fn frame(line: &[u8]) -> Option<(Option<u64>, &[u8])> {
         }
     }
     if let Some(s) = star {
-        let expected = line[..s].iter().fold(0u8, |a, b| a ^ b);
+        let expected = xor(&line[..s]);
         let after = &line[s + 1..];
         let digits = after.iter().take_while(|b| b.is_ascii_digit()).count();
         let tail = &after[digits..];
@@ -1753,9 +1752,10 @@ mod tests {
     #[test]
     fn checksums_frame_lines() {
         let mut fw = ready();
-        let good = with_line_number(7, "G1 X10 F6000");
-        assert!(good.starts_with("N7 G1 X10 F6000*"));
-        let r = fw.line(&good);
+        // The checksum worked out apart from this code: the XOR of `N7 G1 X10 F6000`.
+        let good = "N7 G1 X10 F6000*54";
+        assert_eq!(checksum("N7 G1 X10 F6000"), 54);
+        let r = fw.line(good);
         assert_eq!(r.text, "ok\n");
         assert_eq!(fw.executed().last().unwrap().line_number, Some(7));
         assert_eq!(fw.executed().last().unwrap().command, "G1 X10 F6000");

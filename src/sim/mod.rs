@@ -28,15 +28,21 @@ pub enum Family {
     Varied,
 }
 
+pub mod bench;
 pub mod estimate;
 pub mod firmware;
+pub mod host;
 pub mod link;
+pub mod marlin;
 pub mod varied;
 pub mod world;
 
+pub use bench::{Bench, Injection};
+pub use host::{SimBench, SimGantry};
+
 pub use firmware::{
-    checksum, trapezoid_time, with_line_number, Config, Event, EventKind, Executed, Firmware,
-    MessageBox, OutputPort, Reply, ReplyKind, Servo, AXIS_LETTERS, MAX_LINE, QUEUE_MOVES,
+    checksum, trapezoid_time, Config, Event, EventKind, Executed, Firmware, MessageBox, OutputPort,
+    Reply, ReplyKind, Servo, AXIS_LETTERS, MAX_LINE, QUEUE_MOVES,
 };
 pub use world::{
     Fault, FaultKind, Location, Spin, Tolerances, ToolState, Tube, World, WorldConfig, WorldError,

@@ -47,13 +47,14 @@ use rand::Rng;
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::backend::{BackendError, Camera, Gantry, SimBench};
+use crate::backend::{BackendError, Camera, Gantry};
 use crate::codegen::{self, Options};
 use crate::diag::{Diagnostics, Source, Style};
 use crate::exec::{ExecError, Executor, RunReport};
 use crate::machine::{Machine, Preset};
 use crate::plan::{lower, Place, Plan, SlotRef, StepAction, COLORS};
 use crate::sim::Family;
+use crate::sim::SimBench;
 use crate::sim::{Config, Fault, FaultKind, Firmware, Location, Tolerances, World, WorldConfig};
 use crate::syntax::{self, Format};
 use crate::vision::detect::{check_frame, Detector};

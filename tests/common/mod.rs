@@ -192,7 +192,7 @@ pub fn bench_for_protocol(
     seed: u64,
 ) -> (
     labrun::driver::Compiled,
-    std::sync::Arc<std::sync::Mutex<labrun::backend::Bench>>,
+    std::sync::Arc<std::sync::Mutex<labrun::sim::Bench>>,
 ) {
     bench_in(protocol, seed, labrun::vision::render::Conditions::Hard)
 }
@@ -205,10 +205,10 @@ pub fn bench_in(
     conditions: labrun::vision::render::Conditions,
 ) -> (
     labrun::driver::Compiled,
-    std::sync::Arc<std::sync::Mutex<labrun::backend::Bench>>,
+    std::sync::Arc<std::sync::Mutex<labrun::sim::Bench>>,
 ) {
     let c = labrun::driver::compile_file(&root().join(protocol), None).expect("it compiles");
-    let bench = std::sync::Arc::new(std::sync::Mutex::new(labrun::backend::Bench::for_plan(
+    let bench = std::sync::Arc::new(std::sync::Mutex::new(labrun::sim::Bench::for_plan(
         &c.machine, &c.plan, conditions, seed,
     )));
     (c, bench)
@@ -225,7 +225,7 @@ pub fn serve_protocol(
     marlin: bool,
 ) -> (
     labrun::driver::Compiled,
-    std::sync::Arc<std::sync::Mutex<labrun::backend::Bench>>,
+    std::sync::Arc<std::sync::Mutex<labrun::sim::Bench>>,
     labrun::server::pty::PtyServer,
 ) {
     let (c, bench) = bench_for_protocol(protocol, seed);
@@ -237,7 +237,7 @@ pub fn serve_protocol(
 /// serves it.
 pub fn serve_bench(
     c: &labrun::driver::Compiled,
-    bench: &std::sync::Arc<std::sync::Mutex<labrun::backend::Bench>>,
+    bench: &std::sync::Arc<std::sync::Mutex<labrun::sim::Bench>>,
     link: PathBuf,
     seed: u64,
     faults: labrun::sim::link::LinkFaults,
@@ -282,7 +282,7 @@ pub fn protocol_ends(c: &labrun::driver::Compiled) -> Places {
 /// `(tube, place)` lists to compare.
 pub fn world_and_protocol_ends(
     c: &labrun::driver::Compiled,
-    bench: &labrun::backend::Bench,
+    bench: &labrun::sim::Bench,
 ) -> (Places, Places) {
     (world_places(&bench.world), protocol_ends(c))
 }

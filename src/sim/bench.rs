@@ -1,21 +1,17 @@
-//! The simulated bench as a backend: one shared bench (firmware model and world) seen both
-//! as the gantry and as the camera, so that what the camera renders is what the gantry did.
-
-use std::cell::RefCell;
-use std::rc::Rc;
+//! The simulated bench: the board, the world it moves and the camera that watches it, in
+//! one place, so that what the camera renders is what the gantry did. The in-process
+//! backend ([`super::host`]) and both served boards (`server`) drive a [`Bench`].
 
 use opencv::core::Mat;
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 
-use super::{classify, BackendError, Camera, ErrorKind, Gantry};
+use super::{varied, Config, Family, Firmware, Reply, World, WorldConfig};
 use crate::machine::Machine;
 use crate::plan::{Plan, StepAction};
-use crate::sim::Reply;
-use crate::sim::{varied, Family};
-use crate::sim::{Config, Firmware, World, WorldConfig};
 use crate::vision::eval::FrameTruth;
 use crate::vision::render::{random_conditions, render, Conditions};
+use crate::vision::VisionError;
 
 /// The simulated bench: the board, the world it moves, and the camera's conditions.
 pub struct Bench {
@@ -26,84 +22,6 @@ pub struct Bench {
     /// The renderer that draws the camera's frames.
     pub family: Family,
     rng: StdRng,
-}
-
-/// A shared handle on a [`Bench`]: clone it to have a gantry and a camera on the same bench.
-#[derive(Clone)]
-pub struct SimBench(pub Rc<RefCell<Bench>>);
-
-impl SimBench {
-    /// A bench set up for a plan: its machine, a firmware with the default noise, and the
-    /// plan's tubes at their start slots, all seeded from `seed`.
-    pub fn for_plan(machine: &Machine, plan: &Plan, conditions: Conditions, seed: u64) -> Self {
-        SimBench(Rc::new(RefCell::new(Bench::for_plan(
-            machine, plan, conditions, seed,
-        ))))
-    }
-
-    /// The simulated operator: does what each pause, fill and place says, at once, and
-    /// presses OK on the pause's message box. `on_pause` sees each message first.
-    pub fn operator(
-        &self,
-        mut on_pause: impl FnMut(&str),
-    ) -> impl FnMut(&StepAction) -> Result<(), String> {
-        let bench = self.clone();
-        move |a: &StepAction| {
-            if let StepAction::Pause { message } = a {
-                on_pause(message);
-            }
-            bench.0.borrow_mut().operator_step(a)
-        }
-    }
-
-    /// A bench rebuilt as a run's journal left it, for resuming a run whose in-process
-    /// simulator ended with it: every tube where `tubes` puts it (a place and a volume, µL),
-    /// the tool on its dock, the rotor at rest at a new angle, and a board just switched on
-    /// (nothing homed), all seeded from `seed`.
-    pub fn rebuilt(
-        machine: &Machine,
-        plan: &Plan,
-        tubes: &[(String, crate::plan::Place, f64)],
-        conditions: Conditions,
-        seed: u64,
-    ) -> Result<Self, crate::sim::WorldError> {
-        use crate::plan::Place;
-        use crate::sim::Location;
-        let mut world = World::new(machine, WorldConfig::new(seed));
-        for (name, at, volume_ul) in tubes {
-            let color = plan
-                .tubes
-                .iter()
-                .find(|t| t.name == *name)
-                .and_then(|t| t.color.clone());
-            let at = match at {
-                Place::OffBench => Location::OffBench,
-                Place::Slot(s) => Location::Slot(s.clone()),
-                Place::Bucket(b) => Location::Bucket(*b),
-            };
-            world.add_tube(name, *volume_ul, color, at)?;
-        }
-        let firmware = Firmware::with_config(machine, Config::new(seed));
-        Ok(SimBench::new(
-            machine.clone(),
-            firmware,
-            world,
-            conditions,
-            seed,
-        ))
-    }
-
-    pub fn new(
-        machine: Machine,
-        firmware: Firmware,
-        world: World,
-        conditions: Conditions,
-        seed: u64,
-    ) -> Self {
-        SimBench(Rc::new(RefCell::new(Bench::new(
-            machine, firmware, world, conditions, seed,
-        ))))
-    }
 }
 
 impl Bench {
@@ -156,9 +74,9 @@ impl Bench {
     /// the loop; the executor only ever sees the frame). The capture takes machine time;
     /// the world catches up with the board first, so the frame shows the bench as it is
     /// when the shutter opens, seen from where the arm really is.
-    pub fn capture_with_truth(&mut self) -> Result<(Mat, FrameTruth), BackendError> {
+    pub fn capture_with_truth(&mut self) -> Result<(Mat, FrameTruth), VisionError> {
         self.world.apply(&self.firmware);
-        self.firmware.advance(crate::sim::CAPTURE_S);
+        self.firmware.advance(super::CAPTURE_S);
         let actual = self.firmware.actual_position();
         let clean = self.world.scene();
         // The camera rides on the gantry.
@@ -168,12 +86,6 @@ impl Bench {
             actual[1] - pose[1],
             actual[2] - pose[2],
         ];
-        let failed = |e: crate::vision::VisionError| {
-            BackendError::new(
-                ErrorKind::Fault,
-                format!("the simulated camera failed: {e}"),
-            )
-        };
         match self.family {
             Family::Labrun => {
                 let mut scene = random_conditions(
@@ -187,7 +99,7 @@ impl Bench {
                 scene.camera_offset_mm[0] += off[0];
                 scene.camera_offset_mm[1] += off[1];
                 scene.height_error_mm += off[2];
-                let (img, truth) = render(&self.machine, &scene).map_err(failed)?;
+                let (img, truth) = render(&self.machine, &scene)?;
                 Ok((img, FrameTruth::from(&truth)))
             }
             // A bench of its own look in every frame. The world's distractors (a planted
@@ -203,7 +115,7 @@ impl Bench {
                 scene.camera_offset_mm[0] += off[0];
                 scene.camera_offset_mm[1] += off[1];
                 scene.height_error_mm += off[2];
-                let (img, truth) = varied::render(&self.machine, &scene).map_err(failed)?;
+                let (img, truth) = varied::render(&self.machine, &scene)?;
                 Ok((img, FrameTruth::from(&truth)))
             }
         }
@@ -219,25 +131,6 @@ impl Bench {
                 .firmware
                 .refuse_command(*nth, "over temperature shutdown reported by driver(s) 1"),
         }
-    }
-}
-
-impl Gantry for SimBench {
-    fn send(&mut self, line: &str) -> Result<String, BackendError> {
-        let mut b = self.0.borrow_mut();
-        let now = b.firmware.clock();
-        let reply = b.line_at(line, now);
-        classify(&reply, line)
-    }
-
-    fn clock(&self) -> f64 {
-        self.0.borrow().firmware.clock()
-    }
-}
-
-impl Camera for SimBench {
-    fn capture(&mut self) -> Result<Mat, BackendError> {
-        self.0.borrow_mut().capture_with_truth().map(|(img, _)| img)
     }
 }
 
@@ -290,18 +183,6 @@ impl std::str::FromStr for Injection {
                 Self::KINDS
             )),
         }
-    }
-}
-
-impl SimBench {
-    /// A frame with its ground truth; see [`Bench::capture_with_truth`].
-    pub fn capture_with_truth(&self) -> Result<(Mat, FrameTruth), BackendError> {
-        self.0.borrow_mut().capture_with_truth()
-    }
-
-    /// Injects a fault into the bench.
-    pub fn inject(&self, i: &Injection) {
-        self.0.borrow_mut().inject(i);
     }
 }
 

@@ -46,9 +46,9 @@
 
 use miette::Severity;
 
-use crate::backend::gcode;
 use crate::diag::{Code, StageError};
 use crate::machine::{KeepOut, Machine, Range};
+use crate::rrf::{checksum, gcode};
 use crate::span::Span;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -629,7 +629,7 @@ fn read(line: &str) -> Result<Option<Command>, GuardError> {
         }
     }
     if end < bytes.len() {
-        let expected = bytes[..end].iter().fold(0u8, |a, b| a ^ b);
+        let expected = checksum(&code[..end]);
         let after = &code[end + 1..];
         let digits = after.bytes().take_while(u8::is_ascii_digit).count();
         let ok = digits > 0
@@ -1013,7 +1013,7 @@ mod tests {
         let mut g = parked();
         g.check("").unwrap();
         g.check("   ; a comment").unwrap();
-        let framed = crate::sim::firmware::with_line_number(7, "G1 X100 Y40");
+        let framed = crate::rrf::with_line_number(7, "G1 X100 Y40");
         g.check(&framed).unwrap();
         assert_eq!(g.position()[0], Some(100.0));
         g.check("n8 g1x110y40f9000 ; lower case, unspaced").unwrap();

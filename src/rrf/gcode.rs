@@ -1,10 +1,10 @@
-//! What the transports need to know of a G-code line before they send it: its command,
-//! a G4's dwell, and the line without its comment.
+//! What the host reads in a G-code line: its command, a G4's dwell, and the line without
+//! its comment.
 
 use std::time::Duration;
 
 /// The command of a first word: `G28` is `('G', 28)`, `g04` is `('G', 4)`.
-pub(crate) fn command(word: &str) -> Option<(char, u32)> {
+pub fn command(word: &str) -> Option<(char, u32)> {
     let mut chars = word.chars();
     let letter = chars.next()?.to_ascii_uppercase();
     let digits = chars.as_str();
@@ -15,7 +15,7 @@ pub(crate) fn command(word: &str) -> Option<(char, u32)> {
 }
 
 /// G4's dwell: `S` seconds, else `P` milliseconds (RRF's rule); at most RRF's longest.
-pub(crate) fn dwell<'a>(words: impl Iterator<Item = &'a str>) -> Duration {
+pub fn dwell<'a>(words: impl Iterator<Item = &'a str>) -> Duration {
     let (mut s, mut p) = (None, None);
     for w in words {
         let mut chars = w.chars();
@@ -32,7 +32,7 @@ pub(crate) fn dwell<'a>(words: impl Iterator<Item = &'a str>) -> Duration {
 }
 
 /// The line without its comment (a `;` outside a quoted string).
-pub(crate) fn strip_comment(line: &str) -> &str {
+pub fn strip_comment(line: &str) -> &str {
     let mut quoted = false;
     for (i, c) in line.char_indices() {
         match c {

@@ -1,0 +1,58 @@
+//! The board's answers to the queries the host makes: M114 (where the axes are) and M409
+//! (one value of the object model).
+
+/// The user position from an M114 reply: `X:1.000 Y:2.000 Z:3.000 A:0.000 E:0.000 Count …`.
+/// `None` unless X, Y and Z are all there; A is 0 when the board has no A axis.
+pub fn parse_m114(text: &str) -> Option<[f64; 4]> {
+    let mut at = [None; 4];
+    for w in text.split_ascii_whitespace() {
+        if w.starts_with("Count") {
+            break;
+        }
+        let Some((k, v)) = w.split_once(':') else {
+            continue;
+        };
+        let i = match k {
+            "X" => 0,
+            "Y" => 1,
+            "Z" => 2,
+            "A" => 3,
+            _ => continue,
+        };
+        at[i] = v.parse::<f64>().ok().filter(|v| v.is_finite());
+    }
+    Some([at[0]?, at[1]?, at[2]?, at[3].unwrap_or(0.0)])
+}
+
+/// The number in an M409 reply's `result`.
+pub fn parse_model_number(text: &str) -> Option<f64> {
+    let v: serde_json::Value = serde_json::from_str(text.trim()).ok()?;
+    v.get("result")?.as_f64()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn m114_gives_the_user_position_not_the_counts() {
+        assert_eq!(
+            parse_m114("X:1.500 Y:2.000 Z:160.000 A:0.000 E:0.000 Count 1 2 3 4 Machine 9 9 9 9"),
+            Some([1.5, 2.0, 160.0, 0.0])
+        );
+        assert_eq!(parse_m114("X:1 Y:2 Z:3"), Some([1.0, 2.0, 3.0, 0.0]));
+        assert_eq!(parse_m114("X:1 Y:2 Count Z:3"), None);
+        assert_eq!(parse_m114("X:NaN Y:2 Z:3"), None);
+        assert_eq!(parse_m114("garbage"), None);
+    }
+
+    #[test]
+    fn m409_gives_its_result_number() {
+        assert_eq!(
+            parse_model_number(r#"{"key":"state.upTime","flags":"","result":42}"#),
+            Some(42.0)
+        );
+        assert_eq!(parse_model_number(r#"{"result":"idle"}"#), None);
+        assert_eq!(parse_model_number("{"), None);
+    }
+}
