@@ -11,3 +11,15 @@ cargo fmt --check
 cargo clippy --all-targets --locked -- -D warnings
 cargo test --all-targets --locked
 cargo test --doc --locked
+
+# The compile core on its own: the language, plan, codegen and guard tests build and pass
+# with no default feature, so without OpenCV, a serial port, a network or a pty.
+cargo clippy --no-default-features --all-targets --locked -- -D warnings
+cargo test --no-default-features --all-targets --locked
+if cargo tree --no-default-features --edges normal --prefix none --locked \
+  | grep -E '^(opencv|serialport|nix|ureq|tiny_http) ' >/dev/null; then
+  echo "test: the compile core depends on a runtime crate:" >&2
+  cargo tree --no-default-features --edges normal --prefix none --locked \
+    | grep -E '^(opencv|serialport|nix|ureq|tiny_http) ' >&2
+  exit 1
+fi

@@ -89,6 +89,62 @@ pub fn compile_bytes(
     base: &Path,
     machine: Option<&str>,
 ) -> Result<Compiled, Diagnostics> {
+    let (source, ast) = parse_source(name, bytes, format)?;
+    let machine = match machine {
+        Some(spec) => resolve_machine(spec, Path::new(""), None, &source),
+        None => match protocol_machine(&ast) {
+            Some((spec, span)) => resolve_machine(&spec, base, Some(span), &source),
+            None => resolve_machine("benchtop", base, None, &source),
+        },
+    }?;
+    plan_for(source, &ast, machine)
+}
+
+/// Compiles a protocol's text for `machine`, with no I/O at all: the machine given is the
+/// one planned for, whatever the protocol's `machine` line names (as `--machine` does).
+/// `name` is what diagnostics call the source.
+///
+/// ```
+/// use labrun::machine::{builtin, load_machine};
+/// use labrun::syntax::Format;
+///
+/// let machine = load_machine(builtin("benchtop").unwrap()).unwrap();
+/// let text = r#"
+/// protocol "minimal spin" {
+///   tube sample  1 mL at rack.A1 color red
+///   tube balance 1 mL at rack.A2 color clear
+///   step "spin" {
+///     load sample into bucket 1
+///     load balance into bucket 2
+///     spin 10000 rpm for 30 s
+///     unload sample
+///     unload balance
+///   }
+/// }
+/// "#;
+/// let compiled = labrun::compile("spin.proto", text, Format::Proto, &machine).unwrap();
+/// assert!(compiled.plan.steps.len() > 5);
+///
+/// // A problem is a diagnostic with a code and a span, never a panic.
+/// let err = labrun::compile("bad.proto", "protocol {", Format::Proto, &machine).unwrap_err();
+/// assert!(err.has_errors());
+/// ```
+pub fn compile(
+    name: &str,
+    text: &str,
+    format: Format,
+    machine: &Machine,
+) -> Result<Compiled, Diagnostics> {
+    let (source, ast) = parse_source(name, text.as_bytes(), format)?;
+    plan_for(source, &ast, machine.clone())
+}
+
+/// Decodes and parses a protocol's bytes.
+fn parse_source(
+    name: &str,
+    bytes: &[u8],
+    format: Format,
+) -> Result<(Source, ast::Protocol), Diagnostics> {
     let (text, bad) = syntax::decode(bytes);
     let source = Source::new(name, text);
     let mut diags = Diagnostics::new();
@@ -96,22 +152,23 @@ pub fn compile_bytes(
         diags.push(&source, e);
         return Err(diags);
     }
-    let ast = match syntax::parse(&source.text, format) {
-        Ok(ast) => ast,
+    match syntax::parse(&source.text, format) {
+        Ok(ast) => Ok((source, ast)),
         Err(errs) => {
             diags.extend(&source, errs);
-            return Err(diags);
+            Err(diags)
         }
-    };
-    let machine = match machine {
-        Some(spec) => resolve_machine(spec, Path::new(""), None, &source),
-        None => match protocol_machine(&ast) {
-            Some((spec, span)) => resolve_machine(&spec, base, Some(span), &source),
-            None => resolve_machine("benchtop", base, None, &source),
-        },
-    };
-    let machine = machine?;
-    let lowered = lower(&ast, &machine, &source.text);
+    }
+}
+
+/// Lowers a parsed protocol for a machine: the plan, or every problem found.
+fn plan_for(
+    source: Source,
+    ast: &ast::Protocol,
+    machine: Machine,
+) -> Result<Compiled, Diagnostics> {
+    let mut diags = Diagnostics::new();
+    let lowered = lower(ast, &machine, &source.text);
     diags.extend(&source, lowered.problems);
     match lowered.plan {
         Some(plan) if !diags.has_errors() => Ok(Compiled {

@@ -1,5 +1,6 @@
 //! Camera calibration against OpenCV's own sample set (`tests/data/opencv-chessboard/`, see
 //! its README.md for origin and licence), and the calibration's behaviour on bad input.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

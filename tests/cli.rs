@@ -1,4 +1,5 @@
 //! The binary: exit codes, bad input of every kind, output files, plain diagnostics.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

@@ -5,6 +5,7 @@
 //!
 //! The coins are bright on a dark ground; the bench's holes are dark in a bright bucket, so
 //! this photograph also exercises the other polarity on edges nobody drew.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 use std::path::{Path, PathBuf};
 

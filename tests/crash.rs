@@ -12,6 +12,7 @@
 //! resume. Vision under hard light is measured on its own (`labrun eval`, `labrun trials`);
 //! on a hard bench a glare-pulled fit, read at 0.58, once sent a gripper 1.6 mm wide of a
 //! tube, which a crash test would then report as a resume that lost it.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

@@ -1,6 +1,7 @@
 //! The committed path-traced frames (tests/data/cycles, drawn by Blender's Cycles through
 //! scripts/cycles/render_bench.py) and their truth agree with the bench's reference
 //! geometry: this checks the data, not any detector.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 use std::path::{Path, PathBuf};
 

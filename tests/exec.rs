@@ -1,5 +1,6 @@
 //! Every protocol runs end to end on the simulated bench with vision in the loop, seeded,
 //! and ends with every tube where the plan says.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

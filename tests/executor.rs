@@ -1,6 +1,7 @@
 //! The executor against a scripted gantry that expects exact traffic: every line, in order,
 //! with the reply the script gives it. The camera renders clean frames of a rotor at a known
 //! angle, so the bucket targets the executor sends must come from what vision measured.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

@@ -1,6 +1,7 @@
 //! Faults injected into the simulated bench each end in a safe stop: exit code 3, the
 //! safe-stop lines sent, no further harm done in the world, and a journal whose last record
 //! says where every tube is, in agreement with where the simulated world has them.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

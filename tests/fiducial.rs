@@ -1,6 +1,7 @@
 //! The rotor's fiducial (`centrifuge.fiducial`): both renderers draw it, vision reads which
 //! bucket is bucket 1 from it, `check` then accepts tubes that look alike, and such a
 //! protocol runs on the simulated bench.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

@@ -1,5 +1,6 @@
 //! The simulated RepRapFirmware board: framing, replies, limits, homing, timing, noise, and
 //! the whole dry-run G-code of a protocol.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

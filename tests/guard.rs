@@ -277,6 +277,7 @@ fn the_loader_checks_the_keep_out() {
 }
 
 #[test]
+#[cfg(feature = "sim-server")]
 fn send_refuses_a_hostile_file_before_it_sends_the_line() {
     use labrun::server::pty::{self, PtyOptions};
     use labrun::sim::link::LinkFaults;

@@ -90,6 +90,7 @@ fn the_hostile_corpus_has_at_least_50_protocols() {
 /// Every file of the corpus through the binary: `check` and `gcode` exit 1 with the
 /// expected code on stderr (not 101, a panic), and `gcode` writes no G-code.
 #[test]
+#[cfg(feature = "sim-server")]
 fn the_command_line_refuses_every_hostile_protocol() {
     for path in common::protocols_in("protocols/hostile") {
         let rel = rel(&path);

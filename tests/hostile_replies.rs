@@ -3,6 +3,7 @@
 //! megabyte line, an `ok` for nothing, invalid UTF-8, NULs, `Error:` alone, a lone CR, a
 //! flood of messages, a resend RRF never asks for). Each ends in a clear `BackendError` of
 //! the right kind, or a correct success, within a bounded time and in bounded memory.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

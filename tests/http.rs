@@ -2,6 +2,7 @@
 //! 127.0.0.1, driven by `HttpGantry`, `HttpCamera` and `HttpOperator` under the real executor,
 //! and the server's answers to sessions that end, refusals, a server that goes away and
 //! requests that are garbage.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

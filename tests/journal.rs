@@ -5,6 +5,7 @@
 //! `labrun resume` and `labrun status` on a real run folder: a refused journal, a read-only
 //! folder and a journal from another protocol leave the folder as it was; a last line a crash
 //! cut short is left out, and cut off before the resume appends.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

@@ -6,6 +6,7 @@
 //! know of; each test checks first that the error matters (the uncalibrated preset gets the
 //! held-out frames wrong), then that what was learned from a handful of other frames puts
 //! it right.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -1,4 +1,5 @@
 //! The renderer seen from outside the crate. To look at frames, `labrun render` writes them.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 use labrun::machine::{builtin, load_machine, Machine};
 use labrun::vision::render::{set_scene, write_set, Conditions};

@@ -2,6 +2,7 @@
 //! lossy link runs every line exactly once and in order; a silent board, an `Error:` and a
 //! vanished port each end in a clear error; a whole protocol runs across the pty with vision
 //! in the loop.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

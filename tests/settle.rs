@@ -6,6 +6,7 @@
 //! first tube: what a SIGKILL (or a power cut) leaves there, since every record is synced as
 //! it is written. The in-process simulator ended with the run, so the resume builds a bench
 //! as a board that lost power: not homed, its gripper's hold unknown.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

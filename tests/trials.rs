@@ -1,6 +1,7 @@
 //! `labrun trials`: the paper's experiments on the simulated bench. Small runs only (a debug
 //! build renders and analyses every frame); the 1000-trial figures come from the release
 //! binary.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

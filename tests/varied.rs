@@ -1,6 +1,7 @@
 //! The `varied` scene family seen from outside the crate: determinism, truth against the
 //! projection formula and against the pixels, holes darker than their bodies, caps of their
 //! colour, scenes that really vary, and the files of a set.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 use labrun::machine::{builtin, load_machine, Machine};
 use labrun::sim::varied::{random_scene, render, set_scene, write_set, FrameTruth, VariedScene};

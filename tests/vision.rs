@@ -1,5 +1,6 @@
 //! Vision: golden frames (rendered, committed with their ground truth), both presets, and
 //! bad input of every kind.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

@@ -1,5 +1,6 @@
 //! The simulated world driven by the simulated firmware: dry-run G-code streamed through the
 //! board, its events applied to the world, and the world's ledger against the plan.
+#![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
 

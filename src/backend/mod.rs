@@ -11,10 +11,13 @@
 //! [`crate::rrf`]; nothing here imports the simulator.
 
 mod camera;
+#[cfg(feature = "hardware")]
 pub mod http;
+#[cfg(feature = "hardware")]
 pub mod serial;
 
 pub use camera::{Camera, DeviceCamera, FileCamera};
+#[cfg(feature = "hardware")]
 pub use http::HttpGantry;
 
 use miette::Diagnostic;

@@ -7,7 +7,8 @@ mod proto;
 mod yaml;
 
 pub(crate) use chars::invisible;
-pub use proto::{parse_proto, ProtoParser, Rule};
+pub use proto::parse_proto;
+pub(crate) use proto::Rule;
 pub use yaml::parse_yaml;
 
 use miette::Severity;

@@ -49,14 +49,14 @@ use thiserror::Error;
 
 use crate::backend::{BackendError, Camera, Gantry};
 use crate::codegen::{self, Options};
-use crate::diag::{Diagnostics, Source, Style};
+use crate::diag::Style;
 use crate::exec::{ExecError, Executor, RunReport};
 use crate::machine::{Machine, Preset};
-use crate::plan::{lower, Place, Plan, SlotRef, StepAction, COLORS};
+use crate::plan::{Place, Plan, SlotRef, StepAction, COLORS};
 use crate::sim::Family;
 use crate::sim::SimBench;
 use crate::sim::{Config, Fault, FaultKind, Firmware, Location, Tolerances, World, WorldConfig};
-use crate::syntax::{self, Format};
+use crate::syntax::Format;
 use crate::vision::detect::{check_frame, Detector};
 use crate::vision::eval::{match_buckets, score, FrameTruth};
 use crate::vision::render::{frame_rng, Conditions};
@@ -993,24 +993,13 @@ impl Trials {
 
 /// Parses and plans a protocol for the machine, as `labrun check` does.
 fn compile(m: &Machine, text: &str, kind: Kind, index: usize) -> Result<Plan, TrialsError> {
-    let source = Source::new(format!("<{kind} trial {index}>"), text);
-    let failed = |d: Diagnostics| TrialsError::Protocol {
-        kind,
-        index,
-        why: d.render(Style::Plain { width: 100 }),
-    };
-    let ast = syntax::parse(text, Format::Proto).map_err(|errs| {
-        let mut d = Diagnostics::new();
-        d.extend(&source, errs);
-        failed(d)
-    })?;
-    let lowered = lower(&ast, m, text);
-    let mut d = Diagnostics::new();
-    d.extend(&source, lowered.problems);
-    match lowered.plan {
-        Some(plan) if !d.has_errors() => Ok(plan),
-        _ => Err(failed(d)),
-    }
+    crate::driver::compile(&format!("<{kind} trial {index}>"), text, Format::Proto, m)
+        .map(|c| c.plan)
+        .map_err(|d| TrialsError::Protocol {
+            kind,
+            index,
+            why: d.render(Style::Plain { width: 100 }),
+        })
 }
 
 /// The step (1-based; 0 for the header) an executor error happened at.

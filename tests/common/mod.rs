@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
+#[cfg(feature = "sim-server")]
 use std::process::{Command, Output};
 
 use labrun::diag::{Diagnostics, Style};
@@ -96,6 +97,7 @@ pub fn without_positions(plan: &Plan) -> Plan {
     p
 }
 
+#[cfg(feature = "sim-server")]
 /// Runs the labrun binary from the crate root, without colour.
 pub fn labrun(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_labrun"))
@@ -106,6 +108,7 @@ pub fn labrun(args: &[&str]) -> Output {
         .expect("the labrun binary runs")
 }
 
+#[cfg(feature = "sim-server")]
 /// Runs the labrun binary from the crate root, without colour: its exit code, stdout and
 /// stderr.
 pub fn labrun_in(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
@@ -122,6 +125,7 @@ pub fn labrun_in(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
     )
 }
 
+#[cfg(feature = "sim-server")]
 /// The run folder (the one with a journal) under `runs`.
 pub fn run_dir(runs: &Path) -> Option<PathBuf> {
     std::fs::read_dir(runs)
@@ -131,6 +135,7 @@ pub fn run_dir(runs: &Path) -> Option<PathBuf> {
         .find(|p| p.join("journal.jsonl").is_file())
 }
 
+#[cfg(feature = "sim-server")]
 /// A protocol run to its end on the in-process simulator: its folder and its journal, as
 /// lines and as JSON records.
 pub struct CleanRun {
@@ -139,6 +144,7 @@ pub struct CleanRun {
     pub records: Vec<serde_json::Value>,
 }
 
+#[cfg(feature = "sim-server")]
 impl CleanRun {
     /// Runs `protocol` (a path from the crate root) with its run folder under `runs`.
     pub fn of(protocol: &str, runs: &Path) -> CleanRun {
@@ -177,6 +183,7 @@ impl CleanRun {
     }
 }
 
+#[cfg(feature = "sim-server")]
 /// Sends SIGINT to a child process, as Ctrl-C at its terminal would.
 pub fn interrupt(child: &std::process::Child) {
     nix::sys::signal::kill(
@@ -186,6 +193,7 @@ pub fn interrupt(child: &std::process::Child) {
     .expect("the child can be signalled");
 }
 
+#[cfg(feature = "sim-server")]
 /// `protocol` compiled, and a simulated bench for it (hard conditions) to serve.
 pub fn bench_for_protocol(
     protocol: &str,
@@ -197,6 +205,7 @@ pub fn bench_for_protocol(
     bench_in(protocol, seed, labrun::vision::render::Conditions::Hard)
 }
 
+#[cfg(feature = "sim-server")]
 /// `protocol` compiled, and a simulated bench for it whose camera draws frames in
 /// `conditions`.
 pub fn bench_in(
@@ -214,6 +223,7 @@ pub fn bench_in(
     (c, bench)
 }
 
+#[cfg(feature = "sim-server")]
 /// A protocol's bench served on a pty at `link`, as `labrun sim serve` serves it
 /// (fast-forward, no link faults): the compiled protocol, the bench (to look at its world)
 /// and the server.
@@ -233,6 +243,7 @@ pub fn serve_protocol(
     (c, bench, server)
 }
 
+#[cfg(feature = "sim-server")]
 /// `bench`, for the compiled protocol `c`, served on a pty at `link` as [`serve_protocol`]
 /// serves it.
 pub fn serve_bench(
@@ -260,6 +271,7 @@ pub fn serve_bench(
 /// Each tube and its place.
 pub type Places = Vec<(String, Option<labrun::plan::Place>)>;
 
+#[cfg(feature = "sim-server")]
 /// Where every tube is in a simulated world, as `(tube, place)`.
 pub fn world_places(world: &labrun::sim::World) -> Places {
     world
@@ -269,6 +281,7 @@ pub fn world_places(world: &labrun::sim::World) -> Places {
         .collect()
 }
 
+#[cfg(feature = "sim-server")]
 /// Where the protocol says every tube ends, as `(tube, place)`.
 pub fn protocol_ends(c: &labrun::driver::Compiled) -> Places {
     c.plan
@@ -278,6 +291,7 @@ pub fn protocol_ends(c: &labrun::driver::Compiled) -> Places {
         .collect()
 }
 
+#[cfg(feature = "sim-server")]
 /// Where every tube is in the simulated world, and where the protocol says it ends, as
 /// `(tube, place)` lists to compare.
 pub fn world_and_protocol_ends(
@@ -287,6 +301,7 @@ pub fn world_and_protocol_ends(
     (world_places(&bench.world), protocol_ends(c))
 }
 
+#[cfg(feature = "sim-server")]
 /// Serial timeouts short enough for tests of a board that never answers.
 pub fn fast_serial() -> labrun::backend::serial::SerialOptions {
     use std::time::Duration;
