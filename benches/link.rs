@@ -16,9 +16,9 @@ use labrun::codegen::{self, Options};
 use labrun::driver::{compile_file, Compiled};
 use labrun::server::pty::{self, PtyOptions, PtyServer};
 use labrun::sim::link::LinkFaults;
+use labrun::sim::render::Conditions;
 use labrun::sim::Bench;
 use labrun::sim::{Config, Firmware};
-use labrun::vision::render::Conditions;
 
 fn main() {
     // `cargo bench` passes `--bench`; `cargo test --all-targets` runs this too, without it,

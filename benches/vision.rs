@@ -6,9 +6,9 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use labrun::machine::{builtin, load_machine, Preset};
+use labrun::sim::render::{render, set_scene, Conditions};
 use labrun::sim::varied;
 use labrun::vision::detect::Detector;
-use labrun::vision::render::{render, set_scene, Conditions};
 use labrun::vision::Method;
 
 fn bench(c: &mut Criterion) {

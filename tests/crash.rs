@@ -25,7 +25,7 @@ use labrun::codegen::{self, Options, Program};
 use labrun::driver::Compiled;
 use labrun::server::http::HttpOptions;
 use labrun::sim::link::LinkFaults;
-use labrun::vision::render::Conditions;
+use labrun::sim::render::Conditions;
 
 const PROTOCOL: &str = "protocols/dna_extraction.proto";
 

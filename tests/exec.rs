@@ -7,9 +7,9 @@ mod common;
 use labrun::driver::compile_file;
 use labrun::exec::Executor;
 use labrun::plan::StepAction;
+use labrun::sim::render::Conditions;
 use labrun::sim::SimBench;
 use labrun::sim::{Config, Firmware, World, WorldConfig};
-use labrun::vision::render::Conditions;
 
 fn run(
     protocol: &str,

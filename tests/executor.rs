@@ -12,7 +12,7 @@ use labrun::driver::compile_file;
 use labrun::exec::{ExecError, Executor, Where};
 use labrun::machine::Machine;
 use labrun::plan::Place;
-use labrun::vision::render::{render, Scene};
+use labrun::sim::render::{render, Scene};
 use opencv::core::Mat;
 
 /// What the script expects next.

@@ -11,9 +11,9 @@ use std::process::Command;
 use labrun::driver::compile_file;
 use labrun::exec::{journal, Executor, Journal};
 use labrun::machine::Preset;
+use labrun::sim::render::Conditions;
 use labrun::sim::FaultKind;
 use labrun::sim::{Injection, SimBench};
-use labrun::vision::render::Conditions;
 use serde_json::Value;
 
 struct Outcome {

@@ -9,9 +9,9 @@ use std::path::Path;
 
 use common::{labrun_in, root};
 use labrun::machine::{builtin, load_machine, Machine};
+use labrun::sim::render::{self, Conditions};
 use labrun::vision::detect::{Detector, LOW_CONFIDENCE};
 use labrun::vision::eval::FrameTruth;
-use labrun::vision::render::{self, Conditions};
 use labrun::vision::Detection;
 use rand::rngs::StdRng;
 use rand::SeedableRng;

@@ -281,8 +281,8 @@ fn the_loader_checks_the_keep_out() {
 fn send_refuses_a_hostile_file_before_it_sends_the_line() {
     use labrun::server::pty::{self, PtyOptions};
     use labrun::sim::link::LinkFaults;
+    use labrun::sim::render::Conditions;
     use labrun::sim::Bench;
-    use labrun::vision::render::Conditions;
     use std::sync::{Arc, Mutex};
     use std::time::Duration;
 

@@ -20,8 +20,8 @@ use labrun::exec::{ExecError, Executor, Ledger, Observer, Part, RunReport};
 use labrun::plan::StepAction;
 use labrun::server::client::{HttpCamera, HttpOperator};
 use labrun::server::http::{serve, HttpOptions, HttpServer};
+use labrun::sim::render::Conditions;
 use labrun::sim::Bench;
-use labrun::vision::render::Conditions;
 
 fn compile(protocol: &str) -> Compiled {
     compile_file(&common::root().join(protocol), None)

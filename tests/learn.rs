@@ -12,9 +12,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use labrun::machine::{builtin, load_machine, Machine, Preset};
+use labrun::sim::render::{render, set_scene, Conditions, Scene, Truth};
 use labrun::vision::detect::{Detector, LOW_CONFIDENCE};
 use labrun::vision::learn::{learn_bench, write_bench, BucketRef, Label};
-use labrun::vision::render::{render, set_scene, Conditions, Scene, Truth};
 use labrun::vision::{Detection, VisionError, COLORS};
 use opencv::core::{Mat, Size};
 use opencv::imgproc;

@@ -17,8 +17,8 @@ use labrun::exec::Executor;
 use labrun::server::client::{side_door_operator, SideDoorCamera};
 use labrun::server::pty::{self, PtyOptions, PtyServer};
 use labrun::sim::link::LinkFaults;
+use labrun::sim::render::Conditions;
 use labrun::sim::Bench;
-use labrun::vision::render::Conditions;
 use rand::{Rng, SeedableRng};
 
 fn link_path(name: &str) -> PathBuf {

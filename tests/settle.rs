@@ -136,7 +136,7 @@ fn a_settlement_that_cannot_be_true_is_refused_and_the_folder_is_left_as_it_was(
 /// before it grips anything. The journal records who said what.
 #[test]
 fn a_settlement_the_camera_contradicts_is_refused() {
-    use labrun::vision::render::Conditions;
+    use labrun::sim::render::Conditions;
     let tmp = tempfile::tempdir().unwrap();
     let protocol = "protocols/minimal.proto";
     let link = tmp.path().join("link");

@@ -369,7 +369,7 @@ fn the_simulated_camera_can_draw_with_the_second_renderer() {
 
 #[test]
 fn a_simulated_bench_draws_its_frames_with_the_family_it_is_given() {
-    use labrun::vision::render::Conditions;
+    use labrun::sim::render::Conditions;
     use opencv::prelude::*;
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let c = labrun::driver::compile_file(&root.join("protocols/minimal.proto"), None)

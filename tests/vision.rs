@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use labrun::machine::{builtin, load_machine, Machine, Preset};
+use labrun::sim::render::Truth;
 use labrun::vision::detect::{check_frame, load_image, Detector};
 use labrun::vision::eval::{score, FrameTruth};
-use labrun::vision::render::Truth;
 use labrun::vision::VisionError;
 use opencv::core::{Mat, Scalar, CV_8UC1, CV_8UC3};
 
@@ -101,9 +101,9 @@ fn a_six_bucket_rotor_is_read_too() {
     let d = Detector::new(&m, Preset::Default);
     let hole = m.centrifuge.hole_radius * m.camera.fx / m.camera.capture_height;
     for i in 0..3 {
-        let (img, t) = labrun::vision::render::render(
+        let (img, t) = labrun::sim::render::render(
             &m,
-            &labrun::vision::render::set_scene(&m, 11, i, labrun::vision::render::Conditions::Hard),
+            &labrun::sim::render::set_scene(&m, 11, i, labrun::sim::render::Conditions::Hard),
         )
         .unwrap();
         let det = d.detect(&img, "six").unwrap();

@@ -22,8 +22,8 @@ use crate::plan::StepAction;
 use crate::server::client::{side_door_operator, HttpCamera, HttpOperator, SideDoorCamera};
 use crate::server::pty::{self, PtyOptions};
 use crate::sim::link::LinkFaults;
+use crate::sim::render::Conditions;
 use crate::sim::{Bench, Injection};
-use crate::vision::render::Conditions;
 
 /// The largest G-code file `labrun send` reads.
 const MAX_GCODE_BYTES: u64 = 64 << 20;

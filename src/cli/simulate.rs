@@ -12,9 +12,9 @@ use crate::backend::{Gantry, Paced};
 use crate::exec::journal::{operator_message, Backend, RunRecord};
 use crate::exec::{Answerer, Executor, Journal, Ledger, Observer, Part, RunReport, Start};
 use crate::plan::{PlanStep, StepAction};
+use crate::sim::render::Conditions;
 use crate::sim::{Injection, SimBench};
 use crate::units::Duration;
-use crate::vision::render::Conditions;
 
 /// How a simulated run goes.
 pub(crate) struct SimOptions<'a> {

@@ -8,9 +8,10 @@ use super::{emit, report, MachineArg, EXIT_INPUT, EXIT_OK, EXIT_USAGE};
 use crate::diag::Source;
 use crate::driver::resolve_machine;
 use crate::machine::{Machine, Preset};
+use crate::sim::render;
 use crate::vision::camera::PlaneCamera;
 use crate::vision::detect::{annotate, load_image, Detector};
-use crate::vision::{calibrate, eval, render, VisionError};
+use crate::vision::{calibrate, eval, VisionError};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub(crate) enum PresetArg {
@@ -32,7 +33,7 @@ impl From<PresetArg> for Preset {
 /// A scene family: a renderer of the bench camera's view.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub(crate) enum FamilyArg {
-    /// labrun's first renderer (`vision::render`): one bench's look, every sensor effect.
+    /// labrun's first renderer (`sim::render`): one bench's look, every sensor effect.
     Labrun,
     /// The second (`sim::varied`): bucket bodies, rotors, housings, caps and light varied.
     Varied,

@@ -9,8 +9,8 @@ use rand::SeedableRng;
 use super::{varied, Config, Family, Firmware, Reply, World, WorldConfig};
 use crate::machine::Machine;
 use crate::plan::{Plan, StepAction};
+use crate::sim::render::{random_conditions, render, Conditions};
 use crate::vision::eval::FrameTruth;
-use crate::vision::render::{random_conditions, render, Conditions};
 use crate::vision::VisionError;
 
 /// The simulated bench: the board, the world it moves, and the camera's conditions.

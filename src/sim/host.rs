@@ -15,8 +15,8 @@ use super::{Config, Firmware, Location, Reply, ReplyKind, World, WorldConfig, Wo
 use crate::backend::{self, BackendError, Camera, ErrorKind, Gantry};
 use crate::machine::Machine;
 use crate::plan::{Plan, StepAction};
+use crate::sim::render::Conditions;
 use crate::vision::eval::FrameTruth;
-use crate::vision::render::Conditions;
 
 /// The simulated firmware alone as a gantry, in process: no world, no camera.
 pub struct SimGantry {

@@ -20,7 +20,7 @@ pub const CAPTURE_S: f64 = 3.0 / 30.0;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Family {
-    /// labrun's first renderer (`vision::render`): one bench's look, every sensor effect.
+    /// labrun's first renderer (`sim::render`): one bench's look, every sensor effect.
     #[default]
     Labrun,
     /// The second ([`varied`]): bucket bodies, rotors, housings, caps and light drawn
@@ -34,6 +34,7 @@ pub mod firmware;
 pub mod host;
 pub mod link;
 pub mod marlin;
+pub mod render;
 pub mod varied;
 pub mod world;
 

@@ -51,7 +51,7 @@ use rand::{Rng, SeedableRng};
 use crate::machine::Machine;
 use crate::plan::{imbalance, Load, Place, Plan, SlotRef, StepAction};
 use crate::sim::firmware::{Event, EventKind, Firmware};
-use crate::vision::render::{Distractor, DistractorKind, Scene};
+use crate::sim::render::{Distractor, DistractorKind, Scene};
 
 /// Time slack when deciding whether a spin-down has ended, s.
 const TIME_EPS: f64 = 1e-6;

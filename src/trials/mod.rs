@@ -53,13 +53,13 @@ use crate::diag::Style;
 use crate::exec::{ExecError, Executor, RunReport};
 use crate::machine::{Machine, Preset};
 use crate::plan::{Place, Plan, SlotRef, StepAction, COLORS};
+use crate::sim::render::{frame_rng, Conditions};
 use crate::sim::Family;
 use crate::sim::SimBench;
 use crate::sim::{Config, Fault, FaultKind, Firmware, Location, Tolerances, World, WorldConfig};
 use crate::syntax::Format;
 use crate::vision::detect::{check_frame, Detector};
 use crate::vision::eval::{match_buckets, score, FrameTruth};
-use crate::vision::render::{frame_rng, Conditions};
 use crate::vision::Detection;
 
 /// The most trials of one kind a run takes.

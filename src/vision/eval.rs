@@ -7,7 +7,6 @@ use serde::{Deserialize, Serialize};
 
 use super::camera::{Lens, PlaneCamera, PlaneMap};
 use super::detect::{angle_radius_to_gantry, load_image, Detector, LOW_CONFIDENCE};
-use super::render::{Truth, TruthBucket};
 use super::{Detection, Method, VisionError};
 use crate::machine::{Machine, Preset};
 
@@ -32,35 +31,39 @@ struct SceneAngle {
     rotor_deg: Option<f64>,
 }
 
+/// One bucket as it truly is in the frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TruthBucket {
+    /// The bucket centre projected through the true camera pose.
+    pub center_px: [f64; 2],
+    /// The hole's radius, px.
+    pub radius_px: f64,
+    pub occupied: bool,
+    pub color: Option<String>,
+}
+
 impl FrameTruth {
+    /// The truth of a frame a renderer drew: its family, rotor centre, buckets in index
+    /// order, and rotor angle.
+    pub fn new(
+        family: &str,
+        rotor_center_px: [f64; 2],
+        buckets: Vec<TruthBucket>,
+        rotor_deg: f64,
+    ) -> Self {
+        FrameTruth {
+            family: Some(family.to_owned()),
+            rotor_center_px,
+            buckets,
+            rotor_deg: Some(rotor_deg),
+            scene: None,
+        }
+    }
+
     /// The rotor angle, degrees, where the truth gives it.
     pub fn rotor_deg(&self) -> Option<f64> {
         self.rotor_deg
             .or_else(|| self.scene.as_ref().and_then(|s| s.rotor_deg))
-    }
-}
-
-impl From<&Truth> for FrameTruth {
-    fn from(t: &Truth) -> Self {
-        FrameTruth {
-            family: Some("labrun".to_owned()),
-            rotor_center_px: t.rotor_center_px,
-            buckets: t.buckets.clone(),
-            rotor_deg: Some(t.scene.rotor_deg),
-            scene: None,
-        }
-    }
-}
-
-impl From<&crate::sim::varied::FrameTruth> for FrameTruth {
-    fn from(t: &crate::sim::varied::FrameTruth) -> Self {
-        FrameTruth {
-            family: Some(t.family.clone()),
-            rotor_center_px: t.rotor_center_px,
-            buckets: t.buckets.clone(),
-            rotor_deg: Some(t.rotor_deg),
-            scene: None,
-        }
     }
 }
 

@@ -11,7 +11,6 @@ mod error;
 pub mod eval;
 pub mod holes;
 pub mod learn;
-pub mod render;
 
 pub use error::{Context, VisionError};
 

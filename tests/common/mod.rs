@@ -202,7 +202,7 @@ pub fn bench_for_protocol(
     labrun::driver::Compiled,
     std::sync::Arc<std::sync::Mutex<labrun::sim::Bench>>,
 ) {
-    bench_in(protocol, seed, labrun::vision::render::Conditions::Hard)
+    bench_in(protocol, seed, labrun::sim::render::Conditions::Hard)
 }
 
 #[cfg(feature = "sim-server")]
@@ -211,7 +211,7 @@ pub fn bench_for_protocol(
 pub fn bench_in(
     protocol: &str,
     seed: u64,
-    conditions: labrun::vision::render::Conditions,
+    conditions: labrun::sim::render::Conditions,
 ) -> (
     labrun::driver::Compiled,
     std::sync::Arc<std::sync::Mutex<labrun::sim::Bench>>,

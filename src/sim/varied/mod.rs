@@ -1,5 +1,5 @@
 //! The second scene family, `varied`: the bench camera's top-down view of the centrifuge
-//! rotor drawn by a renderer of its own, sharing nothing with `vision::render`, so that the
+//! rotor drawn by a renderer of its own, sharing nothing with `sim::render`, so that the
 //! vision pipeline meets looks it was never tuned for.
 //!
 //! Each scene draws its geometry and materials afresh: bucket bodies round, rectangular
@@ -47,7 +47,7 @@ pub const FAMILY: &str = "varied";
 const MAX_SIDE: u32 = 8192;
 
 /// One bucket as the camera really sees it: the one truth record every family writes.
-pub use crate::vision::render::TruthBucket;
+pub use crate::vision::eval::TruthBucket;
 
 /// The ground truth of a frame (the JSON beside each image of a set).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -261,4 +261,15 @@ pub fn write_set(
         })?;
     }
     Ok(())
+}
+
+impl From<&FrameTruth> for crate::vision::eval::FrameTruth {
+    fn from(t: &FrameTruth) -> Self {
+        crate::vision::eval::FrameTruth::new(
+            &t.family,
+            t.rotor_center_px,
+            t.buckets.clone(),
+            t.rotor_deg,
+        )
+    }
 }

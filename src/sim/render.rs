@@ -49,9 +49,10 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use super::camera::PlaneCamera;
-use super::{Context, VisionError, COLORS};
 use crate::machine::{Fiducial, Machine, MarkLook};
+use crate::vision::camera::PlaneCamera;
+use crate::vision::eval::{FrameTruth, TruthBucket};
+use crate::vision::{Context, VisionError, COLORS};
 
 /// A bright Gaussian spot added to the frame (a reflection of a lamp or window).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -186,17 +187,6 @@ impl Scene {
             self.height_error_mm,
         )
     }
-}
-
-/// One bucket as it truly is in the frame.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TruthBucket {
-    /// The bucket centre projected through the true camera pose.
-    pub center_px: [f64; 2],
-    /// The hole's radius, px.
-    pub radius_px: f64,
-    pub occupied: bool,
-    pub color: Option<String>,
 }
 
 /// The ground truth of a frame.
@@ -1343,6 +1333,17 @@ pub fn write_set(
         std::fs::write(&json, text + "\n").map_err(|e| write_err(&json, e.to_string()))?;
     }
     Ok(())
+}
+
+impl From<&Truth> for FrameTruth {
+    fn from(t: &Truth) -> Self {
+        FrameTruth::new(
+            "labrun",
+            t.rotor_center_px,
+            t.buckets.clone(),
+            t.scene.rotor_deg,
+        )
+    }
 }
 
 #[cfg(test)]
