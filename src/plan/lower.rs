@@ -5,6 +5,7 @@
 use std::collections::{HashMap, HashSet};
 
 use super::balance::{imbalance, suggest_balance, BalanceFix, Load};
+use super::bench::{BenchState, TubeState};
 use super::error::{PlanCode, PlanError};
 use super::{AddedReason, Block, BucketNo, Place, Plan, PlanStep, SlotRef, StepAction, TubeInfo};
 use crate::codegen::{sanitize_text, MAX_MESSAGE};
@@ -52,47 +53,18 @@ struct LetDef {
     used: bool,
 }
 
-struct TubeState {
-    name: String,
-    span: Span,
-    declared: Volume,
-    volume: Volume,
-    /// False once a volume given for it was refused: its mass is unknown, so no balance
-    /// check is made with it (that would only repeat the volume's error).
-    volume_known: bool,
-    /// A load of it was refused, so where the protocol meant it to be is unknown: no balance
-    /// check or unload error is made on its account (that would only repeat the load's).
-    doubt: bool,
-    color: Option<String>,
-    /// Its `color` was refused: its look is unknown, so no look-alike error is made on its
-    /// account (that would only repeat the colour's).
-    color_refused: bool,
-    start: Option<SlotRef>,
-    place: Place,
-    /// The slot it last left, where a bare `unload` returns it.
-    home: Option<SlotRef>,
-    load_span: Option<Span>,
-    used: bool,
-}
-
 struct Lowerer<'a> {
     m: &'a Machine,
     lines: LineIndex,
     problems: Vec<PlanError>,
     reported: HashSet<(PlanCode, Span)>,
     lets: HashMap<String, LetDef>,
-    tubes: Vec<TubeState>,
+    /// Tube names to their index in `bench.tubes`.
     by_name: HashMap<String, usize>,
-    buckets: Vec<Option<usize>>,
-    slots: HashMap<SlotRef, usize>,
     /// Slots two tubes were declared in: reported once, not again at every later use.
     double_booked: HashSet<SlotRef>,
-    homed: bool,
-    tool: bool,
-    parked: bool,
-    rotor: Option<AddedReason>,
-    /// A tube went into or out of a bucket since the camera last looked at the rotor.
-    rotor_touched: bool,
+    /// The bench as the protocol leaves it so far.
+    bench: BenchState,
     /// The last protocol action in this block was a pause (or a fill/place after one).
     after_pause: bool,
     blocks: Vec<Block>,
@@ -111,16 +83,9 @@ impl<'a> Lowerer<'a> {
             problems: Vec::new(),
             reported: HashSet::new(),
             lets: HashMap::new(),
-            tubes: Vec::new(),
             by_name: HashMap::new(),
-            buckets: vec![None; m.centrifuge.buckets as usize],
-            slots: HashMap::new(),
             double_booked: HashSet::new(),
-            homed: false,
-            tool: false,
-            parked: false,
-            rotor: Some(AddedReason::RotorNotSeen),
-            rotor_touched: false,
+            bench: BenchState::new(m.centrifuge.buckets as usize),
             after_pause: false,
             blocks: Vec::new(),
             block: None,
@@ -180,7 +145,7 @@ impl<'a> Lowerer<'a> {
         self.lets
             .get(name)
             .map(|d| d.span)
-            .or_else(|| self.by_name.get(name).map(|&i| self.tubes[i].span))
+            .or_else(|| self.by_name.get(name).map(|&i| self.bench.tubes[i].span))
     }
 
     fn duplicate(&mut self, name: &str, span: Span, first: Span) {
@@ -234,12 +199,12 @@ impl<'a> Lowerer<'a> {
                 None
             }
         });
-        let index = self.tubes.len();
+        let index = self.bench.tubes.len();
         let start = t.at.as_ref().and_then(|loc| self.slot(loc));
         if let Some(slot) = &start {
-            if let Some(&other) = self.slots.get(slot) {
-                let other_span = self.tubes[other].span;
-                let other_name = self.tubes[other].name.clone();
+            if let Some(&other) = self.bench.slots.get(slot) {
+                let other_span = self.bench.tubes[other].span;
+                let other_name = self.bench.tubes[other].name.clone();
                 self.report(
                     PlanError::new(
                         PlanCode::SlotOccupied,
@@ -252,12 +217,12 @@ impl<'a> Lowerer<'a> {
                 );
                 self.double_booked.insert(slot.clone());
             } else {
-                self.slots.insert(slot.clone(), index);
+                self.bench.slots.insert(slot.clone(), index);
             }
         }
         let place = start.clone().map_or(Place::OffBench, Place::Slot);
         self.by_name.insert(t.name.name.clone(), index);
-        self.tubes.push(TubeState {
+        self.bench.tubes.push(TubeState {
             name: t.name.name.clone(),
             span: t.name.span,
             declared: volume,
@@ -561,13 +526,13 @@ impl<'a> Lowerer<'a> {
 
     fn tube(&mut self, id: &ast::Ident) -> Option<usize> {
         if let Some(&i) = self.by_name.get(&id.name) {
-            self.tubes[i].used = true;
+            self.bench.tubes[i].used = true;
             return Some(i);
         }
         let help = if self.lets.contains_key(&id.name) {
             format!("`{}` is a constant, not a tube", id.name)
         } else {
-            let names: Vec<&str> = self.tubes.iter().map(|t| t.name.as_str()).collect();
+            let names: Vec<&str> = self.bench.tubes.iter().map(|t| t.name.as_str()).collect();
             did_you_mean(&id.name, names)
                 .unwrap_or_else(|| format!("declare it: `tube {} 1.5 mL at rack.A1`", id.name))
         };
@@ -579,23 +544,6 @@ impl<'a> Lowerer<'a> {
             help,
         );
         None
-    }
-
-    fn mass(&self, t: usize) -> f64 {
-        self.m.tubes.empty_mass_g + self.tubes[t].volume.ml() * self.m.tubes.density_g_per_ml
-    }
-
-    fn loads(&self) -> Vec<Load> {
-        self.buckets
-            .iter()
-            .enumerate()
-            .filter_map(|(b, t)| {
-                t.map(|t| Load {
-                    bucket: b,
-                    mass_g: self.mass(t),
-                })
-            })
-            .collect()
     }
 
     // ---- steps -----------------------------------------------------------------------
@@ -629,24 +577,24 @@ impl<'a> Lowerer<'a> {
     }
 
     fn ensure_homed(&mut self, span: Span) {
-        if !self.homed {
-            self.homed = true;
+        if !self.bench.homed {
+            self.bench.homed = true;
             self.add(StepAction::Home, span, AddedReason::HomeAtStart);
         }
     }
 
     /// Before touching the rotor: the tool must be on and the rotor's angle known.
     fn ensure_ready_for_rotor(&mut self, span: Span) {
-        if !self.tool {
-            self.tool = true;
-            self.parked = false;
+        if !self.bench.tool {
+            self.bench.tool = true;
+            self.bench.parked = false;
             self.add(StepAction::AttachTool, span, AddedReason::AttachTool);
         }
-        if let Some(reason) = self.rotor.take() {
-            self.parked = false;
-            let expect = self.expectation();
+        if let Some(reason) = self.bench.rotor.take() {
+            self.bench.parked = false;
+            let expect = self.bench.expectation();
             self.check_identities(span);
-            self.rotor_touched = false;
+            self.bench.rotor_touched = false;
             self.add(StepAction::Detect { expect }, span, reason);
         }
     }
@@ -654,10 +602,10 @@ impl<'a> Lowerer<'a> {
     /// Before a spin and at the end: if a tube went into or out of a bucket since the camera
     /// last looked, look again, so that a grip that missed stops the run before it matters.
     fn verify_rotor(&mut self, span: Span, reason: AddedReason) {
-        if self.rotor_touched && self.rotor.is_none() {
-            self.rotor_touched = false;
-            self.parked = false;
-            let expect = self.expectation();
+        if self.bench.rotor_touched && self.bench.rotor.is_none() {
+            self.bench.rotor_touched = false;
+            self.bench.parked = false;
+            let expect = self.bench.expectation();
             self.check_identities(span);
             self.add(StepAction::Detect { expect }, span, reason);
         }
@@ -674,29 +622,31 @@ impl<'a> Lowerer<'a> {
         if self.m.centrifuge.fiducial.is_some() {
             return;
         }
-        let n = self.buckets.len();
+        let n = self.bench.buckets.len();
         if self
+            .bench
             .buckets
             .iter()
             .flatten()
-            .any(|&t| self.tubes[t].color_refused)
+            .any(|&t| self.bench.tubes[t].color_refused)
         {
             return;
         }
-        let look =
-            |b: usize| self.buckets[b].map(|t| self.tubes[t].color.as_deref().unwrap_or("clear"));
+        let look = |b: usize| {
+            self.bench.buckets[b].map(|t| self.bench.tubes[t].color.as_deref().unwrap_or("clear"))
+        };
         for k in 1..n {
             if !(0..n).all(|i| look(i) == look((i + k) % n)) {
                 continue;
             }
-            let Some(i) = (0..n).find(|&i| self.buckets[i].is_some()) else {
+            let Some(i) = (0..n).find(|&i| self.bench.buckets[i].is_some()) else {
                 return;
             };
             let j = (i + k) % n;
-            let (Some(a), Some(b)) = (self.buckets[i], self.buckets[j]) else {
+            let (Some(a), Some(b)) = (self.bench.buckets[i], self.bench.buckets[j]) else {
                 return;
             };
-            let (ta, tb) = (&self.tubes[a], &self.tubes[b]);
+            let (ta, tb) = (&self.bench.tubes[a], &self.bench.tubes[b]);
             let describe = |t: &TubeState| {
                 t.color
                     .as_deref()
@@ -725,13 +675,6 @@ impl<'a> Lowerer<'a> {
             self.report(e);
             return;
         }
-    }
-
-    fn expectation(&self) -> Vec<Option<String>> {
-        self.buckets
-            .iter()
-            .map(|t| t.map(|t| self.tubes[t].name.clone()))
-            .collect()
     }
 
     fn items(&mut self, items: &[Item]) {
@@ -871,15 +814,15 @@ impl<'a> Lowerer<'a> {
         let follows_pause = std::mem::replace(&mut self.after_pause, false);
         match &a.kind {
             ActionKind::Home => {
-                self.homed = true;
-                self.parked = false;
+                self.bench.homed = true;
+                self.bench.parked = false;
                 self.push(StepAction::Home, span, None);
             }
             ActionKind::Detect => {
-                self.rotor = None;
-                self.rotor_touched = false;
-                self.parked = false;
-                let expect = self.expectation();
+                self.bench.rotor = None;
+                self.bench.rotor_touched = false;
+                self.bench.parked = false;
+                let expect = self.bench.expectation();
                 self.check_identities(span);
                 self.push(StepAction::Detect { expect }, span, None);
             }
@@ -893,7 +836,9 @@ impl<'a> Lowerer<'a> {
             }
             ActionKind::Pause { message } => {
                 self.after_pause = true;
-                self.rotor.get_or_insert(AddedReason::RotorMovedByOperator);
+                self.bench
+                    .rotor
+                    .get_or_insert(AddedReason::RotorMovedByOperator);
                 let text = &message.value;
                 if text.trim().is_empty() {
                     self.err(
@@ -938,13 +883,13 @@ impl<'a> Lowerer<'a> {
                 let v = self.volume(volume);
                 let (Some(t), Some(v)) = (t, v) else {
                     if let Some(t) = t {
-                        self.tubes[t].volume_known = false;
+                        self.bench.tubes[t].volume_known = false;
                     }
                     return;
                 };
-                self.tubes[t].volume = v;
-                self.tubes[t].volume_known = true;
-                let name = self.tubes[t].name.clone();
+                self.bench.tubes[t].volume = v;
+                self.bench.tubes[t].volume_known = true;
+                let name = self.bench.tubes[t].name.clone();
                 self.push(
                     StepAction::Fill {
                         tube: name,
@@ -960,8 +905,8 @@ impl<'a> Lowerer<'a> {
                 let (Some(t), Some(slot)) = (self.tube(tube), self.slot(at)) else {
                     return;
                 };
-                if let Place::Bucket(b) = self.tubes[t].place {
-                    let name = self.tubes[t].name.clone();
+                if let Place::Bucket(b) = self.bench.tubes[t].place {
+                    let name = self.bench.tubes[t].name.clone();
                     self.err(
                         PlanCode::NotInCentrifuge,
                         tube.span,
@@ -977,8 +922,8 @@ impl<'a> Lowerer<'a> {
                 if !self.free_slot(&slot, t, at.span) {
                     return;
                 }
-                self.move_to_slot(t, slot.clone());
-                let name = self.tubes[t].name.clone();
+                self.bench.move_to_slot(t, slot.clone());
+                let name = self.bench.tubes[t].name.clone();
                 self.push(
                     StepAction::Place {
                         tube: name,
@@ -1011,10 +956,10 @@ impl<'a> Lowerer<'a> {
         if self.double_booked.contains(slot) {
             return true;
         }
-        match self.slots.get(slot) {
+        match self.bench.slots.get(slot) {
             Some(&other) if other != tube => {
-                let name = self.tubes[other].name.clone();
-                let free = self.first_free_slot(&slot.rack);
+                let name = self.bench.tubes[other].name.clone();
+                let free = self.bench.first_free_slot(self.m, &slot.rack);
                 let help = free
                     .map_or("every slot is taken; unload a tube first".to_owned(), |s| {
                         format!("{s} is free")
@@ -1032,35 +977,13 @@ impl<'a> Lowerer<'a> {
         }
     }
 
-    fn first_free_slot(&self, rack: &str) -> Option<SlotRef> {
-        let r = self.m.rack(rack)?;
-        (0..r.rows)
-            .flat_map(|row| {
-                (0..r.columns).map(move |col| SlotRef {
-                    rack: rack.to_owned(),
-                    row,
-                    col,
-                })
-            })
-            .find(|s| !self.slots.contains_key(s))
-    }
-
-    fn move_to_slot(&mut self, t: usize, slot: SlotRef) {
-        if let Place::Slot(old) = &self.tubes[t].place {
-            self.slots.remove(old);
-        }
-        self.slots.insert(slot.clone(), t);
-        self.tubes[t].home = Some(slot.clone());
-        self.tubes[t].place = Place::Slot(slot);
-    }
-
     fn load(&mut self, tube: &ast::Ident, spec: &ast::BucketSpec, span: Span) {
         let Some(t) = self.tube(tube) else { return };
-        let name = self.tubes[t].name.clone();
-        let from = match self.tubes[t].place.clone() {
+        let name = self.bench.tubes[t].name.clone();
+        let from = match self.bench.tubes[t].place.clone() {
             Place::Slot(s) => s,
             Place::OffBench => {
-                let decl = self.tubes[t].span;
+                let decl = self.bench.tubes[t].span;
                 self.report(
                     PlanError::new(PlanCode::NotPlaced, tube.span, format!("`{name}` is not on the bench yet"))
                         .label("not placed")
@@ -1076,7 +999,7 @@ impl<'a> Lowerer<'a> {
                     format!("`{name}` is already in bucket {}", b + 1),
                 )
                 .label("loaded again");
-                if let Some(first) = self.tubes[t].load_span {
+                if let Some(first) = self.bench.tubes[t].load_span {
                     e = e.related(first, "loaded here");
                 }
                 self.report(e.help(format!("unload `{name}` before loading it again")));
@@ -1084,18 +1007,18 @@ impl<'a> Lowerer<'a> {
             }
         };
         let Some(bucket) = self.pick_bucket(t, spec) else {
-            self.tubes[t].doubt = true;
+            self.bench.tubes[t].doubt = true;
             return;
         };
-        self.tubes[t].doubt = false;
+        self.bench.tubes[t].doubt = false;
         self.ensure_ready_for_rotor(span);
-        self.slots.remove(&from);
-        self.buckets[bucket] = Some(t);
-        self.tubes[t].place = Place::Bucket(bucket);
-        self.tubes[t].home = Some(from.clone());
-        self.tubes[t].load_span = Some(span);
-        self.parked = false;
-        self.rotor_touched = true;
+        self.bench.slots.remove(&from);
+        self.bench.buckets[bucket] = Some(t);
+        self.bench.tubes[t].place = Place::Bucket(bucket);
+        self.bench.tubes[t].home = Some(from.clone());
+        self.bench.tubes[t].load_span = Some(span);
+        self.bench.parked = false;
+        self.bench.rotor_touched = true;
         self.push(
             StepAction::Load {
                 tube: name,
@@ -1107,20 +1030,13 @@ impl<'a> Lowerer<'a> {
         );
     }
 
-    fn occupant_list(&self) -> String {
-        self.buckets
-            .iter()
-            .enumerate()
-            .filter_map(|(b, t)| t.map(|t| format!("{} in {}", self.tubes[t].name, b + 1)))
-            .collect::<Vec<_>>()
-            .join(", ")
-    }
-
     fn pick_bucket(&mut self, t: usize, spec: &ast::BucketSpec) -> Option<usize> {
-        let n = self.buckets.len();
-        let free: Vec<usize> = (0..n).filter(|&b| self.buckets[b].is_none()).collect();
+        let n = self.bench.buckets.len();
+        let free: Vec<usize> = (0..n)
+            .filter(|&b| self.bench.buckets[b].is_none())
+            .collect();
         if free.is_empty() {
-            let occ = self.occupant_list();
+            let occ = self.bench.occupant_list();
             self.err(
                 PlanCode::RotorFull,
                 spec.span,
@@ -1133,8 +1049,8 @@ impl<'a> Lowerer<'a> {
         let bucket = match &spec.kind {
             BucketKind::Any => {
                 // The free bucket that leaves the rotor best balanced; the lowest on a tie.
-                let mass = self.mass(t);
-                let loads = self.loads();
+                let mass = self.bench.mass(self.m, t);
+                let loads = self.bench.loads(self.m);
                 let s = imbalance(self.m, &loads);
                 let score = |b: usize| (s + self.m.bucket_dir(b) * mass).norm();
                 let best = free
@@ -1161,8 +1077,8 @@ impl<'a> Lowerer<'a> {
             }
             BucketKind::Opposite(other) => {
                 let o = self.tube(other)?;
-                let Place::Bucket(ob) = self.tubes[o].place else {
-                    let oname = self.tubes[o].name.clone();
+                let Place::Bucket(ob) = self.bench.tubes[o].place else {
+                    let oname = self.bench.tubes[o].name.clone();
                     self.err(
                         PlanCode::NotPlaced,
                         other.span,
@@ -1179,8 +1095,8 @@ impl<'a> Lowerer<'a> {
                 b
             }
         };
-        if let Some(o) = self.buckets[bucket] {
-            let oname = self.tubes[o].name.clone();
+        if let Some(o) = self.bench.buckets[bucket] {
+            let oname = self.bench.tubes[o].name.clone();
             let free_list = free
                 .iter()
                 .map(|b| (b + 1).to_string())
@@ -1200,14 +1116,14 @@ impl<'a> Lowerer<'a> {
 
     fn unload(&mut self, tube: &ast::Ident, to: Option<&ast::Location>, span: Span) {
         let Some(t) = self.tube(tube) else { return };
-        let name = self.tubes[t].name.clone();
-        let Place::Bucket(bucket) = self.tubes[t].place else {
-            if self.tubes[t].doubt {
+        let name = self.bench.tubes[t].name.clone();
+        let Place::Bucket(bucket) = self.bench.tubes[t].place else {
+            if self.bench.tubes[t].doubt {
                 // Its load was refused; from here it is where the protocol means it to be.
-                self.tubes[t].doubt = false;
+                self.bench.tubes[t].doubt = false;
                 return;
             }
-            let where_ = self.tubes[t].place.clone();
+            let where_ = self.bench.tubes[t].place.clone();
             self.err(
                 PlanCode::NotInCentrifuge,
                 tube.span,
@@ -1226,7 +1142,7 @@ impl<'a> Lowerer<'a> {
                 slot
             }
             None => {
-                let Some(home) = self.tubes[t].home.clone() else {
+                let Some(home) = self.bench.tubes[t].home.clone() else {
                     return;
                 };
                 if !self.free_slot(&home, t, span) {
@@ -1236,10 +1152,10 @@ impl<'a> Lowerer<'a> {
             }
         };
         self.ensure_ready_for_rotor(span);
-        self.buckets[bucket] = None;
-        self.move_to_slot(t, dest.clone());
-        self.parked = false;
-        self.rotor_touched = true;
+        self.bench.buckets[bucket] = None;
+        self.bench.move_to_slot(t, dest.clone());
+        self.bench.parked = false;
+        self.bench.rotor_touched = true;
         self.push(
             StepAction::Unload {
                 tube: name,
@@ -1257,8 +1173,8 @@ impl<'a> Lowerer<'a> {
             .quantity(speed, Dimension::Speed)
             .and_then(|(v, unit)| self.speed(v, unit, speed.span(), r));
         let duration = self.duration(duration, MAX_SPIN_S, "spin");
-        let loads = self.loads();
-        if self.tubes.iter().any(|t| t.doubt) {
+        let loads = self.bench.loads(self.m);
+        if self.bench.tubes.iter().any(|t| t.doubt) {
             // A refused load leaves the rotor's contents unknown.
         } else if loads.is_empty() {
             self.err(
@@ -1269,10 +1185,11 @@ impl<'a> Lowerer<'a> {
                 "load the tubes to spin first, or remove the spin",
             );
         } else if self
+            .bench
             .buckets
             .iter()
             .flatten()
-            .all(|&t| self.tubes[t].volume_known)
+            .all(|&t| self.bench.tubes[t].volume_known)
         {
             self.check_balance(&loads, span);
         }
@@ -1280,11 +1197,11 @@ impl<'a> Lowerer<'a> {
             return;
         };
         self.verify_rotor(span, AddedReason::VerifyBeforeSpin);
-        if !self.parked {
-            self.parked = true;
+        if !self.bench.parked {
+            self.bench.parked = true;
             self.add(StepAction::Park, span, AddedReason::ClearBeforeSpin);
         }
-        self.rotor = Some(AddedReason::RotorMovedBySpin);
+        self.bench.rotor = Some(AddedReason::RotorMovedBySpin);
         self.push(
             StepAction::Spin {
                 rpm,
@@ -1356,12 +1273,12 @@ impl<'a> Lowerer<'a> {
         }
         let loaded: Vec<String> = loads
             .iter()
-            .filter_map(|l| self.buckets[l.bucket].map(|t| self.tubes[t].name.clone()))
+            .filter_map(|l| self.bench.buckets[l.bucket].map(|t| self.bench.tubes[t].name.clone()))
             .collect();
         let loaded_refs: Vec<&str> = loaded.iter().map(String::as_str).collect();
-        let spare: Vec<(String, f64)> = (0..self.tubes.len())
-            .filter(|&t| matches!(self.tubes[t].place, Place::Slot(_)))
-            .map(|t| (self.tubes[t].name.clone(), self.mass(t)))
+        let spare: Vec<(String, f64)> = (0..self.bench.tubes.len())
+            .filter(|&t| matches!(self.bench.tubes[t].place, Place::Slot(_)))
+            .map(|t| (self.bench.tubes[t].name.clone(), self.bench.mass(self.m, t)))
             .collect();
         let spare_refs: Vec<(&str, f64)> = spare.iter().map(|(n, m)| (n.as_str(), *m)).collect();
         let help = match suggest_balance(self.m, loads, &loaded_refs, &spare_refs) {
@@ -1385,7 +1302,7 @@ impl<'a> Lowerer<'a> {
                 let opposite: Vec<String> = loads
                     .iter()
                     .filter_map(|l| self.m.opposite(l.bucket))
-                    .filter(|b| self.buckets[*b].is_none())
+                    .filter(|b| self.bench.buckets[*b].is_none())
                     .map(|b| (b + 1).to_string())
                     .collect();
                 if opposite.len() == loads.len() {
@@ -1395,7 +1312,7 @@ impl<'a> Lowerer<'a> {
                 }
             }
         };
-        let contents = self.occupant_list();
+        let contents = self.bench.occupant_list();
         self.err(
             PlanCode::Unbalanced,
             span,
@@ -1415,14 +1332,15 @@ impl<'a> Lowerer<'a> {
         if !self.overflow {
             self.verify_rotor(end, AddedReason::VerifyAtEnd);
         }
-        if self.steps.iter().any(|s| s.action.moves()) && !self.parked && !self.overflow {
+        if self.steps.iter().any(|s| s.action.moves()) && !self.bench.parked && !self.overflow {
             self.add(StepAction::Park, end, AddedReason::ParkAtEnd);
         }
         let left: Vec<String> = self
+            .bench
             .buckets
             .iter()
             .flatten()
-            .map(|&t| self.tubes[t].name.clone())
+            .map(|&t| self.bench.tubes[t].name.clone())
             .collect();
         if !left.is_empty() {
             let list = left
@@ -1439,7 +1357,7 @@ impl<'a> Lowerer<'a> {
             );
         }
         let mut unused: Vec<(Span, String, PlanCode)> = Vec::new();
-        for t in &self.tubes {
+        for t in &self.bench.tubes {
             if !t.used {
                 unused.push((t.span, t.name.clone(), PlanCode::UnusedTube));
             }
@@ -1470,6 +1388,7 @@ impl<'a> Lowerer<'a> {
             protocol: protocol.name.value.clone(),
             machine: self.m.name.clone(),
             tubes: self
+                .bench
                 .tubes
                 .iter()
                 .map(|t| TubeInfo {
@@ -1483,6 +1402,7 @@ impl<'a> Lowerer<'a> {
             blocks: std::mem::take(&mut self.blocks),
             steps: std::mem::take(&mut self.steps),
             final_locations: self
+                .bench
                 .tubes
                 .iter()
                 .map(|t| (t.name.clone(), t.place.clone()))

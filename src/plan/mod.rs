@@ -4,6 +4,7 @@
 //! moved, parking clear of the rotor before a spin). No I/O; never panics.
 
 mod balance;
+mod bench;
 mod error;
 mod lower;
 mod render;
