@@ -149,7 +149,21 @@ impl Program {
     }
 }
 
-/// Generates the program for a plan.
+/// Generates the program for a plan: every line absolute and inside the soft limits, the
+/// whole program checked by the motion guard.
+///
+/// ```
+/// use labrun::codegen::{generate, Options};
+/// use labrun::machine::{builtin, load_machine};
+/// use labrun::syntax::Format;
+///
+/// let m = load_machine(builtin("benchtop").unwrap()).unwrap();
+/// let text = std::fs::read_to_string("protocols/minimal.proto").unwrap();
+/// let c = labrun::compile("minimal.proto", &text, Format::Proto, &m).unwrap();
+/// let program = generate(&c.plan, &m, Options::default()).unwrap();
+/// assert!(program.commands().any(|l| l.starts_with("M42 ")));
+/// assert!(program.commands().all(|l| !l.starts_with("G91")));
+/// ```
 pub fn generate(plan: &Plan, m: &Machine, opts: Options) -> Result<Program, Vec<CodegenError>> {
     let mut g = Gen {
         m,

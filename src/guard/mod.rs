@@ -245,6 +245,27 @@ impl Guard {
     /// Checks one line before it is sent, as it will be sent: with or without an `N…*cs`
     /// frame and a comment. On `Ok` the model is updated as if the line ran; on `Err` it is
     /// left as it was, and the line must not be sent. A blank or comment-only line is `Ok`.
+    ///
+    /// ```
+    /// use labrun::guard::{Guard, GuardCode};
+    /// use labrun::machine::{builtin, load_machine};
+    ///
+    /// let m = load_machine(builtin("benchtop").unwrap()).unwrap();
+    /// let mut guard = Guard::new(&m);
+    /// guard.check("G28").unwrap();
+    /// guard.check("G1 Z160 F3000").unwrap();
+    /// guard.check("G1 X280 Y20 F9000 ; to the park").unwrap();
+    /// // A target beyond a soft limit is refused.
+    /// assert_eq!(guard.check("G1 X-5").unwrap_err().code, GuardCode::SoftLimit);
+    /// // The centrifuge on (port 0 in the benchtop machine file), then a move over it.
+    /// guard.check("M950 P0 C\"fan2\"").unwrap();
+    /// guard.check("M42 P0 S1").unwrap();
+    /// let [x, y] = m.centrifuge.center;
+    /// let e = guard.check(&format!("G1 X{x} Y{y}")).unwrap_err();
+    /// assert_eq!(e.code, GuardCode::KeepOut);
+    /// // Relative moves are never safe to send twice.
+    /// assert_eq!(guard.check("G91").unwrap_err().code, GuardCode::Relative);
+    /// ```
     pub fn check(&mut self, line: &str) -> Result<(), GuardError> {
         match read(line)? {
             None => Ok(()),

@@ -13,6 +13,10 @@ pub fn checksum(text: &str) -> u8 {
 }
 
 /// A command framed as a careful host sends it: `N<n> <command>*<checksum>`.
+///
+/// ```
+/// assert_eq!(labrun::rrf::with_line_number(3, "T0"), "N3 T0*57");
+/// ```
 pub fn with_line_number(n: u64, command: &str) -> String {
     let body = format!("N{n} {command}");
     let cs = checksum(&body);

@@ -16,6 +16,16 @@ pub enum Answer<'a> {
 /// Reads a reply's text: an `Error:` line anywhere is a refusal; a warning that a command
 /// is not supported is [`Answer::Ignored`]; anything else, other warnings included, is the
 /// command's answer.
+///
+/// ```
+/// use labrun::rrf::{read_reply, Answer};
+///
+/// assert_eq!(read_reply("X:1.000 Y:2.000"), Answer::Done("X:1.000 Y:2.000"));
+/// assert_eq!(
+///     read_reply("Error: G1: insufficient axes homed"),
+///     Answer::Refused("Error: G1: insufficient axes homed")
+/// );
+/// ```
 pub fn read_reply(text: &str) -> Answer<'_> {
     if let Some(e) = text.lines().find(|l| l.trim_start().starts_with("Error:")) {
         return Answer::Refused(e.trim());
