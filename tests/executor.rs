@@ -128,7 +128,7 @@ fn ok(l: &'static str) -> (Expect, Answer) {
     (Expect::Line(l), Answer::Ok)
 }
 
-const HEADER: [&str; 7] = [
+const HEADER: [&str; 8] = [
     "G21",
     "G90",
     "M564 S1 H1",
@@ -136,6 +136,7 @@ const HEADER: [&str; 7] = [
     "M950 P1 C\"e1heat\"",
     "M950 S0 C\"exp.heater3\"",
     "M42 P0 S0",
+    "set global.labrun_off_at = 0",
 ];
 const HOME: [&str; 3] = ["G28", "G1 Z160 F3000", "G1 A0 F1800"];
 const ATTACH: [&str; 6] = [

@@ -707,3 +707,78 @@ proptest! {
         }
     }
 }
+
+/// The board's own spin fallback (`sys/daemon.g` watching `global.labrun_off_at`): a host
+/// that goes quiet mid-spin leaves a board that still switches the centrifuge off, at the
+/// deadline and not before; and the meta-commands answer as RRF's do over USB.
+#[test]
+fn the_daemon_switches_the_centrifuge_off_at_the_deadline_when_the_host_is_gone() {
+    let m = bench();
+    let port = m.ports.centrifuge_power.port;
+    let mut fw = ready();
+    ok(
+        &mut fw,
+        &format!("M950 P{port} C\"{}\"", m.ports.centrifuge_power.pin),
+    );
+    ok(&mut fw, "set global.labrun_off_at = 0");
+    let armed_at = fw.clock();
+    ok(&mut fw, "set global.labrun_off_at = state.upTime + 10");
+    ok(&mut fw, &format!("M42 P{port} S1"));
+    ok(&mut fw, "G4 S2");
+    assert_eq!(fw.port(port).unwrap().value, 1.0);
+    // The host is gone: time passes with no line. Still on just before the deadline …
+    fw.advance_to(armed_at + 8.9);
+    assert_eq!(fw.port(port).unwrap().value, 1.0, "cut before the deadline");
+    // … and off by its next look after it.
+    fw.advance_to(armed_at + 12.0);
+    assert_eq!(
+        fw.port(port).unwrap().value,
+        0.0,
+        "still on after the deadline"
+    );
+    let off = fw
+        .events()
+        .iter()
+        .rev()
+        .find(|e| matches!(e.kind, EventKind::Port { port: p, value } if p == port && value == 0.0))
+        .expect("an off event");
+    assert!(
+        off.at >= armed_at + 9.0 && off.at <= armed_at + 11.5,
+        "off at {} for a deadline set at {armed_at}",
+        off.at
+    );
+    assert_eq!(fw.global("labrun_off_at"), Some(0.0), "disarmed once done");
+
+    // A spin the host ends itself is never touched: off, and the deadline passes quietly.
+    ok(&mut fw, "set global.labrun_off_at = state.upTime + 5");
+    ok(&mut fw, &format!("M42 P{port} S1"));
+    ok(&mut fw, "G4 S2");
+    ok(&mut fw, &format!("M42 P{port} S0"));
+    let events = fw.events().len();
+    fw.advance(20.0);
+    assert_eq!(
+        fw.events().len(),
+        events,
+        "the daemon acted on a port already off"
+    );
+
+    // RRF's answers to meta-commands on the USB channel.
+    let r = fw.line("global labrun_off_at = 0");
+    assert!(
+        r.text.contains("variable 'labrun_off_at' already exists"),
+        "{r:?}"
+    );
+    let r = fw.line("set global.nothing = 1");
+    assert!(r.text.contains("unknown variable 'nothing'"), "{r:?}");
+    let r = fw.line("if state.upTime > 0");
+    assert!(r.is_error(), "a block command from USB: {r:?}");
+
+    // A board not set up for it refuses the header's line: the run cannot start unsafely.
+    let cfg = Config {
+        spin_fallback: false,
+        ..Config::exact(1)
+    };
+    let mut bare = Firmware::with_config(&m, cfg);
+    let r = bare.line("set global.labrun_off_at = 0");
+    assert!(r.text.contains("unknown variable 'labrun_off_at'"), "{r:?}");
+}

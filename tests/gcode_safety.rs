@@ -13,7 +13,7 @@ use labrun::syntax::Format;
 /// Commands labrun may emit. Anything that changes a mode (G91, M83), a counter (G92, M110)
 /// or the board's state in a way a repeat would compound is absent.
 const ALLOWED: &[&str] = &[
-    "G1", "G4", "G21", "G28", "G90", "M42", "M280", "M291", "M400", "M564", "M950",
+    "G1", "G4", "G21", "G28", "G90", "M42", "M280", "M291", "M400", "M564", "M950", "set",
 ];
 
 /// Splits a line into its command and its comment, honouring RRF quoted strings ("" is an
@@ -43,6 +43,12 @@ fn split(line: &str) -> (String, Option<String>) {
 fn check_program(text: &str, m: &Machine, what: &str) {
     let axes = &m.gantry.axes;
     let mut absolute = false;
+    let power = format!("P{}", m.ports.centrifuge_power.port);
+    // The board's fallback deadline (seconds from when it was set), and the time dwelt
+    // since the centrifuge went on, while it is on.
+    let mut deadline: Option<f64> = None;
+    let mut on_for: Option<f64> = None;
+    let mut armed: Option<f64> = None;
     for (n, line) in text.lines().enumerate() {
         let at = format!("{what}:{}: {line:?}", n + 1);
         assert!(line.len() <= 255, "{at}: longer than RRF accepts");
@@ -83,6 +89,48 @@ fn check_program(text: &str, m: &Machine, what: &str) {
                         range.min,
                         range.max
                     );
+                }
+            }
+            "set" => {
+                // The one meta-command: the board's own deadline for the centrifuge, a
+                // whole number of seconds of uptime from now, or none. No braces, quotes or
+                // other variables, so nothing a user wrote can reach it.
+                let words: Vec<&str> = code.split_whitespace().collect();
+                let ok = match words.as_slice() {
+                    ["set", "global.labrun_off_at", "=", "0"] => true,
+                    ["set", "global.labrun_off_at", "=", "state.upTime", "+", n] => {
+                        deadline = n.parse::<u32>().ok().map(f64::from);
+                        deadline.is_some_and(|n| n > 0.0)
+                    }
+                    _ => false,
+                };
+                assert!(ok, "{at}: a `set` labrun does not send");
+            }
+            "M42" if code.split_whitespace().nth(1) == Some(power.as_str()) => {
+                let on = !code.ends_with(" S0");
+                if on {
+                    // The board switches it off on its own should the host go: armed first.
+                    armed = deadline.take();
+                    assert!(armed.is_some(), "{at}: the centrifuge on, no deadline set");
+                    on_for = Some(0.0);
+                } else if let (Some(t), Some(d)) = (on_for.take(), armed.take()) {
+                    // The deadline is past the spin (upTime counts whole seconds, so it may
+                    // fire up to a second early), so the fallback never cuts a spin short.
+                    assert!(t + 1.0 < d, "{at}: a {t} s spin, the fallback after {d} s");
+                }
+            }
+            "G4" => {
+                if let Some(t) = on_for.as_mut() {
+                    let s: f64 = code
+                        .split_whitespace()
+                        .find_map(|w| w.strip_prefix('S'))
+                        .and_then(|v| v.parse().ok())
+                        .unwrap_or_else(|| panic!("{at}: a dwell while spinning not in seconds"));
+                    assert!(
+                        s <= m.centrifuge.spin_slice_s + 1e-9,
+                        "{at}: a dwell of {s} s while the centrifuge is on, longer than a slice"
+                    );
+                    *t += s;
                 }
             }
             "M291" => {

@@ -46,6 +46,10 @@ centrifuge:
   speed: {fixed_rpm: 10000}
   spin_up_s: 4
   spin_down_s: 12
+  # A spin is held as dwells of at most spin_slice_s (default 2 s), so that a stop switches
+  # the centrifuge off within one; the board's daemon.g switches it off at the spin's end
+  # should the host die (examples/duet/).
+  # spin_slice_s: 2
   balance_tolerance_g: 0.1
   # The keep-out: a cylinder over the rotor axis, from the deck to the top of travel, that no
   # move may enter while the rotor turns, nor until the G-code has dwelt spin_down_s after

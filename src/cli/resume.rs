@@ -289,6 +289,12 @@ pub(crate) fn status(a: StatusArgs) -> u8 {
                 Centrifuge::Coasting => "switched off, may still be coasting",
             }
         );
+        if r.centrifuge == Centrifuge::MaybeOn {
+            println!(
+                "  on for at least {:.1} s of its spin (the slices the board acknowledged), at most one slice more",
+                r.spun_s
+            );
+        }
     }
     if r.resumes > 0 {
         println!("resumed: {} time(s)", r.resumes);

@@ -14,6 +14,7 @@ pub use sanitize::sanitize_text;
 use miette::Severity;
 
 use crate::guard;
+use crate::rrf::OFF_AT_GLOBAL;
 
 use crate::diag::{Code, StageError};
 use crate::machine::{Machine, Speed};
@@ -147,6 +148,46 @@ impl Program {
     pub fn commands(&self) -> impl Iterator<Item = &str> {
         self.lines().map(|l| l.code).filter(|c| !c.is_empty())
     }
+}
+
+/// Seconds of uptime after which the board's own fallback switches the centrifuge off, for
+/// a spin of `total_s` (spin-up included): past its end, whole seconds (`state.upTime` is
+/// whole seconds, so a deadline set at uptime u fires at u + this or later), with a margin
+/// for the daemon's poll, so that it never cuts a spin the host is still running.
+pub fn fallback_after_s(total_s: f64) -> u64 {
+    const MARGIN_S: f64 = 2.0;
+    let s = (total_s.max(0.0) + MARGIN_S).ceil();
+    if s.is_finite() {
+        s.min(1e9) as u64
+    } else {
+        1_000_000_000
+    }
+}
+
+/// A spin's time held as dwells of at most `slice_s` seconds, so that a host can switch the
+/// centrifuge off within one of them: the fewest equal slices, in whole milliseconds, that
+/// add up to `total_s` exactly (the first ones a millisecond longer where it does not
+/// divide). Nothing for a spin of no time.
+///
+/// ```
+/// use labrun::codegen::spin_slices;
+/// assert_eq!(spin_slices(34.0, 2.0), vec![2.0; 17]);
+/// assert_eq!(spin_slices(5.0, 2.0), vec![1.667, 1.667, 1.666]);
+/// assert_eq!(spin_slices(1.5, 2.0), vec![1.5]);
+/// ```
+pub fn spin_slices(total_s: f64, slice_s: f64) -> Vec<f64> {
+    let total_ms = (total_s * 1000.0).round();
+    let slice_ms = (slice_s * 1000.0).round().max(1.0);
+    if !(total_ms.is_finite() && total_ms > 0.0 && slice_ms.is_finite()) {
+        return Vec::new();
+    }
+    // At most a day of spin (the planner's limit) in slices of at least 0.1 s: < 10^6.
+    let n = (total_ms / slice_ms).ceil().clamp(1.0, 1e6) as u64;
+    let total_ms = total_ms as u64;
+    let (base, extra) = (total_ms / n, total_ms % n);
+    (0..n)
+        .map(|i| (base + u64::from(i < extra)) as f64 / 1000.0)
+        .collect()
 }
 
 /// Generates the program for a plan: every line absolute and inside the soft limits, the
@@ -535,6 +576,10 @@ impl Gen<'_> {
             "gripper servo",
         );
         self.emit(format_args!("M42 P{} S0", power.port), "centrifuge off");
+        self.emit(
+            format_args!("set global.{OFF_AT_GLOBAL} = 0"),
+            "no spin deadline (config.g declares it; daemon.g acts on it)",
+        );
     }
 
     fn footer(&mut self) {
@@ -692,18 +737,32 @@ impl Gen<'_> {
                     format_args!("M400"),
                     "the gantry is parked: wait for it to stop",
                 );
+                let total = c.spin_up_s + duration_s.0;
+                self.emit(
+                    format_args!(
+                        "set global.{OFF_AT_GLOBAL} = state.upTime + {}",
+                        fallback_after_s(total)
+                    ),
+                    "should the host go, the board's daemon.g switches it off then",
+                );
                 self.emit(
                     format_args!("M42 P{port} S{}", Num(duty)),
                     &format!("centrifuge on, {} rpm", Num(rpm.0.round())),
                 );
-                self.emit(
-                    format_args!("G4 S{}", Num(c.spin_up_s + duration_s.0)),
-                    &format!(
-                        "spin up {} s, then spin {}",
-                        Num(c.spin_up_s),
-                        duration_s.human()
-                    ),
-                );
+                let slices = spin_slices(total, c.spin_slice_s);
+                let n = slices.len();
+                for (i, s) in slices.into_iter().enumerate() {
+                    let what = if i == 0 {
+                        format!(
+                            "spin up {} s, then spin {}: slice 1 of {n}",
+                            Num(c.spin_up_s),
+                            duration_s.human()
+                        )
+                    } else {
+                        format!("slice {} of {n}", i + 1)
+                    };
+                    self.emit(format_args!("G4 S{}", Num(s)), &what);
+                }
                 self.emit(format_args!("M42 P{port} S0"), "centrifuge off");
                 self.emit(
                     format_args!("G4 S{}", Num(c.spin_down_s)),

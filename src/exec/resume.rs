@@ -141,6 +141,11 @@ pub struct Replay {
     pub spun_from: Option<f64>,
     /// A detect after the last spin found that the rotor had not turned: that spin is redone.
     pub respin: bool,
+    /// How long the centrifuge had been on when the journal ends, by the dwells (the
+    /// spin's slices, spin-up included) the board acknowledged since the last on: the rotor
+    /// ran at least this long, and at most one slice more (one may have been in flight).
+    /// 0 when it never went on.
+    pub spun_s: f64,
     pub tool_attached: bool,
     pub header_done: bool,
     /// Step `next` is an operator step that the operator carried out.
@@ -182,6 +187,16 @@ impl Lines {
         }
         let s: f64 = words.next()?.strip_prefix('S')?.parse().ok()?;
         Some(s > 0.0)
+    }
+
+    /// A G4's dwell, seconds (0 for any other line).
+    fn dwell(&self, line: &str) -> f64 {
+        let mut words = line.split_whitespace();
+        if words.next().and_then(gcode::command) == Some(('G', 4)) {
+            gcode::dwell(words).as_secs_f64()
+        } else {
+            0.0
+        }
     }
 
     /// A dwell long enough for the rotor to coast to a stop.
@@ -259,6 +274,7 @@ impl Replay {
             rotor_deg: None,
             spun_from: None,
             respin: false,
+            spun_s: 0.0,
             tool_attached: false,
             header_done: false,
             operator_done: false,
@@ -327,6 +343,7 @@ impl Replay {
                         r.centrifuge = Centrifuge::MaybeOn;
                         // A spin starts: the next detect checks that it turned.
                         r.spun_from = r.rotor_deg;
+                        r.spun_s = 0.0;
                     }
                     if cur.is_some() && step_of(*step) == cur {
                         r.in_flight = Some(gcode.clone());
@@ -341,6 +358,9 @@ impl Replay {
                         }
                         _ if r.centrifuge == Centrifuge::Coasting && lines.coasts(gcode) => {
                             r.centrifuge = Centrifuge::Off;
+                        }
+                        _ if r.centrifuge == Centrifuge::MaybeOn => {
+                            r.spun_s += lines.dwell(gcode);
                         }
                         _ => {}
                     }
@@ -934,15 +954,29 @@ mod tests {
     fn a_spin_cut_short_runs_again_from_its_park() {
         let c = minimal();
         let k = step_of(&c, "spin", 0);
-        // M400, on acknowledged, the spin's dwell in flight.
-        let r = replay(&c, &journal(&c, k, 2, true)).unwrap();
-        assert_eq!(r.centrifuge, Centrifuge::MaybeOn);
-        let d = Resume::decide(&r, &c.plan, &c.machine, true).unwrap();
-        assert!(d.spin_down && d.resend.is_none());
-        assert_eq!((d.step, d.line), (k - 1, 0));
-        assert_eq!(c.plan.steps[k - 1].action.kind(), "park");
+        let lines = codegen::step_commands(&c.plan, &c.machine, Options::default(), k).unwrap();
+        let on = lines.iter().position(|l| l == "M42 P0 S1").unwrap();
+        let off = lines.iter().position(|l| l == "M42 P0 S0").unwrap();
+        assert!(off > on + 2, "the spin is held in slices: {lines:?}");
+        // M400, the fallback's deadline and the on acknowledged, the first slice in flight;
+        // then halfway through the slices.
+        for acked in [on + 1, (on + off) / 2] {
+            let r = replay(&c, &journal(&c, k, acked, true)).unwrap();
+            assert_eq!(r.centrifuge, Centrifuge::MaybeOn);
+            // It knows how long the rotor ran: every acknowledged slice.
+            let slices = (acked - on - 1) as f64;
+            assert!(
+                (r.spun_s - 2.0 * slices).abs() < 1e-9,
+                "{} after {acked}",
+                r.spun_s
+            );
+            let d = Resume::decide(&r, &c.plan, &c.machine, true).unwrap();
+            assert!(d.spin_down && d.resend.is_none());
+            assert_eq!((d.step, d.line), (k - 1, 0));
+            assert_eq!(c.plan.steps[k - 1].action.kind(), "park");
+        }
         // Switched off and coasting: the spin is done; the detect checks that it turned.
-        let r = replay(&c, &journal(&c, k, 4, true)).unwrap();
+        let r = replay(&c, &journal(&c, k, off + 1, true)).unwrap();
         assert_eq!(r.centrifuge, Centrifuge::Coasting);
         let d = Resume::decide(&r, &c.plan, &c.machine, true).unwrap();
         assert!(d.spin_down && d.detect);

@@ -48,7 +48,7 @@ use miette::Severity;
 
 use crate::diag::{Code, StageError};
 use crate::machine::{KeepOut, Machine, Range};
-use crate::rrf::{checksum, gcode};
+use crate::rrf::{checksum, gcode, OFF_AT_GLOBAL};
 use crate::span::Span;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -631,6 +631,22 @@ impl Guard {
     }
 }
 
+/// labrun's one meta-command: the board's own deadline for switching the centrifuge off
+/// (`set global.labrun_off_at = state.upTime + N`, or `= 0` for none). It moves nothing and
+/// switches nothing; only the board's `daemon.g` acts on it, by switching the centrifuge
+/// off. Any other `set`, and any expression beyond these two, stays refused.
+fn is_off_deadline(code: &str) -> bool {
+    let words: Vec<&str> = code.split_ascii_whitespace().collect();
+    let name = format!("global.{OFF_AT_GLOBAL}");
+    match words.as_slice() {
+        ["set", g, "=", "0"] => *g == name,
+        ["set", g, "=", "state.upTime", "+", n] => {
+            *g == name && !n.is_empty() && n.len() <= 10 && n.bytes().all(|b| b.is_ascii_digit())
+        }
+        _ => false,
+    }
+}
+
 /// Reads a line as RRF does: comment, checksum and line number off, then one command.
 /// `None`: nothing to run (blank, or a comment).
 fn read(line: &str) -> Result<Option<Command>, GuardError> {
@@ -696,6 +712,9 @@ fn read(line: &str) -> Result<Option<Command>, GuardError> {
             Span::new(start, start + 1),
             format!("{} without a command number", letter as char),
         ));
+    }
+    if is_off_deadline(&code[start..end]) {
+        return Ok(None);
     }
     if !matches!(letter, b'G' | b'M') {
         return Err(if letter.is_ascii_alphabetic() {

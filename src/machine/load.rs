@@ -402,6 +402,17 @@ fn check(m: &Machine, idx: &YamlIndex<'_>) -> Vec<MachineError> {
             );
         }
     }
+    if !(finite(c.spin_slice_s) && (0.1..=60.0).contains(&c.spin_slice_s)) {
+        err(
+            MachineCode::Value,
+            &["centrifuge", "spin_slice_s"],
+            format!(
+                "spin_slice_s is {}; it must be from 0.1 to 60 s",
+                c.spin_slice_s
+            ),
+            "it is the longest dwell while the centrifuge is on, and bounds how long a stop waits",
+        );
+    }
     let swept = c.swing_radius + c.hole_radius;
     let keep_out_ok = match c.keep_out_radius {
         Some(r) if !(finite(r) && r > 0.0) => {

@@ -200,6 +200,11 @@ pub struct Centrifuge {
     /// Time from power-on to full speed, and from power-off to a stop.
     pub spin_up_s: f64,
     pub spin_down_s: f64,
+    /// The longest dwell while the centrifuge is on: a spin is held as dwells of at most
+    /// this, so that a stop can switch it off within one of them (RRF runs a dwell to its
+    /// end before it reads the next line). Default [`DEFAULT_SPIN_SLICE_S`].
+    #[serde(default = "default_spin_slice_s")]
+    pub spin_slice_s: f64,
     /// Largest tolerated imbalance, as an equivalent mass at the swing radius.
     pub balance_tolerance_g: f64,
     /// Radius of the keep-out cylinder over the rotor axis, from the deck to the top of
@@ -212,6 +217,13 @@ pub struct Centrifuge {
     /// which bucket is which.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fiducial: Option<Fiducial>,
+}
+
+/// The default longest dwell while the centrifuge is on, seconds.
+pub const DEFAULT_SPIN_SLICE_S: f64 = 2.0;
+
+fn default_spin_slice_s() -> f64 {
+    DEFAULT_SPIN_SLICE_S
 }
 
 /// A round mark on the rotor's top face: a coloured sticker, a drilled hole or a notch.

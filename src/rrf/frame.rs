@@ -7,6 +7,13 @@ pub const MAX_LINE: usize = 255;
 /// length plus one fits into what is free of it.
 pub const INPUT_BUFFER: usize = 256;
 
+/// The board's global variable that holds when it must switch the centrifuge off on its
+/// own, in seconds of `state.upTime` (0: no deadline). `config.g` declares it and
+/// `sys/daemon.g` watches it (`examples/duet/`); labrun's header sets it to 0, and every spin
+/// sets it to the spin's end before the centrifuge goes on, so that a host that dies
+/// mid-spin leaves a board that still switches the centrifuge off at the end.
+pub const OFF_AT_GLOBAL: &str = "labrun_off_at";
+
 /// The XOR checksum a RepRap host computes over a line up to its `*`.
 pub fn checksum(text: &str) -> u8 {
     text.bytes().fold(0, |a, b| a ^ b)

@@ -16,6 +16,8 @@ pub mod gcode;
 mod model;
 mod reply;
 
-pub use frame::{checksum, is_emergency_stop, with_line_number, INPUT_BUFFER, MAX_LINE};
+pub use frame::{
+    checksum, is_emergency_stop, with_line_number, INPUT_BUFFER, MAX_LINE, OFF_AT_GLOBAL,
+};
 pub use model::{parse_m114, parse_model_number};
 pub use reply::{read_reply, Answer};

@@ -80,11 +80,13 @@ use serde_json::{json, Value};
 use crate::machine::{Machine, Range};
 
 mod commands;
+mod meta;
 mod model;
 mod motion;
 mod wire;
 
 use commands::*;
+use meta::OFF_AT;
 pub(crate) use model::lookup;
 pub use motion::trapezoid_time;
 use motion::*;
@@ -154,6 +156,10 @@ pub struct Config {
     pub steps_per_unit: [f64; 4],
     /// Refuse unknown G/M codes with `Error:` (RRF itself answers `Warning:`).
     pub strict_unknown: bool,
+    /// The board is set up for labrun's spin fallback: `config.g` declares
+    /// `global labrun_off_at = 0` and `sys/daemon.g` switches the centrifuge off once
+    /// `state.upTime` reaches it (`examples/duet/`). Default on.
+    pub spin_fallback: bool,
 }
 
 impl Config {
@@ -167,6 +173,7 @@ impl Config {
             start: None,
             steps_per_unit: [80.0, 80.0, 400.0, 10.0],
             strict_unknown: false,
+            spin_fallback: true,
         }
     }
 
@@ -340,6 +347,12 @@ pub struct Firmware {
 
     now: f64,
     boot_at: f64,
+    /// Global variables (`global`, `set global.…`), by name.
+    globals: BTreeMap<String, f64>,
+    /// The centrifuge's power port, which `daemon.g` switches off.
+    daemon_port: u32,
+    /// When `daemon.g` last looked, machine time.
+    daemon_looked: f64,
 
     /// Commanded and actual position at the end of the last queued move.
     user: [f64; 4],
@@ -403,6 +416,9 @@ impl Firmware {
             home,
             now: 0.0,
             boot_at: 0.0,
+            globals: BTreeMap::new(),
+            daemon_port: machine.ports.centrifuge_power.port,
+            daemon_looked: 0.0,
             user: [0.0; 4],
             actual: start,
             done_cmd: [0.0; 4],
@@ -455,6 +471,11 @@ impl Firmware {
         self.ports.clear();
         self.servos.clear();
         self.close_message_box(false);
+        // config.g runs again: its globals are declared afresh.
+        self.globals.clear();
+        if self.cfg.spin_fallback {
+            self.globals.insert(OFF_AT.to_owned(), 0.0);
+        }
     }
 
     // ----- the host's side -----
@@ -493,20 +514,11 @@ impl Firmware {
             return self.reply(ReplyKind::Ok, "ok\n".to_owned(), arrived);
         }
         let command_text = String::from_utf8_lossy(body).into_owned();
-        let outcome = match parse(body) {
-            Ok(cmd) => {
-                *self.counts.entry(cmd.name()).or_insert(0) += 1;
-                match self.refuse.take() {
-                    Some((n, msg)) if n <= 1 => Outcome::Error(msg),
-                    Some((n, msg)) => {
-                        self.refuse = Some((n - 1, msg));
-                        self.dispatch(&cmd)
-                    }
-                    None => self.dispatch(&cmd),
-                }
-            }
-            Err(msg) => Outcome::Error(msg),
+        let outcome = match self.meta(&command_text) {
+            Some(outcome) => outcome,
+            None => self.command(body),
         };
+        self.run_daemon(self.now);
         self.retire(self.now);
         let (kind, text) = match outcome {
             Outcome::Ok(t) if t.is_empty() => (ReplyKind::Ok, "ok\n".to_owned()),
@@ -522,6 +534,24 @@ impl Firmware {
             at: self.now,
         });
         self.reply(kind, text, arrived)
+    }
+
+    /// A G, M or T command: parsed, counted, refused if a refusal was planted, else run.
+    fn command(&mut self, body: &[u8]) -> Outcome {
+        match parse(body) {
+            Ok(cmd) => {
+                *self.counts.entry(cmd.name()).or_insert(0) += 1;
+                match self.refuse.take() {
+                    Some((n, msg)) if n <= 1 => Outcome::Error(msg),
+                    Some((n, msg)) => {
+                        self.refuse = Some((n - 1, msg));
+                        self.dispatch(&cmd)
+                    }
+                    None => self.dispatch(&cmd),
+                }
+            }
+            Err(msg) => Outcome::Error(msg),
+        }
     }
 
     fn reply(&mut self, kind: ReplyKind, text: String, arrived: f64) -> Reply {
@@ -545,6 +575,7 @@ impl Firmware {
     /// Lets machine time pass with no line arriving (the host thinks, the camera captures).
     pub fn advance_to(&mut self, t: f64) {
         if t.is_finite() && t > self.now {
+            self.run_daemon(t);
             self.now = t;
         }
         self.retire(self.now);
