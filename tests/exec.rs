@@ -67,7 +67,13 @@ fn a_failed_grip_is_caught_at_the_next_detect_and_the_run_stops() {
     let fw = Firmware::with_config(&c.machine, Config::new(1));
     let mut world = World::from_plan(&c.machine, &c.plan, WorldConfig::new(1));
     world.fail_next_grip();
-    let bench = SimBench::new(c.machine.clone(), fw, world, Conditions::Clean, 1);
+    let bench = SimBench::from(labrun::sim::Bench::new(
+        c.machine.clone(),
+        fw,
+        world,
+        Conditions::Clean,
+        1,
+    ));
     let mut ex = Executor::new(
         &c.plan,
         &c.machine,

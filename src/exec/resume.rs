@@ -201,9 +201,7 @@ impl Lines {
 
     /// A dwell long enough for the rotor to coast to a stop.
     fn coasts(&self, line: &str) -> bool {
-        let mut words = line.split_whitespace();
-        words.next().and_then(gcode::command) == Some(('G', 4))
-            && gcode::dwell(words).as_secs_f64() >= self.spin_down_s
+        self.dwell(line) >= self.spin_down_s
     }
 }
 

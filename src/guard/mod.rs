@@ -637,11 +637,11 @@ impl Guard {
 /// off. Any other `set`, and any expression beyond these two, stays refused.
 fn is_off_deadline(code: &str) -> bool {
     let words: Vec<&str> = code.split_ascii_whitespace().collect();
-    let name = format!("global.{OFF_AT_GLOBAL}");
+    let ours = |g: &str| g.strip_prefix("global.") == Some(OFF_AT_GLOBAL);
     match words.as_slice() {
-        ["set", g, "=", "0"] => *g == name,
+        ["set", g, "=", "0"] => ours(g),
         ["set", g, "=", "state.upTime", "+", n] => {
-            *g == name && !n.is_empty() && n.len() <= 10 && n.bytes().all(|b| b.is_ascii_digit())
+            ours(g) && !n.is_empty() && n.len() <= 10 && n.bytes().all(|b| b.is_ascii_digit())
         }
         _ => false,
     }
@@ -713,10 +713,10 @@ fn read(line: &str) -> Result<Option<Command>, GuardError> {
             format!("{} without a command number", letter as char),
         ));
     }
-    if is_off_deadline(&code[start..end]) {
-        return Ok(None);
-    }
     if !matches!(letter, b'G' | b'M') {
+        if is_off_deadline(&code[start..end]) {
+            return Ok(None);
+        }
         return Err(if letter.is_ascii_alphabetic() {
             let word: String = code[start..end]
                 .chars()

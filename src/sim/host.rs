@@ -18,6 +18,12 @@ use crate::plan::{Plan, StepAction};
 use crate::sim::render::Conditions;
 use crate::vision::eval::FrameTruth;
 
+impl From<Bench> for SimBench {
+    fn from(bench: Bench) -> Self {
+        SimBench(Rc::new(RefCell::new(bench)))
+    }
+}
+
 /// The simulated firmware alone as a gantry, in process: no world, no camera.
 pub struct SimGantry {
     pub firmware: Firmware,
@@ -73,9 +79,7 @@ impl SimBench {
     /// A bench set up for a plan: its machine, a firmware with the default noise, and the
     /// plan's tubes at their start slots, all seeded from `seed`.
     pub fn for_plan(machine: &Machine, plan: &Plan, conditions: Conditions, seed: u64) -> Self {
-        SimBench(Rc::new(RefCell::new(Bench::for_plan(
-            machine, plan, conditions, seed,
-        ))))
+        SimBench::from(Bench::for_plan(machine, plan, conditions, seed))
     }
 
     /// The simulated operator: does what each pause, fill and place says, at once, and
@@ -120,25 +124,13 @@ impl SimBench {
             world.add_tube(name, *volume_ul, color, at)?;
         }
         let firmware = Firmware::with_config(machine, Config::new(seed));
-        Ok(SimBench::new(
+        Ok(SimBench::from(Bench::new(
             machine.clone(),
             firmware,
             world,
             conditions,
             seed,
-        ))
-    }
-
-    pub fn new(
-        machine: Machine,
-        firmware: Firmware,
-        world: World,
-        conditions: Conditions,
-        seed: u64,
-    ) -> Self {
-        SimBench(Rc::new(RefCell::new(Bench::new(
-            machine, firmware, world, conditions, seed,
-        ))))
+        )))
     }
 }
 

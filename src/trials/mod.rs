@@ -62,7 +62,7 @@ use crate::machine::{Machine, Preset};
 use crate::plan::{Place, Plan, SlotRef, StepAction, COLORS};
 use crate::sim::render::{frame_rng, Conditions};
 use crate::sim::Family;
-use crate::sim::SimBench;
+use crate::sim::{Bench, SimBench};
 use crate::sim::{Config, Fault, FaultKind, Firmware, Location, Tolerances, World, WorldConfig};
 use crate::syntax::Format;
 use crate::vision::detect::{check_frame, Detector};

@@ -174,13 +174,13 @@ impl Trials {
     }
 
     pub(super) fn bench(&self, s: &Setup) -> Result<SimBench, TrialsError> {
-        let bench = SimBench::new(
+        let bench = SimBench::from(Bench::new(
             self.machine.clone(),
             self.firmware(s),
             self.world(s)?,
             Conditions::Hard,
             s.camera_seed,
-        );
+        ));
         bench.0.borrow_mut().family = self.family;
         Ok(bench)
     }

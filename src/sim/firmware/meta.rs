@@ -123,32 +123,28 @@ impl Firmware {
             return;
         }
         let deadline = self.globals.get(OFF_AT).copied().unwrap_or(0.0);
-        if deadline <= 0.0 || self.halted {
-            self.daemon_looked = self.daemon_looked.max(self.now);
-            return;
-        }
-        // The daemon starts a second after boot and looks every half second.
-        let first = self.boot_at + 1.0;
-        let from = self.daemon_looked.max(first).max(self.boot_at);
-        let k = ((from - first) / DAEMON_PERIOD_S).ceil().max(0.0);
-        let mut look = first + k * DAEMON_PERIOD_S;
-        // The first look at which upTime has reached the deadline.
-        let due = self.boot_at + deadline;
-        if look < due {
-            look = first + ((due - first) / DAEMON_PERIOD_S).ceil().max(0.0) * DAEMON_PERIOD_S;
-        }
-        if look <= until && look.is_finite() {
-            if let Some(p) = self.ports.get_mut(&self.daemon_port) {
-                if p.value != 0.0 {
-                    p.value = 0.0;
-                    let port = self.daemon_port;
-                    self.seq_state = self.seq_state.wrapping_add(1);
-                    self.event(look, EventKind::Port { port, value: 0.0 });
-                }
+        if deadline > 0.0 && !self.halted {
+            // The daemon starts a second after boot and looks every half second: its first
+            // look since the last one at which upTime has reached the deadline.
+            let first = self.boot_at + 1.0;
+            let from = self.daemon_looked.max(self.boot_at + deadline);
+            let look = first + ((from - first) / DAEMON_PERIOD_S).ceil().max(0.0) * DAEMON_PERIOD_S;
+            if look <= until && look.is_finite() {
+                self.daemon_switches_off(look);
             }
-            self.globals.insert(OFF_AT.to_owned(), 0.0);
         }
         self.daemon_looked = until.max(self.daemon_looked);
+    }
+
+    /// What `daemon.g` does when the deadline has come: the centrifuge off, at `at`.
+    fn daemon_switches_off(&mut self, at: f64) {
+        let port = self.daemon_port;
+        if let Some(p) = self.ports.get_mut(&port).filter(|p| p.value != 0.0) {
+            p.value = 0.0;
+            self.seq_state = self.seq_state.wrapping_add(1);
+            self.event(at, EventKind::Port { port, value: 0.0 });
+        }
+        self.globals.insert(OFF_AT.to_owned(), 0.0);
     }
 }
 
