@@ -88,11 +88,12 @@ fn guess(i: usize, c: &Coin) -> [f64; 2] {
 }
 
 // Known defect, kept visible: from a guess 3 px off, with no expected radius, the refinement
-// takes the pile of edges most rays agree on, and on 4 of the 10 coins (13, 15, 17, 18) that is
-// an inner relief ring rather than the rim. On the bench the expected hole radius picks the
-// edge; here nothing does. Run it with `cargo test --test coins -- --ignored`.
+// once took the pile of edges most rays agree on, an inner relief ring on 4 of the 10 coins
+// (13, 15, 17, 18). It now takes the circle that best parts inside from outside, and 19 of the
+// 20 windows pass; in one (coin 7, the window 10% low) it takes a bevel 1.2 px inside the rim,
+// 0.2 px beyond the tolerance. Run it with `cargo test --test coins -- --ignored`.
 #[test]
-#[ignore = "known defect: refine_circle takes an inner ring on 4 of 10 coins (issue 11)"]
+#[ignore = "known defect: refine_circle takes a bevel inside coin 7's rim in one window (issue 11)"]
 fn refine_finds_each_coins_rim_from_a_displaced_guess() {
     let img = gray();
     let t = truth();

@@ -764,6 +764,63 @@ fn fit_edges(
     Some((fc, fr, kept as f64 / RAYS as f64))
 }
 
+/// The circle fitted to the edge most rays agree on, where a radius is expected
+/// (`prior`). With none, the piles of the best one's polarity that hold at least
+/// `OUTER_SHARE` of its weight are each fitted, and the circle that best parts the disc inside
+/// it from the ring just outside ([`contrast`], times the fit's share of rays) wins: what lies
+/// inside an object (a coin's relief, a cap's dome, a hole's inner wall) may pile up as high
+/// as its boundary, but only the boundary has the ground on its other side.
+fn fit_best(
+    g: &Plane<'_>,
+    rays: &Rays,
+    c: Point2<f64>,
+    (lo, hi): (f64, f64),
+    prior: Option<f64>,
+    window: f64,
+) -> Option<(usize, Point2<f64>, f64)> {
+    let piles = consensus(rays, lo, hi, prior, if prior.is_some() { 1 } else { 8 });
+    let &(pol, want, w) = piles.first()?;
+    if prior.is_some() {
+        let (fc, fr, _) = fit_edges(rays, c, pol, want, window)?;
+        return Some((pol, fc, fr));
+    }
+    let fits: Vec<(Point2<f64>, f64, f64)> = piles
+        .iter()
+        .filter(|p| p.0 == pol && p.2 >= OUTER_SHARE * w)
+        .filter_map(|&(_, r, _)| {
+            let (fc, fr, q) = fit_edges(rays, c, pol, r, window)?;
+            Some((fc, fr, q * contrast(g, fc, fr)?))
+        })
+        .collect();
+    fits.into_iter()
+        .max_by(|a, b| a.2.total_cmp(&b.2))
+        .map(|(fc, fr, _)| (pol, fc, fr))
+}
+
+/// See [`fit_best`]: the piles worth a fit, as a share of the best one's weight.
+const OUTER_SHARE: f64 = 0.35;
+
+/// How far the circle (`c`, `r`) parts the disc inside it (five radii, 5/9 to 9/9 of
+/// r − 1.5 px) from the ring just outside (r + 1.5 to r + 3.5 px): the difference of their
+/// mean levels, over the rays' samples that lie in the image; `None` when too few do.
+fn contrast(g: &Plane<'_>, c: Point2<f64>, r: f64) -> Option<f64> {
+    let (mut inside, mut outside) = ((0.0, 0usize), (0.0, 0usize));
+    for dir in ray_dirs() {
+        for k in 5..10 {
+            if let Some(v) = g.at(c + dir * ((r - 1.5).max(0.0) * k as f64 / 9.0), 0) {
+                inside = (inside.0 + v, inside.1 + 1);
+            }
+        }
+        for d in [1.5, 2.5, 3.5] {
+            if let Some(v) = g.at(c + dir * (r + d), 0) {
+                outside = (outside.0 + v, outside.1 + 1);
+            }
+        }
+    }
+    (inside.1 >= RAYS && outside.1 >= RAYS)
+        .then(|| (inside.0 / inside.1 as f64 - outside.0 / outside.1 as f64).abs())
+}
+
 /// Refines the circle near `guess` with a radius in `radius`: rays from the current centre
 /// find the edges, the radius and polarity most rays agree on is chosen, each ray's edge
 /// nearest it is kept, a circle is fitted and the outliers trimmed; three passes.
@@ -786,8 +843,7 @@ pub(crate) fn refine(
     let mut rays = Rays::default();
     for _ in 0..2 {
         rays.cast(g, c, lo, hi, None);
-        let (p, want, _) = *consensus(&rays, lo, hi, prior, 1).first()?;
-        let (fc, fr, _) = fit_edges(&rays, c, p, want, window)?;
+        let (p, fc, fr) = fit_best(g, &rays, c, (lo, hi), prior, window)?;
         if fr < lo || fr > hi || (fc - guess).norm() > hi {
             return None;
         }
