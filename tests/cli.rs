@@ -256,15 +256,38 @@ fn send_refuses_a_file_the_motion_guard_refuses_before_opening_the_port() {
     let hostile = write(
         &dir,
         "over_the_rotor.gcode",
-        b"G21\nG90\nG28\nG1 Z160 F3000\nG1 X280 Y20 F9000\nM42 P0 S1\nG1 X150 Y150 ; over the rotor\n",
+        b"G21\nG90\nG28\nG1 Z160 F3000\nG1 X280 Y20 F9000\nset global.labrun_off_at = state.upTime + 40\nM42 P0 S1\nG1 X150 Y150 ; over the rotor\n",
     );
     // The port does not exist: a file that got as far as opening it would exit 3.
     let o = labrun(&["send", &hostile, "--port", "/dev/labrun-none"]);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("labrun::guard::keep_out"), "{err}");
-    assert!(err.contains("over_the_rotor.gcode:7:"), "{err}");
+    assert!(err.contains("over_the_rotor.gcode:8:"), "{err}");
     assert!(!err.contains("cannot open serial port"), "{err}");
+    // A spin no stop could cut (one 30 s dwell), and one the board could not end alone (no
+    // deadline armed for its own off).
+    for (name, text, code, line) in [
+        (
+            "one_dwell.gcode",
+            "G28\nG1 Z160\nG1 X280 Y20\nset global.labrun_off_at = state.upTime + 40\nM42 P0 S1\nG4 S30\nM42 P0 S0\n",
+            "labrun::guard::long_dwell",
+            6,
+        ),
+        (
+            "no_deadline.gcode",
+            "G28\nG1 Z160\nG1 X280 Y20\nM42 P0 S1\nG4 S2\nM42 P0 S0\n",
+            "labrun::guard::off_deadline",
+            4,
+        ),
+    ] {
+        let f = write(&dir, name, text.as_bytes());
+        let o = labrun(&["send", &f, "--port", "/dev/labrun-none"]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{name}: {err}");
+        assert!(err.contains(code), "{name}: {err}");
+        assert!(err.contains(&format!("{name}:{line}:")), "{name}: {err}");
+    }
     // Beyond a soft limit of the machine chosen: 350 is inside six_bucket's X, not benchtop's.
     let far = write(&dir, "far.gcode", b"G90\nG28\nG1 X350 Y20\n");
     let o = labrun(&["send", &far, "--port", "/dev/labrun-none"]);

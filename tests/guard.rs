@@ -21,6 +21,9 @@ const PREAMBLE: &str = "G21\nG90\nM564 S1 H1\nM950 P0 C\"fan2\"\nM42 P0 S0\nG28\
 
 /// Runs every line of `text` through a fresh guard: the first refused line (1-based) and its
 /// code, or the guard at the end.
+/// The centrifuge on as labrun switches it on: the board's own off armed first, 60 s out.
+const ON: &str = "set global.labrun_off_at = state.upTime + 60\nM42 P0 S1";
+
 fn run(m: &Machine, text: &str) -> Result<Guard, (usize, GuardCode)> {
     let mut g = Guard::new(m);
     for (i, line) in text.lines().enumerate() {
@@ -83,18 +86,20 @@ fn every_protocol_passes_the_guard_at_every_rotor_angle() {
 
 #[test]
 fn a_move_over_the_rotor_while_it_spins_is_refused() {
-    let (n, code) = refused("M42 P0 S1\nG4 S5\nG1 X150 Y150 F9000\nM42 P0 S0\nG4 S12\n");
-    assert_eq!((n, code), (3, GuardCode::KeepOut));
+    let (n, code) = refused(&format!(
+        "{ON}\nG4 S2\nG1 X150 Y150 F9000\nM42 P0 S0\nG4 S12\n"
+    ));
+    assert_eq!((n, code), (4, GuardCode::KeepOut));
     // Down into a bucket, or anywhere over the rotor at any height.
     for target in ["X190 Y150", "X150 Y110 Z220", "X110 Y150 Z95", "X200 Y200"] {
-        let (n, code) = refused(&format!("M42 P0 S1\nG1 {target}\n"));
-        assert_eq!((n, code), (2, GuardCode::KeepOut), "{target}");
+        let (n, code) = refused(&format!("{ON}\nG1 {target}\n"));
+        assert_eq!((n, code), (3, GuardCode::KeepOut), "{target}");
     }
 }
 
 #[test]
 fn a_move_over_the_rotor_before_the_spin_down_is_dwelt_is_refused() {
-    let spin = "M42 P0 S1\nG4 S34\nM42 P0 S0\n";
+    let spin = format!("{ON}\n{}M42 P0 S0\n", "G4 S2\n".repeat(17));
     // Straight after the off, 1 s after it, and 11.9 s after it.
     for wait in ["", "G4 S1\n", "G4 S6\nG4 P5900\n"] {
         let (_, code) = refused(&format!("{spin}{wait}G1 X150 Y150 F9000\n"));
@@ -123,33 +128,38 @@ fn a_path_across_the_keep_out_is_refused_though_both_ends_are_clear() {
     // (280, 20) and (20, 280) both lie 184 mm from the axis; the diagonal passes over it.
     assert_eq!(m.in_keep_out(280.0, 20.0), None);
     assert_eq!(m.in_keep_out(20.0, 280.0), None);
-    let (n, code) = refused("M42 P0 S1\nG1 X20 Y280 F9000\n");
-    assert_eq!((n, code), (2, GuardCode::KeepOut));
+    let (n, code) = refused(&format!("{ON}\nG1 X20 Y280 F9000\n"));
+    assert_eq!((n, code), (3, GuardCode::KeepOut));
     // A chord that cuts the edge of the cylinder: y = 80 passes 70 mm from the axis, 15.5 mm
     // inside the 85.5 mm keep-out. Along y = 64 the tool point passes 86 mm from it, just
     // outside, but the camera, 45 mm towards +Y, passes 41 mm from it. Along y = 19 the
     // camera passes 86 mm from it; and along y = 236 the tool point does, with the camera
     // further off.
     for y in [80, 64] {
-        let (_, code) = refused(&format!("G1 X20 Y{y}\nM42 P0 S1\nG1 X280 Y{y}\n"));
+        let (_, code) = refused(&format!("G1 X20 Y{y}\n{ON}\nG1 X280 Y{y}\n"));
         assert_eq!(code, GuardCode::KeepOut, "y = {y}");
     }
     for y in [19, 236] {
-        passes(&format!("G1 X20 Y{y}\nM42 P0 S1\nG1 X280 Y{y}\n"));
+        passes(&format!("G1 X20 Y{y}\n{ON}\nG1 X280 Y{y}\n"));
     }
     // Round the outside, along two edges, is fine.
-    passes("M42 P0 S1\nG1 X280 Y280\nG1 X20 Y280\nM42 P0 S0\nG4 S12\n");
+    passes(&format!(
+        "{ON}\nG1 X280 Y280\nG1 X20 Y280\nM42 P0 S0\nG4 S12\n"
+    ));
     // The same diagonal with the rotor still is fine.
     passes("G1 X20 Y280 F9000\n");
 }
 
 #[test]
 fn switching_the_centrifuge_on_over_the_rotor_is_refused() {
-    let (n, code) = refused("G1 X150 Y105\nM42 P0 S1\n");
-    assert_eq!((n, code), (2, GuardCode::KeepOut));
+    let (n, code) = refused(&format!("G1 X150 Y105\n{ON}\n"));
+    assert_eq!((n, code), (3, GuardCode::KeepOut));
     // With a duty cycle (a PWM port), or written 0..255.
-    assert_eq!(refused("G1 X150 Y105\nM42 P0 S0.3\n").1, GuardCode::KeepOut);
-    assert_eq!(refused("G1 X150 Y105\nM42 P0 S255\n").1, GuardCode::KeepOut);
+    let arm = ON.lines().next().unwrap();
+    for on in ["M42 P0 S0.3", "M42 P0 S255"] {
+        let body = format!("G1 X150 Y105\n{arm}\n{on}\n");
+        assert_eq!(refused(&body).1, GuardCode::KeepOut, "{on}");
+    }
 }
 
 #[test]
@@ -194,12 +204,14 @@ fn a_check_that_needs_an_unknown_position_is_refused() {
     let m = benchtop();
     // Nothing has homed or moved yet: the centrifuge cannot go on.
     assert_eq!(
-        run(&m, "G21\nG90\nM42 P0 S1\n").unwrap_err(),
-        (3, GuardCode::UnknownPosition)
+        run(&m, &format!("G21\nG90\n{ON}\n")).unwrap_err(),
+        (4, GuardCode::UnknownPosition)
     );
     // A move with the rotor still needs no position; X and Y are known after it.
     let mut g = run(&m, "G21\nG90\nG1 X280 Y20\n").unwrap();
-    g.check("M42 P0 S1").unwrap();
+    for l in ON.lines() {
+        g.check(l).unwrap();
+    }
     // After a restart the rotor may still be coasting and the arm is lost.
     let mut g = run(&m, PREAMBLE).unwrap();
     g.assume_spinning_down();

@@ -24,6 +24,13 @@
 //!   spinning down starts the count again (after a restart the board may still have been
 //!   powering the rotor). `M950` re-creating the centrifuge's port, `M112` and `M999` switch
 //!   it off too.
+//! - **A spin the host can stop, and the board can end alone.** The centrifuge goes on only
+//!   after labrun's deadline line (`set global.labrun_off_at = state.upTime + N`) has armed
+//!   the board's own off, N s from then (`labrun::guard::off_deadline`); the off disarms it,
+//!   so every spin arms its own. While the centrifuge is on, no dwell is longer than
+//!   `centrifuge.spin_slice_s` (`labrun::guard::long_dwell`), so a stop acts within a slice,
+//!   and the dwells since the on stay at least 1 s short of N (the board's `state.upTime`
+//!   counts whole seconds), so the deadline never cuts a spin short. Only G4 is counted.
 //! - **The keep-out.** A vertical cylinder of [`Machine::keep_out_radius`] over the rotor
 //!   axis, from the deck to the top of travel. While the rotor spins or spins down, a move
 //!   whose straight-line path (in X/Y) takes the tool point or the camera (at its offset,
@@ -65,6 +72,11 @@ pub enum GuardCode {
     Unsupported,
     /// A line the guard cannot read: bad number, bad checksum, unterminated string.
     Unreadable,
+    /// The centrifuge switched on with no deadline armed for the board's own off, or a
+    /// dwell that runs past it.
+    OffDeadline,
+    /// A dwell longer than `centrifuge.spin_slice_s` while the centrifuge is on.
+    LongDwell,
 }
 
 impl Code for GuardCode {
@@ -76,6 +88,8 @@ impl Code for GuardCode {
             GuardCode::UnknownPosition => "labrun::guard::unknown_position",
             GuardCode::Unsupported => "labrun::guard::unsupported",
             GuardCode::Unreadable => "labrun::guard::unreadable",
+            GuardCode::OffDeadline => "labrun::guard::off_deadline",
+            GuardCode::LongDwell => "labrun::guard::long_dwell",
         }
     }
     fn severity(self) -> Severity {
@@ -115,8 +129,21 @@ pub struct Guard {
     /// The centrifuge's pin, without `!`/`^`, lower case.
     pin: String,
     spin_down_s: f64,
+    spin_slice_s: f64,
     pos: [Option<f64>; 4],
     rotor: Rotor,
+    /// The board's own off, armed by labrun's deadline line: N s after it.
+    deadline_s: Option<f64>,
+    /// Dwelt since the centrifuge went on.
+    on_dwelt_s: f64,
+}
+
+/// What a line holds: a command, or labrun's deadline line (`Some(N)`: N s from now; `None`:
+/// disarmed).
+#[derive(Debug, Clone)]
+enum Line {
+    Command(Command),
+    Deadline(Option<u32>),
 }
 
 /// A parameter value as written.
@@ -237,8 +264,11 @@ impl Guard {
             port: m.ports.centrifuge_power.port,
             pin: bare_pin(&m.ports.centrifuge_power.pin),
             spin_down_s: c.spin_down_s,
+            spin_slice_s: c.spin_slice_s,
             pos: [None; 4],
             rotor: Rotor::Still,
+            deadline_s: None,
+            on_dwelt_s: 0.0,
         }
     }
 
@@ -259,7 +289,13 @@ impl Guard {
     /// assert_eq!(guard.check("G1 X-5").unwrap_err().code, GuardCode::SoftLimit);
     /// // The centrifuge on (port 0 in the benchtop machine file), then a move over it.
     /// guard.check("M950 P0 C\"fan2\"").unwrap();
+    /// // Not before the board's own off is armed: 40 s from now.
+    /// assert_eq!(guard.check("M42 P0 S1").unwrap_err().code, GuardCode::OffDeadline);
+    /// guard.check("set global.labrun_off_at = state.upTime + 40").unwrap();
     /// guard.check("M42 P0 S1").unwrap();
+    /// // A dwell while it turns is a slice at most (2 s here), so a stop acts promptly.
+    /// assert_eq!(guard.check("G4 S30").unwrap_err().code, GuardCode::LongDwell);
+    /// guard.check("G4 S2").unwrap();
     /// let [x, y] = m.centrifuge.center;
     /// let e = guard.check(&format!("G1 X{x} Y{y}")).unwrap_err();
     /// assert_eq!(e.code, GuardCode::KeepOut);
@@ -269,7 +305,11 @@ impl Guard {
     pub fn check(&mut self, line: &str) -> Result<(), GuardError> {
         match read(line)? {
             None => Ok(()),
-            Some(cmd) => self.apply(&cmd),
+            Some(Line::Command(cmd)) => self.apply(&cmd),
+            Some(Line::Deadline(n)) => {
+                self.deadline_s = n.map(f64::from);
+                Ok(())
+            }
         }
     }
 
@@ -280,6 +320,7 @@ impl Guard {
     pub fn assume_spinning_down(&mut self) {
         self.rotor = Rotor::SpinningDown { dwelt_s: 0.0 };
         self.pos = [None; 4];
+        self.deadline_s = None;
     }
 
     /// Where the arm is (X, Y, Z, mm), e.g. from `M114` on resume. A coordinate that is not a
@@ -294,6 +335,12 @@ impl Guard {
     /// The rotor as the guard believes it to be.
     pub fn rotor(&self) -> Rotor {
         self.rotor
+    }
+
+    /// The board's own off as the guard knows it: armed for N s after labrun's deadline line,
+    /// or none. The centrifuge goes on only while one is armed; its off spends it.
+    pub fn off_deadline(&self) -> Option<f64> {
+        self.deadline_s
     }
 
     /// The commanded position (X, Y, Z, A) as the guard knows it.
@@ -458,6 +505,9 @@ impl Guard {
                 "the board refuses a G4 over 2,147,483 s, so the guard could not count it",
             ));
         }
+        if self.rotor == Rotor::Spinning {
+            self.spinning_dwell(secs.max(0.0), span)?;
+        }
         if let Rotor::SpinningDown { dwelt_s } = self.rotor {
             let dwelt_s = dwelt_s + secs.max(0.0);
             self.rotor = if dwelt_s + DWELL_TOLERANCE_S >= self.spin_down_s {
@@ -466,6 +516,42 @@ impl Guard {
                 Rotor::SpinningDown { dwelt_s }
             };
         }
+        Ok(())
+    }
+
+    /// A dwell of `secs` while the centrifuge is on: a slice at most, and short of the
+    /// board's deadline.
+    fn spinning_dwell(&mut self, secs: f64, span: Span) -> Result<(), GuardError> {
+        if secs > self.spin_slice_s + DWELL_TOLERANCE_S {
+            return Err(GuardError::new(
+                GuardCode::LongDwell,
+                span,
+                format!(
+                    "a dwell of {} s while the centrifuge is on, longer than a slice ({} s)",
+                    n3(secs),
+                    n3(self.spin_slice_s)
+                ),
+            )
+            .label("one dwell")
+            .help("the board reads no line during a dwell, so a stop waits for its end; hold a spin in dwells of at most centrifuge.spin_slice_s, as labrun's own G-code does"));
+        }
+        let dwelt = self.on_dwelt_s + secs;
+        if let Some(n) = self.deadline_s {
+            if dwelt > n - 1.0 + DWELL_TOLERANCE_S {
+                return Err(GuardError::new(
+                    GuardCode::OffDeadline,
+                    span,
+                    format!(
+                        "this dwell takes the spin to {} s, past the board's own off, armed for {} s after the deadline line (less up to 1 s, as state.upTime counts whole seconds)",
+                        n3(dwelt),
+                        n3(n)
+                    ),
+                )
+                .label("past the deadline")
+                .help("arm the deadline (set global.labrun_off_at = state.upTime + N) with N at least the spin's whole time plus 2 s"));
+            }
+        }
+        self.on_dwelt_s = dwelt;
         Ok(())
     }
 
@@ -536,6 +622,15 @@ impl Guard {
         }
         if self.rotor != Rotor::Spinning {
             let span = p_span.join(s_span);
+            if self.deadline_s.is_none() {
+                return Err(GuardError::new(
+                    GuardCode::OffDeadline,
+                    span,
+                    "switching the centrifuge on with no deadline armed for the board's own off: if the host died now, nothing would switch it off".to_owned(),
+                )
+                .label("centrifuge on")
+                .help(format!("send `set global.{OFF_AT_GLOBAL} = state.upTime + N` (N: the spin's whole time plus 2 s, whole seconds) just before the on; the board's daemon.g switches the centrifuge off at that time (examples/duet/)")));
+            }
             let (Some(x), Some(y)) = (self.pos[0], self.pos[1]) else {
                 return Err(self.unknown(span, "to switch the centrifuge on"));
             };
@@ -559,6 +654,9 @@ impl Guard {
                 .label("centrifuge on")
                 .help("park clear of the rotor (the machine file's gantry.park) before a spin"));
             }
+        }
+        if self.rotor != Rotor::Spinning {
+            self.on_dwelt_s = 0.0;
         }
         self.rotor = Rotor::Spinning;
         Ok(())
@@ -584,8 +682,10 @@ impl Guard {
         Ok(())
     }
 
-    /// The centrifuge switched off: the spin-down starts (again).
+    /// The centrifuge switched off: the spin-down starts (again), and the deadline is spent
+    /// (the next spin arms its own).
     fn off(&mut self) {
+        self.deadline_s = None;
         if self.rotor != Rotor::Still {
             self.rotor = if self.spin_down_s <= DWELL_TOLERANCE_S {
                 Rotor::Still
@@ -635,21 +735,24 @@ impl Guard {
 /// (`set global.labrun_off_at = state.upTime + N`, or `= 0` for none). It moves nothing and
 /// switches nothing; only the board's `daemon.g` acts on it, by switching the centrifuge
 /// off. Any other `set`, and any expression beyond these two, stays refused.
-fn is_off_deadline(code: &str) -> bool {
+/// `Some(Some(N))` for `+ N`, `Some(None)` for `= 0`, `None` for any other line.
+fn off_deadline(code: &str) -> Option<Option<u32>> {
     let words: Vec<&str> = code.split_ascii_whitespace().collect();
     let ours = |g: &str| g.strip_prefix("global.") == Some(OFF_AT_GLOBAL);
     match words.as_slice() {
-        ["set", g, "=", "0"] => ours(g),
-        ["set", g, "=", "state.upTime", "+", n] => {
-            ours(g) && !n.is_empty() && n.len() <= 10 && n.bytes().all(|b| b.is_ascii_digit())
+        ["set", g, "=", "0"] if ours(g) => Some(None),
+        ["set", g, "=", "state.upTime", "+", n]
+            if ours(g) && !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()) =>
+        {
+            Some(Some(n.parse().ok()?))
         }
-        _ => false,
+        _ => None,
     }
 }
 
 /// Reads a line as RRF does: comment, checksum and line number off, then one command.
 /// `None`: nothing to run (blank, or a comment).
-fn read(line: &str) -> Result<Option<Command>, GuardError> {
+fn read(line: &str) -> Result<Option<Line>, GuardError> {
     let code = gcode::strip_comment(line);
     let bytes = code.as_bytes();
     // A `*` outside quotes ends the command and starts the checksum.
@@ -714,8 +817,8 @@ fn read(line: &str) -> Result<Option<Command>, GuardError> {
         ));
     }
     if !matches!(letter, b'G' | b'M') {
-        if is_off_deadline(&code[start..end]) {
-            return Ok(None);
+        if let Some(n) = off_deadline(&code[start..end]) {
+            return Ok(Some(Line::Deadline(n)));
         }
         return Err(if letter.is_ascii_alphabetic() {
             let word: String = code[start..end]
@@ -855,7 +958,7 @@ fn read(line: &str) -> Result<Option<Command>, GuardError> {
             span,
         });
     }
-    Ok(Some(cmd))
+    Ok(Some(Line::Command(cmd)))
 }
 
 #[cfg(test)]
@@ -883,6 +986,9 @@ mod tests {
         g
     }
 
+    /// labrun's deadline line: the board's own off armed 60 s from now.
+    const ARM: &str = "set global.labrun_off_at = state.upTime + 60";
+
     fn code(r: Result<(), GuardError>) -> Option<GuardCode> {
         r.err().map(|e| e.code)
     }
@@ -901,6 +1007,7 @@ mod tests {
     fn the_camera_is_kept_out_as_well_as_the_tool_point() {
         let mut g = parked();
         g.check("M400").unwrap();
+        g.check(ARM).unwrap();
         g.check("M42 P0 S1").unwrap();
         // Along Y = 20 the tool point stays 130 mm from the axis at (150, 150), but the
         // camera, at Y = 65, comes within 85 mm: inside the 85.5 mm keep-out.
@@ -917,6 +1024,7 @@ mod tests {
         g.check("M42 P0 S0").unwrap();
         g.check("G4 S12").unwrap();
         g.check("G1 X150 Y20").unwrap();
+        g.check(ARM).unwrap();
         let e = g.check("M42 P0 S1").unwrap_err();
         assert_eq!(e.code, GuardCode::KeepOut);
         assert!(e.message.contains("and the camera 85 mm"), "{}", e.message);
@@ -961,10 +1069,13 @@ mod tests {
     fn a_spin_keeps_the_arm_out_until_the_spin_down_is_dwelt() {
         let mut g = parked();
         g.check("M400").unwrap();
+        g.check(ARM).unwrap();
         g.check("M42 P0 S1").unwrap();
         assert_eq!(g.rotor(), Rotor::Spinning);
         assert_eq!(code(g.check("G1 X150 Y150")), Some(GuardCode::KeepOut));
-        g.check("G4 S34").unwrap();
+        for _ in 0..17 {
+            g.check("G4 S2").unwrap();
+        }
         assert_eq!(code(g.check("G1 X150 Y150")), Some(GuardCode::KeepOut));
         g.check("M42 P0 S0").unwrap();
         assert_eq!(g.rotor(), Rotor::SpinningDown { dwelt_s: 0.0 });
@@ -980,9 +1091,51 @@ mod tests {
     }
 
     #[test]
+    fn a_spin_needs_the_boards_own_off_and_is_held_in_slices() {
+        let mut g = parked();
+        // No deadline: refused, and the model is left as it was.
+        let e = g.check("M42 P0 S1").unwrap_err();
+        assert_eq!(e.code, GuardCode::OffDeadline);
+        assert_eq!(&"M42 P0 S1"[e.span.start..e.span.end], "P0 S1");
+        assert_eq!(g.rotor(), Rotor::Still);
+        // Armed and then disarmed (labrun's header): still none.
+        g.check("set global.labrun_off_at = state.upTime + 7")
+            .unwrap();
+        g.check("set global.labrun_off_at = 0").unwrap();
+        assert_eq!(code(g.check("M42 P0 S1")), Some(GuardCode::OffDeadline));
+        // Armed 7 s out: 6 s of dwells fit (upTime counts whole seconds), 6.5 do not.
+        g.check("N12 set global.labrun_off_at = state.upTime + 7 ; deadline")
+            .unwrap();
+        g.check("M42 P0 S1").unwrap();
+        assert_eq!(code(g.check("G4 S2.5")), Some(GuardCode::LongDwell));
+        assert_eq!(code(g.check("G4 P2500")), Some(GuardCode::LongDwell));
+        for l in ["G4 S2", "G4 P2000", "G4 S1.5"] {
+            g.check(l).unwrap();
+        }
+        let e = g.check("G4 S1").unwrap_err();
+        assert_eq!(e.code, GuardCode::OffDeadline);
+        assert!(e.message.contains("to 6.5 s"), "{}", e.message);
+        g.check("G4 S0.5").unwrap();
+        // A second on while it turns (a duty change) needs no new deadline.
+        g.check("M42 P0 S0.5").unwrap();
+        // The off spends the deadline: the coast may be one long dwell, the next spin arms
+        // its own.
+        g.check("M42 P0 S0").unwrap();
+        g.check("G4 S12").unwrap();
+        assert_eq!(g.rotor(), Rotor::Still);
+        assert_eq!(code(g.check("M42 P0 S1")), Some(GuardCode::OffDeadline));
+        // A deadline beyond what the board's integers hold is not labrun's line.
+        assert_eq!(
+            code(g.check("set global.labrun_off_at = state.upTime + 99999999999")),
+            Some(GuardCode::Unsupported)
+        );
+    }
+
+    #[test]
     fn a_path_that_crosses_the_cylinder_is_refused_though_both_ends_are_outside() {
         let mut g = parked();
         g.check("G1 X20 Y20").unwrap();
+        g.check(ARM).unwrap();
         g.check("M42 P0 S1").unwrap();
         // (20, 20) to (280, 280) passes over the axis at (150, 150).
         let e = g.check("G1 X280 Y280").unwrap_err();
@@ -995,6 +1148,7 @@ mod tests {
     #[test]
     fn the_centrifuge_goes_on_only_with_the_arm_clear() {
         let mut g = Guard::new(&bench());
+        g.check(ARM).unwrap();
         assert_eq!(code(g.check("M42 P0 S1")), Some(GuardCode::UnknownPosition));
         g.check("G28").unwrap();
         g.check("G1 X150 Y120").unwrap();
@@ -1090,6 +1244,7 @@ mod tests {
     #[test]
     fn an_emergency_stop_starts_the_spin_down_and_loses_the_position() {
         let mut g = parked();
+        g.check(ARM).unwrap();
         g.check("M42 P0 S1").unwrap();
         g.check("M112").unwrap();
         assert_eq!(g.rotor(), Rotor::SpinningDown { dwelt_s: 0.0 });
@@ -1108,6 +1263,7 @@ mod tests {
             line in "[GMNTXYZASPF0-9 .+*;\"{}éa-z-]{0,40}|\\PC{0,40}"
         ) {
             let mut g = parked();
+            g.check(ARM).unwrap();
             g.check("M42 P0 S1").unwrap();
             if let Err(e) = g.check(&line) {
                 proptest::prop_assert!(e.span.start <= e.span.end && e.span.end <= line.len());
@@ -1120,6 +1276,7 @@ mod tests {
     #[test]
     fn homing_z_alone_is_fine_outside_the_keep_out_while_spinning() {
         let mut g = parked();
+        g.check(ARM).unwrap();
         g.check("M42 P0 S1").unwrap();
         g.check("G28 Z").unwrap();
         assert_eq!(code(g.check("G28 X")), Some(GuardCode::KeepOut));
