@@ -3,7 +3,8 @@
 //! gets SIGINT or SIGTERM at several points of its spin, and the centrifuge must be off
 //! within `spin_slice_s` + 1 s of the signal. A spin held as one dwell would keep it on to
 //! the dwell's end, up to 34 s here. The off must be the host's line, not the board's own
-//! fallback, whose deadline is past the spin's end.
+//! fallback, whose deadline is past the spin's end. `labrun send` streaming a sliced spin
+//! to the pty gets SIGINT (Ctrl-C) the same way.
 #![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
@@ -26,6 +27,19 @@ const PROTOCOL: &str = "protocols/minimal.proto";
 enum Board {
     Pty,
     Http,
+    /// `labrun send` of [`SPIN_FILE`] over the pty.
+    Send,
+}
+
+/// A file a user might stream with `labrun send`: home, park, a 20 s spin held in 2 s slices
+/// with the board's own off armed, and the coast.
+fn spin_file() -> String {
+    let mut f = String::from(
+        "G21\nG90\nG28\nG1 Z160 F3000\nG1 X280 Y20 F9000\nM950 P0 C\"fan2\"\nM400\nset global.labrun_off_at = state.upTime + 23\nM42 P0 S1\n",
+    );
+    f.push_str(&"G4 S2\n".repeat(10));
+    f.push_str("M42 P0 S0\nG4 S12\n");
+    f
 }
 
 /// The centrifuge's power as the served board has it now.
@@ -47,20 +61,33 @@ fn wait_for(bench: &Mutex<Bench>, limit: Duration, cond: impl Fn(f64) -> bool) -
     false
 }
 
+/// What a stop did.
+struct Outcome {
+    /// From the signal until the centrifuge was off.
+    latency: Duration,
+    /// From the on until the off.
+    on_for: Duration,
+    /// The off was a line from the host (not the board's own fallback, nor a reset).
+    host_off: bool,
+    /// The host's exit code (`None`: killed by a signal).
+    code: Option<i32>,
+    stderr: String,
+}
+
 /// Runs the protocol on `board`, stops it `after` the centrifuge went on with `signal`, and
-/// gives how long the centrifuge stayed on after the signal.
+/// gives what happened; `Err` when the centrifuge never went on or stayed on 60 s after.
 fn stop_during_spin(
     k: u64,
     board: Board,
     after: Duration,
     signal: Signal,
-) -> Result<Duration, String> {
+) -> Result<Outcome, String> {
     let tmp = tempfile::tempdir().unwrap();
     let link = std::env::temp_dir().join(format!("labrun-stop-{}-{k}", std::process::id()));
     let (c, bench) = common::bench_in(PROTOCOL, 300 + k, Conditions::Clean);
     let bench: Arc<Mutex<Bench>> = bench;
     let (pty, http) = match board {
-        Board::Pty => {
+        Board::Pty | Board::Send => {
             let opts = PtyOptions {
                 link: link.clone(),
                 faults: LinkFaults::default(),
@@ -87,10 +114,17 @@ fn stop_during_spin(
         Some(s) => ("--duet", s.url()),
         None => ("--port", link.to_string_lossy().into_owned()),
     };
-    let mut child = Command::new(env!("CARGO_BIN_EXE_labrun"))
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_labrun"));
+    if let Board::Send = board {
+        let file = tmp.path().join("spin.gcode");
+        std::fs::write(&file, spin_file()).unwrap();
+        cmd.arg("send").arg(file).args([flag, &target]);
+    } else {
+        cmd.args([PROTOCOL, flag, &target, "--runs"])
+            .arg(tmp.path().join("runs"));
+    }
+    let mut child = cmd
         .current_dir(common::root())
-        .args([PROTOCOL, flag, &target, "--runs"])
-        .arg(tmp.path().join("runs"))
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -107,22 +141,19 @@ fn stop_during_spin(
     let signalled = Instant::now();
     kill(Pid::from_raw(child.id() as i32), signal).unwrap();
     let off = wait_for(&bench, Duration::from_secs(60), |p| p == 0.0);
-    let latency = signalled.elapsed();
+    let (latency, on_for) = (signalled.elapsed(), on_at.elapsed());
     let status = child.wait().unwrap();
+    let mut stderr = String::new();
+    if let Some(mut e) = child.stderr.take() {
+        let _ = std::io::Read::read_to_string(&mut e, &mut stderr);
+    }
     drop((pty, http));
     if !off {
         return Err(format!(
             "{board:?}: the centrifuge still on 60 s after {signal}"
         ));
     }
-    if status.code() != Some(130) {
-        let mut err = String::new();
-        if let Some(mut e) = child.stderr.take() {
-            let _ = std::io::Read::read_to_string(&mut e, &mut err);
-        }
-        return Err(format!("{board:?}: exit {status} after {signal}:\n{err}"));
-    }
-    // The host switched it off: the board executed the off line, the fallback never fired.
+    // Whether the board executed an off line from the host, after the on.
     let b = bench.lock().unwrap_or_else(|e| e.into_inner());
     let port = b.machine.ports.centrifuge_power.port;
     let host_off = b
@@ -130,10 +161,13 @@ fn stop_during_spin(
         .executed()
         .iter()
         .any(|e| e.command.starts_with(&format!("M42 P{port} S0")) && e.at > 0.0);
-    if !host_off {
-        return Err(format!("{board:?}: no off line from the host"));
-    }
-    Ok(latency)
+    Ok(Outcome {
+        latency,
+        on_for,
+        host_off,
+        code: status.code(),
+        stderr,
+    })
 }
 
 #[test]
@@ -149,6 +183,10 @@ fn a_stop_during_a_spin_switches_the_centrifuge_off_within_a_slice() {
         (Board::Http, 0.7, Signal::SIGTERM),
         (Board::Http, 5.0, Signal::SIGINT),
         (Board::Http, 8.5, Signal::SIGTERM),
+        (Board::Send, 1.0, Signal::SIGINT),
+        (Board::Send, 7.9, Signal::SIGINT),
+        // The host dies: the board's own off, at the deadline `spin_file` arms.
+        (Board::Send, 2.0, Signal::SIGKILL),
     ];
     let runs: Vec<_> = points
         .iter()
@@ -162,14 +200,36 @@ fn a_stop_during_a_spin_switches_the_centrifuge_off_within_a_slice() {
         .collect();
     let mut report = Vec::new();
     let mut failed = Vec::new();
-    for r in runs {
+    for (r, &(_, _, signal)) in runs.into_iter().zip(&points) {
         match r.join().unwrap() {
-            Ok((board, after, latency)) => {
-                let s = latency.as_secs_f64();
+            Ok((board, after, o)) if signal == Signal::SIGKILL => {
+                // Armed 23 s out just before the on, a 20 s spin: off 22 to 23 s after the
+                // set (state.upTime counts whole seconds), at the daemon's next look
+                // (every 0.5 s).
+                let s = o.on_for.as_secs_f64();
+                report.push(format!(
+                    "{board:?} killed at {after} s: off {s:.2} s after the on"
+                ));
+                if o.host_off || !(21.5..=24.0).contains(&s) {
+                    failed.push(format!(
+                        "{board:?} killed at {after} s: off {s:.2} s after the on (host's off line: {})",
+                        o.host_off
+                    ));
+                }
+            }
+            Ok((board, after, o)) => {
+                let s = o.latency.as_secs_f64();
                 report.push(format!(
                     "{board:?} at {after} s: off {s:.2} s after the signal"
                 ));
-                if s > slice + 1.0 {
+                if o.code != Some(130) {
+                    failed.push(format!(
+                        "{board:?} at {after} s: exit {:?} after {signal}:\n{}",
+                        o.code, o.stderr
+                    ));
+                } else if !o.host_off {
+                    failed.push(format!("{board:?} at {after} s: no off line from the host"));
+                } else if s > slice + 1.0 {
                     failed.push(format!("{board:?} at {after} s: {s:.2} s > {slice} + 1 s"));
                 }
             }

@@ -448,19 +448,34 @@ pub(crate) fn send(a: SendArgs) -> u8 {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let start = Instant::now();
+    // The guard again, line by line as each is sent, for what the board is doing now: a stop
+    // during a spin switches the centrifuge off first (the file holds a spin in slices, so
+    // the line in flight ends within one).
+    let mut live = crate::guard::Guard::new(&machine);
     for l in &lines {
         if stop.load(Ordering::SeqCst) {
             bar.abandon_with_message("interrupted");
+            let off = if live.rotor() == crate::guard::Rotor::Spinning {
+                let line = format!("M42 P{} S0", machine.ports.centrifuge_power.port);
+                match g.send(&line) {
+                    Ok(_) => format!("switched the centrifuge off ({line}), then "),
+                    Err(e) => format!("could not switch the centrifuge off ({e}); "),
+                }
+            } else {
+                String::new()
+            };
             // M112 over USB waits behind the command the board is running; queued moves
             // stop where they are.
             let _ = g.emergency_stop();
             eprintln!(
-                "labrun: stopped after {} of {} lines; sent M112 (emergency stop: the board halts and must be reset with M999)",
+                "labrun: stopped after {} of {} lines; {off}sent M112 (emergency stop: the board halts and must be reset with M999)",
                 bar.position(),
                 lines.len()
             );
             return EXIT_INTERRUPTED;
         }
+        // It passed the check above, from the same start.
+        let _ = live.check(l);
         if let Err(e) = g.send(l) {
             bar.abandon();
             eprintln!("{:?}", miette::Report::new(e));

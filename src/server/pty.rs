@@ -218,6 +218,19 @@ fn run(
             Ok(_) | Err(nix::errno::Errno::EINTR) => {}
             Err(e) => return Err(e.into()),
         }
+        // A board's clock runs whether or not a host talks to it: its daemon.g switches the
+        // centrifuge off at the deadline of a spin whose host went silent.
+        if opts.realtime && !held {
+            let mut b = lock(bench);
+            let now = t0 + start.elapsed().as_secs_f64();
+            if b.firmware.clock() < now {
+                b.firmware.advance_to(now);
+                let Bench {
+                    firmware, world, ..
+                } = &mut *b;
+                world.apply(firmware);
+            }
+        }
         // A board reads one line at a time: while a reply is still to be sent, the next
         // line waits in the pty's buffer.
         if outgoing.is_empty() && incoming.is_empty() && !held {
