@@ -11,6 +11,8 @@ cargo fmt --check
 cargo clippy --all-targets --locked -- -D warnings
 cargo test --all-targets --locked
 cargo test --doc --locked
+# The API's documentation: no link to an item the library does not export.
+RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked
 
 # The compile core on its own: the language, plan, codegen and guard tests build and pass
 # with no default feature, so without OpenCV, a serial port, a network or a pty.

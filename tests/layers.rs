@@ -37,6 +37,13 @@ const RULES: &[Rule] = &[
         forbidden: &["backend", "exec", "vision", "driver"],
     },
     Rule {
+        why: "vision is judged by the simulator's frames, never built from it: it names no \
+              simulator, transport or runtime module",
+        under: &["vision"],
+        except: &[],
+        forbidden: &["sim", "server", "trials", "cli", "exec", "backend"],
+    },
+    Rule {
         why: "the compile stages depend on no I/O, runtime or simulator module",
         under: &["syntax", "plan", "codegen"],
         except: &[],

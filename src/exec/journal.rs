@@ -9,7 +9,7 @@
 //! stopped early: the error and the ledger, tubes in doubt marked), `end` (the run finished,
 //! with the ledger), `operator` (the operator carried out a step: its message and who
 //! answered, `auto` or `terminal`), `settle` (a person said where a tube in doubt is, with
-//! `resume --tube`), `resume` (the run resumes: what it does first, see [`super::resume`]). A step a resume carries on from its middle has a `step` record with
+//! `resume --tube`), `resume` (the run resumes: what it does first, see [`super::Resume`]). A step a resume carries on from its middle has a `step` record with
 //! `from_line`, the first line it sends. Every record has `t`, seconds of machine time.
 //!
 //! Steps and lines count from 1 everywhere in the journal (`step`, `from_line`, the `resume`

@@ -15,7 +15,7 @@
 
 pub mod journal;
 mod ledger;
-pub mod resume;
+pub(crate) mod resume;
 
 pub use journal::Journal;
 pub use ledger::{Entry, Ledger, Transfer, Where};
@@ -570,7 +570,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             .is_some_and(|a| !a.is_empty() && a.iter().all(|h| h.as_bool() == Some(true))))
     }
 
-    /// Resumes a run as `r` says (see [`resume`]): the line in flight settled, the centrifuge
+    /// Resumes a run as `r` says (see [`Resume`]): the line in flight settled, the centrifuge
     /// off, the board homed again if need be, a fresh detect that must agree with the ledger,
     /// then the plan from where it stopped, and the footer. Stops safely like [`Self::run`].
     pub fn resume(&mut self, r: &resume::Resume, n: usize) -> Result<RunReport, ExecError> {

@@ -18,6 +18,11 @@ use crate::units::{Length, Rcf, Rpm, Volume};
 /// and twice the clearance the simulated world asks of the arm.
 pub const KEEP_OUT_MARGIN_MM: f64 = 20.0;
 
+/// How far off a tube's centre the gripper may close and still take it, mm: its fingers
+/// close on the cap's collar within this XY distance. The simulated world grips within it;
+/// vision's evaluation counts a position it would act on that is further off as misplaced.
+pub const GRIP_TOLERANCE_MM: f64 = 0.8;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Machine {

@@ -111,6 +111,10 @@ mod tests {
     use super::*;
     use crate::machine::{builtin, load_machine};
 
+    fn load(bucket: usize, mass_g: f64) -> Load {
+        Load { bucket, mass_g }
+    }
+
     fn machine(buckets: u32) -> Machine {
         let mut m = load_machine(builtin("benchtop").unwrap()).unwrap();
         m.centrifuge.buckets = buckets;
@@ -120,32 +124,14 @@ mod tests {
     #[test]
     fn an_opposite_pair_of_equal_masses_balances() {
         let m = machine(2);
-        let s = imbalance(
-            &m,
-            &[
-                Load {
-                    bucket: 0,
-                    mass_g: 1.6,
-                },
-                Load {
-                    bucket: 1,
-                    mass_g: 1.6,
-                },
-            ],
-        );
+        let s = imbalance(&m, &[load(0, 1.6), load(1, 1.6)]);
         assert!(s.norm() < 1e-12);
     }
 
     #[test]
     fn three_equal_tubes_at_120_degrees_balance_without_any_pair() {
         let m = machine(6);
-        let loads: Vec<Load> = [0, 2, 4]
-            .iter()
-            .map(|&b| Load {
-                bucket: b,
-                mass_g: 1.5,
-            })
-            .collect();
+        let loads: Vec<Load> = [0, 2, 4].iter().map(|&b| load(b, 1.5)).collect();
         assert!(imbalance(&m, &loads).norm() < 1e-9);
         // Two of them alone do not.
         assert!((imbalance(&m, &loads[..2]).norm() - 1.5).abs() < 1e-9);
@@ -154,19 +140,7 @@ mod tests {
     #[test]
     fn adjacent_pair_is_unbalanced_even_if_masses_match() {
         let m = machine(6);
-        let s = imbalance(
-            &m,
-            &[
-                Load {
-                    bucket: 0,
-                    mass_g: 1.5,
-                },
-                Load {
-                    bucket: 1,
-                    mass_g: 1.5,
-                },
-            ],
-        );
+        let s = imbalance(&m, &[load(0, 1.5), load(1, 1.5)]);
         // |u0 + u1| = 2 cos 30° = √3.
         assert!((s.norm() - 1.5 * 3f64.sqrt()).abs() < 1e-9);
     }
@@ -176,10 +150,7 @@ mod tests {
         let m = machine(2);
         let fix = suggest_balance(
             &m,
-            &[Load {
-                bucket: 0,
-                mass_g: 1.6,
-            }],
+            &[load(0, 1.6)],
             &["lysate"],
             &[("balance", 1.6), ("other", 1.2)],
         );
@@ -195,15 +166,7 @@ mod tests {
     #[test]
     fn suggests_a_new_tube_of_the_right_volume() {
         let m = machine(2);
-        let fix = suggest_balance(
-            &m,
-            &[Load {
-                bucket: 0,
-                mass_g: 1.6,
-            }],
-            &["lysate"],
-            &[],
-        );
+        let fix = suggest_balance(&m, &[load(0, 1.6)], &["lysate"], &[]);
         match fix {
             Some(BalanceFix::LoadNew {
                 bucket: 1,
@@ -216,16 +179,7 @@ mod tests {
     #[test]
     fn suggests_topping_up_the_lighter_tube_when_the_rotor_is_full() {
         let m = machine(2);
-        let loads = [
-            Load {
-                bucket: 0,
-                mass_g: 1.6,
-            },
-            Load {
-                bucket: 1,
-                mass_g: 1.3,
-            },
-        ];
+        let loads = [load(0, 1.6), load(1, 1.3)];
         // Both topping `balance` up to 600 µL and taking `lysate` down to 300 µL balance it
         // exactly; labrun never suggests taking sample away when adding water works.
         let fix = suggest_balance(&m, &loads, &["lysate", "balance"], &[]);
@@ -241,16 +195,7 @@ mod tests {
     #[test]
     fn no_single_change_can_balance_two_adjacent_tubes_in_a_six_rotor() {
         let m = machine(6);
-        let loads = [
-            Load {
-                bucket: 0,
-                mass_g: 1.5,
-            },
-            Load {
-                bucket: 1,
-                mass_g: 1.5,
-            },
-        ];
+        let loads = [load(0, 1.5), load(1, 1.5)];
         // The opposite of their resultant lies between buckets 3 and 4: no one bucket is on it.
         assert_eq!(
             suggest_balance(&m, &loads, &["a", "b"], &[("c", 1.5)]),

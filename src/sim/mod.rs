@@ -1,14 +1,14 @@
 //! The simulated bench (DESIGN.md, "Simulator"): one model that both the in-process backend
 //! and the pty-served firmware use.
 //!
-//! Built so far: [`firmware`], the Duet 2 running RepRapFirmware 3.5 as labrun drives it over
+//! [`Firmware`] is the Duet 2 running RepRapFirmware 3.5 as labrun drives it over
 //! USB. It reads one line at a time and answers as RRF does (`ok`, `Error: …`, `Warning: …`,
 //! M114, M115, M409 JSON), enforces the soft limits and the homing rule, times every move as a
 //! trapezoid from the machine file's feed rates and accelerations on a simulated clock, and
-//! adds a little repeatability noise to where the arm really ends up. [`world`] is the bench
+//! adds a little repeatability noise to where the arm really ends up. [`World`] is the bench
 //! around it (tubes, tool, rotor, faults), driven by the firmware's output events and the
 //! arm's actual positions. [`estimate`] times a plan on the firmware model. The camera is
-//! the renderer's, wired to the world in `backend::SimBench`. No I/O happens here and
+//! the renderer's, wired to the world in [`SimBench`]. No I/O happens here and
 //! nothing in it panics on any input.
 
 /// Machine time one capture takes: the camera driver reads three frames (two may be stale in
@@ -28,15 +28,15 @@ pub enum Family {
     Varied,
 }
 
-pub mod bench;
+pub(crate) mod bench;
 pub mod estimate;
-pub mod firmware;
-pub mod host;
+pub(crate) mod firmware;
+pub(crate) mod host;
 pub mod link;
-pub mod marlin;
+pub(crate) mod marlin;
 pub mod render;
 pub mod varied;
-pub mod world;
+pub(crate) mod world;
 
 pub use bench::{Bench, Injection};
 pub use host::{SimBench, SimGantry};

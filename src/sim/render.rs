@@ -3,7 +3,7 @@
 //! A frame is the machine's camera (1280x720 BGR for the reference bench) looking straight
 //! down on the bucket plane from its capture pose, displaced by the scene's pose error. Every
 //! part lies on the bucket plane (no parallax) and is drawn analytically: each pixel maps to
-//! the plane through the true camera ([`PlaneCamera::to_plane`]) and each part's edge is
+//! the plane through the true camera (`PlaneCamera::to_plane`) and each part's edge is
 //! anti-aliased by its exact signed distance (a 1 px box filter), so drawn centres match
 //! the [`Truth`] to a small fraction of a pixel (the test checks < 0.1 px).
 //!
@@ -794,11 +794,7 @@ fn draw_base(
             }
             1 => {
                 let t = ((d - (p.body - 1.6)) / 1.6).clamp(0.0, 1.0);
-                let facing = if d > 0.0 {
-                    (q.x * light.x + q.y * light.y) / d
-                } else {
-                    0.0
-                };
+                let facing = facing(q, d, light);
                 let k = 1.0 - 0.42 * t * t + 0.12 * t * facing;
                 let tex = 2.5 * vnoise(seed ^ 3, wx / 6.0, wy / 6.0) + 1.2 * grain;
                 px(body, k as f32, tex, 0.7)
@@ -816,11 +812,7 @@ fn draw_base(
                 let phi = q.y.atan2(q.x);
                 let sheen = 5.0 * (2.0 * (phi - light_angle)).cos() as f32;
                 let bevel = smoothstep(p.rotor - 0.7, p.rotor, d) as f32;
-                let facing = if d > 0.0 {
-                    (q.x * light.x + q.y * light.y) / d
-                } else {
-                    0.0
-                };
+                let facing = facing(q, d, light);
                 let edge = bevel * (28.0 + 14.0 * facing as f32);
                 px(
                     anodised,
@@ -859,19 +851,16 @@ fn draw_base(
 
 /// A bucket: cut-out gap, collar with a bright chamfer, and the dark hole.
 fn draw_bucket(cv: &mut Canvas, c: Point2<f64>, p: &Proportions, seed: u64, light: Vector2<f64>) {
-    let s = cv.s;
     let h = p.hole;
     let radii = [f64::INFINITY, p.cutout, p.collar, 1.5 * h, 1.05 * h, h];
     let metal = [156.0f32, 159.0, 163.0];
-    cv.apply(c, Some(p.cutout), |q, out| {
-        let d = q.norm();
-        let facing = if d > 0.0 {
-            ((q.x * light.x + q.y * light.y) / d) as f32
-        } else {
-            0.0
-        };
-        let under = *out;
-        *out = layered(s, d, &radii, |k| match k {
+    draw_rings(
+        cv,
+        c,
+        p.cutout,
+        light,
+        &radii,
+        |k, d, facing, under| match k {
             0 => under,
             1 => grey(18.0, 0.15),
             2 => px(metal, 0.66 + 0.08 * facing, 0.0, 0.4),
@@ -889,8 +878,9 @@ fn draw_bucket(cv: &mut Canvas, c: Point2<f64>, p: &Proportions, seed: u64, ligh
                 let lit = 18.0 * smoothstep(0.9, 1.0, r) as f32 * (-facing).max(0.0);
                 grey(14.0 + wall + lit, 0.12)
             }
-        });
-    });
+        },
+        |_, _, v| v,
+    );
 }
 
 /// A small steel stud (a bucket's pivot pin).
@@ -905,6 +895,16 @@ fn draw_stud(cv: &mut Canvas, c: Point2<f64>, r: f64, color: [f32; 3], light: Ve
             *out = lerp(*out, px(color, k, 0.0, 0.9), a);
         }
     });
+}
+
+/// How far the point `q` (at `d` from the centre) faces the lamp: the cosine between its
+/// outward direction and the light's; 0 at the centre.
+fn facing(q: Vector2<f64>, d: f64, light: Vector2<f64>) -> f64 {
+    if d > 0.0 {
+        (q.x * light.x + q.y * light.y) / d
+    } else {
+        0.0
+    }
 }
 
 /// A specular highlight: a small hot spot and a broad sheen around it, toward the lamp.
@@ -932,16 +932,15 @@ fn draw_cap(
         color[2] * (1.0 + 0.04 * hash(seed, 2, 0)),
     ];
     let radii = [f64::INFINITY, p.cap, p.cap_face];
-    let hc = light * 0.38 * h;
-    cv.apply(c, Some(p.cap), |q, out| {
-        let d = q.norm();
-        let facing = if d > 0.0 {
-            ((q.x * light.x + q.y * light.y) / d) as f32
-        } else {
-            0.0
-        };
-        let under = *out;
-        let mut v = layered(s, d, &radii, |k| match k {
+    let glint = (0.08 * h, 130.0, 12.0);
+    draw_round_cap(
+        cv,
+        c,
+        p,
+        light,
+        radii,
+        glint,
+        |k, d, facing, under| match k {
             0 => under,
             1 => px(tint, 0.17 + 0.03 * facing, 12.0, 1.0),
             _ => {
@@ -955,14 +954,8 @@ fn draw_cap(
                     1.0,
                 )
             }
-        });
-        let inside = cover(p.cap - d, s);
-        let hl = inside * highlight(q, hc, 0.08 * h, 130.0, 12.0);
-        v[0] += hl;
-        v[1] += hl;
-        v[2] += hl;
-        *out = v;
-    });
+        },
+    );
 }
 
 /// A clear tube: the dark hole shows through frosted plastic; a bright thin rim, a plug ring
@@ -972,16 +965,15 @@ fn draw_clear(cv: &mut Canvas, c: Point2<f64>, p: &Proportions, light: Vector2<f
     let h = p.hole;
     let rim_in = 0.9 * h;
     let radii = [f64::INFINITY, p.cap, rim_in];
-    let hc = light * 0.38 * h;
-    cv.apply(c, Some(p.cap), |q, out| {
-        let d = q.norm();
-        let facing = if d > 0.0 {
-            ((q.x * light.x + q.y * light.y) / d) as f32
-        } else {
-            0.0
-        };
-        let under = *out;
-        let mut v = layered(s, d, &radii, |k| match k {
+    let glint = (0.1 * h, 190.0, 30.0);
+    draw_round_cap(
+        cv,
+        c,
+        p,
+        light,
+        radii,
+        glint,
+        |k, d, facing, under| match k {
             0 => under,
             1 => {
                 let t = ((d - rim_in) / (p.cap - rim_in)) as f32;
@@ -1001,13 +993,55 @@ fn draw_clear(cv: &mut Canvas, c: Point2<f64>, p: &Proportions, light: Vector2<f
                 v[3] = 1.0;
                 v
             }
-        });
+        },
+    );
+}
+
+/// A round cap over the hole at `c`, seen from above: the layers of `radii` (what lies under
+/// it, then the cap's rings inward), each shaded by `layer(k, d, facing, under)` (the layer,
+/// the distance from the centre, how far the point faces the lamp, the pixel under the cap),
+/// and the lamp's highlight on the cap (`glint`: its core radius, hot and sheen levels).
+fn draw_round_cap(
+    cv: &mut Canvas,
+    c: Point2<f64>,
+    p: &Proportions,
+    light: Vector2<f64>,
+    radii: [f64; 3],
+    (core_r, hot, sheen): (f64, f32, f32),
+    layer: impl Fn(usize, f64, f32, Px) -> Px,
+) {
+    let s = cv.s;
+    let hc = light * 0.38 * p.hole;
+    draw_rings(cv, c, p.cap, light, &radii, layer, |q, d, mut v| {
         let inside = cover(p.cap - d, s);
-        let hl = inside * highlight(q, hc, 0.1 * h, 190.0, 30.0);
+        let hl = inside * highlight(q, hc, core_r, hot, sheen);
         v[0] += hl;
         v[1] += hl;
         v[2] += hl;
-        *out = v;
+        v
+    });
+}
+
+/// Concentric rings at `c`, out to `reach`, seen from above: the layers of `radii` (what
+/// lies under them, then each ring inward), each shaded by `layer(k, d, facing, under)` (the
+/// layer, the distance from the centre, how far the point faces the lamp, the pixel under
+/// them), then `finish(q, d, pixel)`.
+fn draw_rings(
+    cv: &mut Canvas,
+    c: Point2<f64>,
+    reach: f64,
+    light: Vector2<f64>,
+    radii: &[f64],
+    layer: impl Fn(usize, f64, f32, Px) -> Px,
+    finish: impl Fn(Vector2<f64>, f64, Px) -> Px,
+) {
+    let s = cv.s;
+    cv.apply(c, Some(reach), |q, out| {
+        let d = q.norm();
+        let facing = facing(q, d, light) as f32;
+        let under = *out;
+        let v = layered(s, d, radii, |k| layer(k, d, facing, under));
+        *out = finish(q, d, v);
     });
 }
 
@@ -1069,11 +1103,7 @@ fn draw_round(cv: &mut Canvas, d: &Distractor, light: Vector2<f64>) {
         let a = cover(r - dist, s);
         if a > 0.0 {
             // A flat lid, coin or cap lying top up: a rounded rim band and a raised lip ring.
-            let facing = if dist > 0.0 {
-                (q.x * light.x + q.y * light.y) / dist
-            } else {
-                0.0
-            };
+            let facing = facing(q, dist, light);
             let band = cover(dist - 0.88 * r, s);
             let lip = cover(0.04 * r - (dist - 0.72 * r).abs(), s);
             let k = 0.95 + 0.05 * (q.x * light.x + q.y * light.y) / r;
@@ -1106,20 +1136,17 @@ fn draw_mark(cv: &mut Canvas, at: Point2<f64>, f: &Fiducial) {
 }
 
 fn draw_recess(cv: &mut Canvas, d: &Distractor, p: &Proportions, light: Vector2<f64>) {
-    let s = cv.s;
     let r = d.radius_mm;
     let chamfer = r + 0.12 * p.hole;
     let color = bgr(d.color_bgr);
     let radii = [f64::INFINITY, chamfer, r];
-    cv.apply(Point2::from(d.at_mm), Some(chamfer), |q, out| {
-        let dist = q.norm();
-        let facing = if dist > 0.0 {
-            ((q.x * light.x + q.y * light.y) / dist) as f32
-        } else {
-            0.0
-        };
-        let under = *out;
-        *out = layered(s, dist, &radii, |k| match k {
+    draw_rings(
+        cv,
+        Point2::from(d.at_mm),
+        chamfer,
+        light,
+        &radii,
+        |k, dist, facing, under| match k {
             0 => under,
             1 => grey(105.0 + 25.0 * facing, 0.8),
             _ => {
@@ -1128,8 +1155,9 @@ fn draw_recess(cv: &mut Canvas, d: &Distractor, p: &Proportions, light: Vector2<
                 let lit = 15.0 * smoothstep(0.9, 1.0, t) as f32 * (-facing).max(0.0);
                 px(color, 1.0, wall + lit, 0.12)
             }
-        });
-    });
+        },
+        |_, _, v| v,
+    );
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -56,11 +56,6 @@ use crate::sim::render::{Distractor, DistractorKind, Scene};
 /// Time slack when deciding whether a spin-down has ended, s.
 const TIME_EPS: f64 = 1e-6;
 
-/// The default removal tolerance, mm: the fingers close on a cap collar within this XY
-/// distance of the tube's centre. Vision's evaluation counts a position it would act on
-/// that is further off than this as misplaced.
-pub const REMOVAL_MM: f64 = 0.8;
-
 /// How close the arm must be, mm. See the module documentation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Tolerances {
@@ -79,7 +74,7 @@ pub struct Tolerances {
 impl Default for Tolerances {
     fn default() -> Self {
         Tolerances {
-            removal_mm: REMOVAL_MM,
+            removal_mm: crate::machine::GRIP_TOLERANCE_MM,
             insertion_mm: 2.0,
             height_mm: 1.5,
             dock_mm: 2.0,

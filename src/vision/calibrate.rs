@@ -422,7 +422,7 @@ fn fit_circle(points_mm: &[[f64; 2]], refinements: usize) -> Result<RotorFit, Vi
 }
 
 /// [`register_rotor`] from bucket centres seen in images taken by `cam`: each pixel is
-/// mapped to the bucket plane with [`PlaneCamera::to_plane`] first, so the centre comes out
+/// mapped to the bucket plane with `PlaneCamera::to_plane` first, so the centre comes out
 /// in the gantry frame.
 pub fn register_rotor_from_pixels(
     px: &[[f64; 2]],

@@ -57,14 +57,14 @@ impl PlaneCamera {
         self.fx / self.height
     }
 
-    pub fn to_px(&self, p: Point2<f64>) -> Point2<f64> {
+    pub fn to_px(self, p: Point2<f64>) -> Point2<f64> {
         Point2::new(
             self.cx + self.fx * (p.x - self.lens_xy.x) / self.height,
             self.cy + self.fy * (p.y - self.lens_xy.y) / self.height,
         )
     }
 
-    pub fn to_plane(&self, px: Point2<f64>) -> Point2<f64> {
+    pub fn to_plane(self, px: Point2<f64>) -> Point2<f64> {
         Point2::new(
             self.lens_xy.x + (px.x - self.cx) * self.height / self.fx,
             self.lens_xy.y + (px.y - self.cy) * self.height / self.fy,
@@ -193,7 +193,7 @@ impl PlaneMap {
         rms.is_finite().then_some((map, rms))
     }
 
-    pub fn to_plane(&self, px: Point2<f64>) -> Point2<f64> {
+    pub fn to_plane(self, px: Point2<f64>) -> Point2<f64> {
         let n = self.lens.undistort(px);
         let p = self.h * Vector3::new(n.x, n.y, 1.0);
         Point2::new(p.x / p.z, p.y / p.z)

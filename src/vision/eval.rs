@@ -89,7 +89,7 @@ pub struct FrameResult {
     pub confident_wrong: usize,
     /// A bucket given with a confidence of at least [`LOW_CONFIDENCE`] whose reported gantry
     /// position is further from the truth than the removal tolerance
-    /// ([`crate::sim::world::REMOVAL_MM`]): a run would reach for it and miss.
+    /// ([`crate::machine::GRIP_TOLERANCE_MM`]): a run would reach for it and miss.
     pub confident_misplaced: usize,
     /// Each matched bucket's confidence, and whether its reading was right.
     pub readings: Vec<(f64, bool)>,
@@ -373,7 +373,7 @@ fn gantry_errors(
         let px = Point2::new(b.center_px[0], b.center_px[1]);
         let err = |g: [f64; 2]| (Point2::new(g[0], g[1]) - truth).norm();
         let reported = err(b.gantry_mm);
-        if b.confidence >= LOW_CONFIDENCE && reported > crate::sim::world::REMOVAL_MM {
+        if b.confidence >= LOW_CONFIDENCE && reported > crate::machine::GRIP_TOLERANCE_MM {
             misplaced += 1;
         }
         out[0].push(reported);
@@ -522,7 +522,7 @@ impl Report {
             self.low_confidence_buckets,
             self.flagged_wrong,
             self.confidently_wrong,
-            crate::sim::world::REMOVAL_MM,
+            crate::machine::GRIP_TOLERANCE_MM,
             self.confidently_misplaced,
             self.center_error_px.p50,
             self.center_error_px.p95,

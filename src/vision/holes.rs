@@ -3,7 +3,7 @@
 //! Nothing here knows what a bucket, a rim or a rotor looks like. It knows one thing: a hole
 //! (or a cap over it) has a circular edge of a known radius, darker or brighter inside than
 //! out. Two steps:
-//! - **Votes** ([`votes`]): every strong gradient votes for the centres it could belong to,
+//! - **Votes** (`votes`): every strong gradient votes for the centres it could belong to,
 //!   along its gradient line at each radius of the window, on both sides, as OpenCV's
 //!   `HOUGH_GRADIENT` does; a circle's edge piles its votes on its centre, whatever colour
 //!   and shape surround it. Peaks of the smoothed accumulator are candidate centres.

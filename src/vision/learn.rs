@@ -98,13 +98,13 @@ pub struct BenchFit {
     pub mark: Option<MarkFit>,
 }
 
-/// What [`learn_mark`] learned of the rotor's mark.
+/// What `learn_mark` learned of the rotor's mark.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MarkFit {
     /// The declared mark with its radius, angle and look as learned (its size as declared).
     pub fiducial: Fiducial,
     /// The frames it was looked for on, and how many of them it stood out in: by at least
-    /// half of [`MARK_CONTRAST`] more than at any other place a turn of the rotor could put
+    /// half of `MARK_CONTRAST` more than at any other place a turn of the rotor could put
     /// it.
     pub frames: usize,
     pub stood_out: usize,

@@ -5,7 +5,7 @@
 //! gantry frame; `camera` maps pixels to the bucket plane.
 
 pub mod calibrate;
-pub mod camera;
+pub(crate) mod camera;
 pub mod detect;
 mod error;
 pub mod eval;

@@ -20,8 +20,8 @@
 
 mod draw;
 mod post;
-pub mod raster;
-pub mod scene;
+pub(crate) mod raster;
+pub(crate) mod scene;
 
 use std::path::Path;
 
