@@ -315,3 +315,6 @@ pub fn fast_serial() -> labrun::backend::serial::SerialOptions {
         ..labrun::backend::serial::SerialOptions::default()
     }
 }
+
+#[cfg(feature = "sim-server")]
+pub mod stop;
