@@ -204,6 +204,11 @@ fn a_settlement_the_camera_contradicts_is_refused() {
         "a settlement the camera contradicts ran on:\n{out}{err}"
     );
     assert!(err.contains("bucket 1"), "{err}");
+    // The stop names the settlement the frame contradicts.
+    assert!(
+        err.contains("`--tube sample=bucket 1`") && err.contains("contradicts"),
+        "{err}"
+    );
     let after = records(&dir);
     let settle = after
         .iter()

@@ -355,6 +355,9 @@ pub struct Executor<'a, G: Gantry, C: Camera> {
     rotor_deg: f64,
     /// The rotor angle before the last spin, until a detect has checked that it turned.
     spun_from: Option<f64>,
+    /// Where a person said a tube in doubt is (tube, place), until the camera confirms the
+    /// rotor: a frame that contradicts it names it.
+    settlements: Vec<(String, String)>,
     /// Set (by a signal handler) to stop the run safely before the next line.
     interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     /// Every line goes through it before it is sent: soft limits, the keep-out.
@@ -384,6 +387,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             grip_close: codegen::gripper_command(m, false).unwrap_or_default(),
             rotor_deg: 0.0,
             spun_from: None,
+            settlements: Vec::new(),
             interrupt: None,
             guard: Guard::new(m),
             answerer: Answerer::Auto,
@@ -578,6 +582,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
         self.ledger = r.ledger.clone();
         self.rotor_deg = r.rotor_deg.unwrap_or(0.0);
         self.spun_from = r.spun_from;
+        self.settlements = r.settlements.clone();
         let result = self.resume_steps(r, n, &mut report);
         self.conclude(result, report)
     }
@@ -878,6 +883,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             match verdict {
                 Ok(angle) => {
                     self.ledger.confirmed();
+                    self.settlements.clear();
                     if let Some(before) = self.spun_from.take() {
                         let period = 360.0 / n as f64;
                         let diff = (angle - before).rem_euclid(period);
@@ -1020,7 +1026,19 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                         };
                         (!ok).then(|| match t {
                             Some(t) => {
-                                format!("bucket {} should hold `{t}` but shows {looks}", i + 1)
+                                let said = self
+                                    .settlements
+                                    .iter()
+                                    .find(|(tube, _)| tube == t)
+                                    .map_or(String::new(), |(tube, at)| {
+                                        format!(
+                                            ", where a person said it is (`--tube {tube}={at}`): the camera contradicts that"
+                                        )
+                                    });
+                                format!(
+                                    "bucket {} should hold `{t}` but shows {looks}{said}",
+                                    i + 1
+                                )
                             }
                             None => format!("bucket {} should be empty but shows {looks}", i + 1),
                         })

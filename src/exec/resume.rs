@@ -153,6 +153,9 @@ pub struct Replay {
     pub ending: Ending,
     /// Tubes the camera put in doubt, as the last `stop` record says.
     pub doubts: Vec<(String, String)>,
+    /// Where a person said a tube in doubt is (`--tube TUBE=PLACE`: the tube and the
+    /// place), since the camera last confirmed the rotor.
+    pub settlements: Vec<(String, String)>,
     /// How many times the run was resumed before.
     pub resumes: usize,
     /// The record of the run: what ran where.
@@ -278,6 +281,7 @@ impl Replay {
             operator_done: false,
             ending: Ending::CutOff,
             doubts: Vec::new(),
+            settlements: Vec::new(),
             resumes: 0,
             run: run.clone(),
         };
@@ -415,6 +419,10 @@ impl Replay {
                     if !matches!(action, StepAction::Detect { .. } | StepAction::Spin { .. }) {
                         r.respin = false;
                     }
+                    if matches!(action, StepAction::Detect { .. }) {
+                        // The camera confirmed the rotor: what a person said is seen now.
+                        r.settlements.clear();
+                    }
                     cur = None;
                     r.next = *n;
                     r.started = false;
@@ -512,6 +520,7 @@ impl Replay {
     /// takes it, and the gripper line in doubt is settled with it.
     fn settled(&mut self, tube: &str, place: &Place) -> Result<(), String> {
         self.ledger.settle(tube, place)?;
+        self.settlements.push((tube.to_owned(), place.to_string()));
         self.in_flight = None;
         self.doubts.retain(|(t, _)| t != tube);
         Ok(())
@@ -556,6 +565,9 @@ pub struct Resume {
     pub ledger: Ledger,
     pub rotor_deg: Option<f64>,
     pub spun_from: Option<f64>,
+    /// [`Replay::settlements`]: a frame that contradicts one names it.
+    #[serde(skip)]
+    pub settlements: Vec<(String, String)>,
 }
 
 fn one_based<S: serde::Serializer>(n: &usize, s: S) -> Result<S::Ok, S::Error> {
@@ -587,6 +599,7 @@ impl Resume {
             ledger: r.ledger.clone(),
             rotor_deg: r.rotor_deg,
             spun_from: r.spun_from,
+            settlements: r.settlements.clone(),
         };
         if out.spin_down {
             notes.push(format!(
