@@ -98,14 +98,7 @@ const FIRST_POLL: Duration = Duration::from_millis(2);
 /// When a `G4` sent now should end (its dwell from now; a wait for queued moves first
 /// may make it later), or `None` for any other line.
 fn dwell_end(line: &str) -> Option<Instant> {
-    Instant::now().checked_add(dwell_of(line)?)
-}
-
-/// A `G4`'s dwell; `None` for any other line.
-fn dwell_of(line: &str) -> Option<Duration> {
-    let code = gcode::strip_comment(line);
-    let mut words = code.split_whitespace();
-    (words.next().and_then(gcode::command) == Some(('G', 4))).then(|| gcode::dwell(words))
+    Instant::now().checked_add(gcode::dwell_of(line)?)
 }
 
 /// How long each kind of line may take before it counts as timed out.
@@ -140,7 +133,7 @@ impl Default for Timeouts {
 impl Timeouts {
     /// How long `line` may take, from when it is sent until it has run.
     pub fn for_line(&self, line: &str) -> Duration {
-        if let Some(d) = dwell_of(line) {
+        if let Some(d) = gcode::dwell_of(line) {
             return self
                 .wait
                 .saturating_add(d)

@@ -194,12 +194,7 @@ impl Lines {
 
     /// A G4's dwell, seconds (0 for any other line).
     fn dwell(&self, line: &str) -> f64 {
-        let mut words = line.split_whitespace();
-        if words.next().and_then(gcode::command) == Some(('G', 4)) {
-            gcode::dwell(words).as_secs_f64()
-        } else {
-            0.0
-        }
+        gcode::dwell_of(line).map_or(0.0, |d| d.as_secs_f64())
     }
 
     /// A dwell long enough for the rotor to coast to a stop.

@@ -31,6 +31,12 @@ pub fn dwell<'a>(words: impl Iterator<Item = &'a str>) -> Duration {
     Duration::try_from_secs_f64(secs).unwrap_or_default()
 }
 
+/// The dwell of a `G4` line (its comment aside); `None` for any other line.
+pub fn dwell_of(line: &str) -> Option<Duration> {
+    let mut words = strip_comment(line).split_whitespace();
+    (words.next().and_then(command) == Some(('G', 4))).then(|| dwell(words))
+}
+
 /// The line without its comment (a `;` outside a quoted string).
 pub fn strip_comment(line: &str) -> &str {
     let mut quoted = false;

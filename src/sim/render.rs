@@ -860,8 +860,7 @@ fn draw_bucket(cv: &mut Canvas, c: Point2<f64>, p: &Proportions, seed: u64, ligh
         p.cutout,
         light,
         &radii,
-        |k, d, facing, under| match k {
-            0 => under,
+        |k, d, facing, _| match k {
             1 => grey(18.0, 0.15),
             2 => px(metal, 0.66 + 0.08 * facing, 0.0, 0.4),
             3 => {
@@ -933,29 +932,20 @@ fn draw_cap(
     ];
     let radii = [f64::INFINITY, p.cap, p.cap_face];
     let glint = (0.08 * h, 130.0, 12.0);
-    draw_round_cap(
-        cv,
-        c,
-        p,
-        light,
-        radii,
-        glint,
-        |k, d, facing, under| match k {
-            0 => under,
-            1 => px(tint, 0.17 + 0.03 * facing, 12.0, 1.0),
-            _ => {
-                let t = (d / p.cap_face) as f32;
-                let plug = 0.03 * h - (d - 0.45 * h).abs();
-                let ring = cover(plug, s);
-                px(
-                    tint,
-                    (0.88 + 0.18 * (1.0 - t * t)) * (1.0 - 0.14 * ring),
-                    0.0,
-                    1.0,
-                )
-            }
-        },
-    );
+    draw_round_cap(cv, c, p, light, radii, glint, |k, d, facing, _| match k {
+        1 => px(tint, 0.17 + 0.03 * facing, 12.0, 1.0),
+        _ => {
+            let t = (d / p.cap_face) as f32;
+            let plug = 0.03 * h - (d - 0.45 * h).abs();
+            let ring = cover(plug, s);
+            px(
+                tint,
+                (0.88 + 0.18 * (1.0 - t * t)) * (1.0 - 0.14 * ring),
+                0.0,
+                1.0,
+            )
+        }
+    });
 }
 
 /// A clear tube: the dark hole shows through frosted plastic; a bright thin rim, a plug ring
@@ -974,7 +964,6 @@ fn draw_clear(cv: &mut Canvas, c: Point2<f64>, p: &Proportions, light: Vector2<f
         radii,
         glint,
         |k, d, facing, under| match k {
-            0 => under,
             1 => {
                 let t = ((d - rim_in) / (p.cap - rim_in)) as f32;
                 let peak = 1.0 - (2.0 * t - 1.0).powi(2);
@@ -997,10 +986,9 @@ fn draw_clear(cv: &mut Canvas, c: Point2<f64>, p: &Proportions, light: Vector2<f
     );
 }
 
-/// A round cap over the hole at `c`, seen from above: the layers of `radii` (what lies under
-/// it, then the cap's rings inward), each shaded by `layer(k, d, facing, under)` (the layer,
-/// the distance from the centre, how far the point faces the lamp, the pixel under the cap),
-/// and the lamp's highlight on the cap (`glint`: its core radius, hot and sheen levels).
+/// A round cap over the hole at `c`: [`draw_rings`] with the layers of `radii` (what lies
+/// under it, then the cap's rings inward), and the lamp's highlight on the cap (`glint`: its
+/// core radius, hot and sheen levels).
 fn draw_round_cap(
     cv: &mut Canvas,
     c: Point2<f64>,
@@ -1023,9 +1011,9 @@ fn draw_round_cap(
 }
 
 /// Concentric rings at `c`, out to `reach`, seen from above: the layers of `radii` (what
-/// lies under them, then each ring inward), each shaded by `layer(k, d, facing, under)` (the
-/// layer, the distance from the centre, how far the point faces the lamp, the pixel under
-/// them), then `finish(q, d, pixel)`.
+/// lies under them and stays as it is, then each ring inward), each ring shaded by
+/// `layer(k, d, facing, under)` (the layer, from 1, the distance from the centre, how far the
+/// point faces the lamp, the pixel under them), then `finish(q, d, pixel)`.
 fn draw_rings(
     cv: &mut Canvas,
     c: Point2<f64>,
@@ -1040,7 +1028,10 @@ fn draw_rings(
         let d = q.norm();
         let facing = facing(q, d, light) as f32;
         let under = *out;
-        let v = layered(s, d, radii, |k| layer(k, d, facing, under));
+        let v = layered(s, d, radii, |k| match k {
+            0 => under,
+            _ => layer(k, d, facing, under),
+        });
         *out = finish(q, d, v);
     });
 }
@@ -1146,8 +1137,7 @@ fn draw_recess(cv: &mut Canvas, d: &Distractor, p: &Proportions, light: Vector2<
         chamfer,
         light,
         &radii,
-        |k, dist, facing, under| match k {
-            0 => under,
+        |k, dist, facing, _| match k {
             1 => grey(105.0 + 25.0 * facing, 0.8),
             _ => {
                 let t = (dist / r).min(1.0);
