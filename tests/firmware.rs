@@ -9,7 +9,8 @@ use labrun::driver::{compile_file, gcode};
 use labrun::machine::{builtin, load_machine, Machine};
 use labrun::rrf::with_line_number;
 use labrun::sim::{
-    checksum, trapezoid_time, Config, EventKind, Firmware, ReplyKind, MAX_LINE, QUEUE_MOVES,
+    checksum, trapezoid_time, Channel, Config, EventKind, Firmware, ReplyKind, MAX_LINE,
+    QUEUE_MOVES,
 };
 use proptest::prelude::*;
 use serde_json::Value;
@@ -334,6 +335,7 @@ fn m409_answers_from_the_object_model() {
     // Ports show in state.gpOut, a blocking message in state.messageBox.
     ok(&mut fw, "M950 P1 C\"out2\"");
     ok(&mut fw, "M42 P1 S1");
+    fw.set_channel(Channel::Http);
     ok(&mut fw, "M291 P\"Load the rack\" R\"labrun\" S2");
     let st = json(&fw.line("M409 K\"state\""));
     assert_eq!(st["result"]["gpOut"][1]["pwm"], 1.0);
@@ -531,12 +533,19 @@ fn the_dna_extraction_dry_run_runs_without_an_error() {
         assert!(line.len() <= MAX_LINE);
         let r = fw.line(line);
         assert_eq!(r.kind, ReplyKind::Ok, "{line}: {:?}", r.text);
-        assert_eq!(r.text, "ok\n", "{line}");
-        lines += 1;
-        // The host acknowledges each operator message (the preview has no M292 of its own).
-        if fw.message_box().is_some() {
-            fw.acknowledge();
+        // Over USB an operator's message is printed, and makes no box (nor a stacked
+        // state a long protocol would overflow).
+        if line.starts_with("M291") {
+            assert!(
+                r.text.ends_with("\nok\n") && !r.text.contains("M292"),
+                "{:?}",
+                r.text
+            );
+        } else {
+            assert_eq!(r.text, "ok\n", "{line}");
         }
+        assert!(fw.message_box().is_none());
+        lines += 1;
     };
     for l in program.header() {
         if !l.code.is_empty() {

@@ -16,7 +16,9 @@ use std::time::Duration;
 use labrun::backend::http::Timeouts;
 use labrun::backend::{BackendError, ErrorKind, Gantry, HttpGantry};
 use labrun::driver::{compile_file, Compiled};
-use labrun::exec::{ExecError, Executor, Ledger, Observer, Part, RunReport};
+use labrun::exec::{
+    Answer, Answerer, ExecError, Executor, Ledger, Observer, Operator, Part, RunReport,
+};
 use labrun::plan::StepAction;
 use labrun::server::client::{HttpCamera, HttpOperator};
 use labrun::server::http::{serve, HttpOptions, HttpServer};
@@ -36,6 +38,20 @@ fn bench_for(c: &Compiled, conditions: Conditions, seed: u64) -> Arc<Mutex<Bench
 
 fn start(bench: &Arc<Mutex<Bench>>, opts: HttpOptions) -> HttpServer {
     serve("127.0.0.1:0", Arc::clone(bench), opts).expect("the server starts")
+}
+
+/// The server for `c`'s plan, fast-forward.
+fn fast(c: &Compiled) -> HttpOptions {
+    paced(c, f64::INFINITY)
+}
+
+/// The server for `c`'s plan, at `speed` machine seconds a wall second.
+fn paced(c: &Compiled, speed: f64) -> HttpOptions {
+    HttpOptions {
+        plan: Some(c.plan.clone()),
+        speed,
+        ..HttpOptions::default()
+    }
 }
 
 /// How many detects the plan has.
@@ -68,14 +84,7 @@ fn the_minimal_protocol_runs_over_http() {
     let c = compile("protocols/minimal.proto");
     let bench = bench_for(&c, Conditions::Hard, 7);
     // Paced: rr_gcode only queues, and the gantry waits on the object model as on a board.
-    let server = start(
-        &bench,
-        HttpOptions {
-            plan: Some(c.plan.clone()),
-            speed: 50.0,
-            ..HttpOptions::default()
-        },
-    );
+    let server = start(&bench, paced(&c, 50.0));
     let report = run_over_http(&c, &server).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(
         common::world_places(&bench.lock().unwrap().world),
@@ -99,14 +108,7 @@ fn operator_steps_go_to_the_server() {
     // balance_demo has a pause, a place and a fill before its spin.
     let c = compile("protocols/balance_demo.proto");
     let bench = bench_for(&c, Conditions::Clean, 3);
-    let server = start(
-        &bench,
-        HttpOptions {
-            plan: Some(c.plan.clone()),
-            speed: f64::INFINITY,
-            ..HttpOptions::default()
-        },
-    );
+    let server = start(&bench, fast(&c));
     run_over_http(&c, &server).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(
         common::world_places(&bench.lock().unwrap().world),
@@ -214,14 +216,7 @@ fn a_refused_command_stops_the_run_as_rejected() {
         .unwrap()
         .firmware
         .refuse_command(12, "over temperature shutdown reported by driver(s) 1");
-    let server = start(
-        &bench,
-        HttpOptions {
-            plan: Some(c.plan.clone()),
-            speed: f64::INFINITY,
-            ..HttpOptions::default()
-        },
-    );
+    let server = start(&bench, fast(&c));
     let e = run_over_http(&c, &server).unwrap_err();
     match &e {
         ExecError::Backend { source, .. } => {
@@ -278,14 +273,7 @@ impl Observer for PullThePlug {
 fn a_server_that_goes_away_stops_the_run_safely() {
     let c = compile("protocols/minimal.proto");
     let bench = bench_for(&c, Conditions::Clean, 4);
-    let server = start(
-        &bench,
-        HttpOptions {
-            plan: Some(c.plan.clone()),
-            speed: f64::INFINITY,
-            ..HttpOptions::default()
-        },
-    );
+    let server = start(&bench, fast(&c));
     let url = server.url();
     let server = Rc::new(RefCell::new(Some(server)));
     let safe_stop = Rc::new(RefCell::new(Vec::new()));
@@ -544,4 +532,218 @@ fn the_simulator_endpoints_can_be_left_out() {
     assert_eq!(e.kind, ErrorKind::Fault, "{e}");
     let op = HttpOperator::new(&server.url(), &c.plan).unwrap();
     assert!(op.post(1, "pause").is_err());
+}
+
+/// Watches the board's panel as the executor goes: at the end of every pause step, whether
+/// a box was still shown; every line labrun sent; and who answered each operator step.
+#[derive(Default)]
+struct Panel {
+    shown_after_pause: Vec<bool>,
+    sent: Vec<String>,
+    answered_by: Vec<Answerer>,
+}
+
+struct WatchPanel {
+    bench: Arc<Mutex<Bench>>,
+    plan: labrun::plan::Plan,
+    seen: Rc<RefCell<Panel>>,
+}
+
+impl Observer for WatchPanel {
+    fn step_finished(&mut self, n: usize, _t: f64, _ledger: &Ledger) -> std::io::Result<()> {
+        if matches!(self.plan.steps[n - 1].action, StepAction::Pause { .. }) {
+            let shown = self.bench.lock().unwrap().firmware.message_box().is_some();
+            self.seen.borrow_mut().shown_after_pause.push(shown);
+        }
+        Ok(())
+    }
+
+    fn sent(&mut self, _part: Part, line: &str, _t: f64) -> std::io::Result<()> {
+        self.seen.borrow_mut().sent.push(line.to_owned());
+        Ok(())
+    }
+
+    fn operator_done(
+        &mut self,
+        _n: usize,
+        _step: &labrun::plan::PlanStep,
+        by: Answerer,
+        _t: f64,
+    ) -> std::io::Result<()> {
+        self.seen.borrow_mut().answered_by.push(by);
+        Ok(())
+    }
+}
+
+fn pauses(c: &Compiled) -> usize {
+    c.plan
+        .steps
+        .iter()
+        .filter(|s| matches!(s.action, StepAction::Pause { .. }))
+        .count()
+}
+
+#[test]
+fn a_pause_answered_at_labruns_side_closes_the_box_on_the_panel() {
+    let c = compile("protocols/repeat_wash.proto");
+    assert!(pauses(&c) >= 1);
+    let bench = bench_for(&c, Conditions::Clean, 5);
+    let server = start(&bench, fast(&c));
+    let url = server.url();
+    let seen = Rc::new(RefCell::new(Panel::default()));
+    let mut operator = HttpOperator::new(&url, &c.plan).unwrap();
+    let mut ex = Executor::new(
+        &c.plan,
+        &c.machine,
+        HttpGantry::connect(&url, "").unwrap(),
+        HttpCamera::new(&url).unwrap(),
+        move |a: &StepAction| operator.step(a),
+    )
+    .observe(WatchPanel {
+        bench: Arc::clone(&bench),
+        plan: c.plan.clone(),
+        seen: Rc::clone(&seen),
+    });
+    ex.run().unwrap_or_else(|e| panic!("{e}"));
+    let seen = seen.borrow();
+    // No stale prompt: each pause's box was gone before the run went on.
+    assert_eq!(seen.shown_after_pause, vec![false; pauses(&c)]);
+    let b = bench.lock().unwrap();
+    let boxes = b.firmware.messages();
+    assert_eq!(boxes.len(), pauses(&c));
+    for m in boxes {
+        assert!(m.closed_at.is_some() && !m.cancelled, "{m:?}");
+        // labrun closed it, naming its own box.
+        let close = format!("M292 P0 S{}", m.seq);
+        assert_eq!(
+            seen.sent.iter().filter(|l| **l == close).count(),
+            1,
+            "{close}"
+        );
+    }
+    assert!(seen.answered_by.iter().all(|&by| by == Answerer::Auto));
+}
+
+/// A person at the bench who presses OK in Duet Web Control: a client of its own that polls
+/// `state.messageBox` and sends `M292 P0 S<seq>` on the board's HTTP channel, as DWC does.
+fn press_ok_in_dwc(url: String, done: Arc<std::sync::atomic::AtomicBool>) -> usize {
+    let agent = ureq::AgentBuilder::new()
+        .timeout(Duration::from_secs(5))
+        .build();
+    let login: serde_json::Value = agent
+        .get(&format!("{url}/rr_connect?password=&sessionKey=yes"))
+        .call()
+        .unwrap()
+        .into_string()
+        .map(|t| serde_json::from_str(&t).unwrap())
+        .unwrap();
+    let key = login["sessionKey"].as_u64().unwrap().to_string();
+    let get = |path: &str| -> serde_json::Value {
+        agent
+            .get(&format!("{url}{path}"))
+            .set("X-Session-Key", &key)
+            .call()
+            .unwrap()
+            .into_string()
+            .map(|t| serde_json::from_str(&t).unwrap())
+            .unwrap()
+    };
+    let mut pressed = 0;
+    while !done.load(std::sync::atomic::Ordering::SeqCst) {
+        let v = get("/rr_model?key=state.messageBox&flags=d99vn");
+        if let Some(seq) = v["result"]["seq"].as_u64() {
+            // A person takes a moment to read the prompt.
+            std::thread::sleep(Duration::from_millis(300));
+            get(&format!("/rr_gcode?gcode=M292%20P0%20S{seq}"));
+            pressed += 1;
+            while get("/rr_model?key=state.messageBox&flags=d99vn")["result"]["seq"].as_u64()
+                == Some(seq)
+            {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    pressed
+}
+
+/// A person who answers only on the board's panel: waits until the panel says so.
+struct AtTheBench;
+
+impl Operator for AtTheBench {
+    fn carry_out(
+        &mut self,
+        action: &StepAction,
+        panel: &mut dyn FnMut() -> Result<bool, String>,
+    ) -> Result<Answer, String> {
+        if !matches!(action, StepAction::Pause { .. }) {
+            return Ok(Answer::Here);
+        }
+        let until = std::time::Instant::now() + Duration::from_secs(30);
+        while std::time::Instant::now() < until {
+            if panel()? {
+                return Ok(Answer::Panel);
+            }
+            std::thread::sleep(Duration::from_millis(25));
+        }
+        Err("nobody answered on the panel in 30 s".into())
+    }
+}
+
+#[test]
+fn a_pause_answered_on_the_panel_lets_the_run_go_on() {
+    let c = compile("protocols/repeat_wash.proto");
+    let bench = bench_for(&c, Conditions::Clean, 6);
+    // Paced, so that the lines after the panel's M292 are judged on a board that takes
+    // time over them.
+    let server = start(&bench, paced(&c, 50.0));
+    let url = server.url();
+    let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let dwc = {
+        let (url, done) = (url.clone(), Arc::clone(&done));
+        std::thread::spawn(move || press_ok_in_dwc(url, done))
+    };
+    let seen = Rc::new(RefCell::new(Panel::default()));
+    let mut ex = Executor::new(
+        &c.plan,
+        &c.machine,
+        HttpGantry::connect(&url, "").unwrap(),
+        HttpCamera::new(&url).unwrap(),
+        AtTheBench,
+    )
+    .answered_by(labrun::exec::Answerer::Terminal)
+    .observe(WatchPanel {
+        bench: Arc::clone(&bench),
+        plan: c.plan.clone(),
+        seen: Rc::clone(&seen),
+    });
+    let result = ex.run();
+    done.store(true, std::sync::atomic::Ordering::SeqCst);
+    let pressed = dwc.join().unwrap();
+    let report = result.unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(pressed, pauses(&c));
+    let seen = seen.borrow();
+    let by_panel = seen
+        .answered_by
+        .iter()
+        .filter(|&&by| by == Answerer::Panel)
+        .count();
+    assert_eq!(by_panel, pauses(&c), "{:?}", seen.answered_by);
+    // labrun closed nothing itself: the panel did.
+    assert!(!seen.sent.iter().any(|l| l.starts_with("M292")));
+    // The run went on as it should after every press: every tube where the protocol says,
+    // and every line labrun sent was run by the board, once, in order.
+    let b = bench.lock().unwrap();
+    assert_eq!(common::world_places(&b.world), common::protocol_ends(&c));
+    assert!(b.world.faults().is_empty(), "{:?}", b.world.faults());
+    assert_eq!(report.rotor_angles_deg.len(), detects(&c));
+    let ran: Vec<&str> = b
+        .firmware
+        .executed()
+        .iter()
+        .map(|e| e.command.as_str())
+        .filter(|l| !l.starts_with("M292"))
+        .collect();
+    let sent: Vec<&str> = seen.sent.iter().map(String::as_str).collect();
+    assert_eq!(ran, sent);
 }

@@ -299,6 +299,14 @@ impl Status {
     }
 }
 
+/// A 401 on a session just opened again.
+fn refused_again(what: &str) -> BackendError {
+    BackendError::new(
+        ErrorKind::Disconnected,
+        format!("{what}: the board refused a session it had just opened (401)"),
+    )
+}
+
 /// A Duet running RepRapFirmware 3, over its HTTP API. See the module documentation.
 pub struct HttpGantry {
     base: String,
@@ -700,12 +708,7 @@ impl HttpGantry {
                     logged_in_again = true;
                     self.relogin()?;
                 }
-                Err(Fail::Unauthorized) => {
-                    return Err(BackendError::new(
-                        ErrorKind::Disconnected,
-                        format!("{what}: the board refused a session it had just opened (401)"),
-                    ))
-                }
+                Err(Fail::Unauthorized) => return Err(refused_again(&what)),
                 Err(Fail::Busy) => wait_while_busy(deadline, &what)?,
                 Err(Fail::Other(e)) => return Err(e),
             }
@@ -826,6 +829,50 @@ impl Gantry for HttpGantry {
     /// Wall-clock seconds since the session opened.
     fn clock(&self) -> f64 {
         self.started.elapsed().as_secs_f64()
+    }
+
+    /// `rr_model?key=state.messageBox`, as Duet Web Control reads it: no G-code, so the HTTP
+    /// channel's line count does not move. Somebody who answers in Duet Web Control sends
+    /// `M292` on the same channel, and that line counts; labrun sends nothing while it waits
+    /// for an answer, so a count that moved since its last line is theirs, and is taken
+    /// over here: the next line of labrun's is then judged by its own count.
+    fn message_box(&mut self) -> Result<Option<u64>, BackendError> {
+        let what = format!("GET {}/rr_model?key=state.messageBox", self.base);
+        let mut logged_in_again = false;
+        let v = loop {
+            match self.get_json("/rr_model?key=state.messageBox&flags=d99vn") {
+                Ok(v) => break v,
+                Err(Fail::Unauthorized) if !logged_in_again => {
+                    logged_in_again = true;
+                    self.relogin()?;
+                }
+                Err(Fail::Unauthorized) => return Err(refused_again(&what)),
+                Err(Fail::Busy) => {
+                    wait_while_busy(Instant::now() + self.timeouts.for_line("M409"), &what)?
+                }
+                Err(Fail::Other(e)) => return Err(e),
+            }
+        };
+        let shown = match &v["result"] {
+            Value::Null => None,
+            b => Some(b["seq"].as_u64().ok_or_else(|| {
+                BackendError::new(
+                    ErrorKind::Disconnected,
+                    format!("{what}: the box has no `seq`: is this RepRapFirmware 3.5?"),
+                )
+            })?),
+        };
+        let s = self.poll_once(&what)?;
+        if s.line_number > self.line_number && s.done(s.line_number) {
+            self.line_number = s.line_number;
+            if s.reply_seq != self.fetched_seq {
+                // The other client's reply (an empty one for M292) is not labrun's.
+                if self.fetch_reply().is_ok() {
+                    self.fetched_seq = s.reply_seq;
+                }
+            }
+        }
+        Ok(shown)
     }
 }
 

@@ -113,7 +113,32 @@ pub trait Gantry {
 
     /// Seconds of machine time since the link opened: simulated, or the wall clock.
     fn clock(&self) -> f64;
+
+    /// The message box the board shows on its panels (Duet Web Control, PanelDue):
+    /// `state.messageBox.seq`, or `None` when it shows none. RRF makes a box for an M291
+    /// that came over HTTP or from a file, and none for one that came over USB, which only
+    /// prints the message (`RepRap::SendAlert`). The executor asks while an operator step
+    /// waits, to see whether somebody answered on the panel; the question is not a step's
+    /// line and is not journalled. By default it is `M409 K"state.messageBox"`; a reply
+    /// that does not say is an error of kind [`ErrorKind::Rejected`].
+    fn message_box(&mut self) -> Result<Option<u64>, BackendError> {
+        let line = MESSAGE_BOX_QUERY;
+        let reply = self.send(line)?;
+        crate::rrf::parse_message_box(&reply).ok_or_else(|| {
+            BackendError::new(
+                ErrorKind::Rejected,
+                format!(
+                    "the board's answer to `{line}` names no message box: `{}`",
+                    crate::diag::shown(reply.trim(), 200)
+                ),
+            )
+            .on_line(line)
+        })
+    }
 }
+
+/// The object-model query for the message box a board shows.
+pub const MESSAGE_BOX_QUERY: &str = "M409 K\"state.messageBox\"";
 
 impl<G: Gantry + ?Sized> Gantry for Box<G> {
     fn send(&mut self, line: &str) -> Result<String, BackendError> {
@@ -122,6 +147,10 @@ impl<G: Gantry + ?Sized> Gantry for Box<G> {
 
     fn clock(&self) -> f64 {
         (**self).clock()
+    }
+
+    fn message_box(&mut self) -> Result<Option<u64>, BackendError> {
+        (**self).message_box()
     }
 }
 
@@ -175,6 +204,10 @@ impl<G: Gantry> Gantry for Paced<G> {
     fn clock(&self) -> f64 {
         self.inner.clock()
     }
+
+    fn message_box(&mut self) -> Result<Option<u64>, BackendError> {
+        self.inner.message_box()
+    }
 }
 
 /// What a board's reply text (everything before its `ok`) means to the executor, for a
@@ -218,6 +251,11 @@ impl Gantry for Recorder {
 
     fn clock(&self) -> f64 {
         0.0
+    }
+
+    /// A dry run shows no box, and asks nothing.
+    fn message_box(&mut self) -> Result<Option<u64>, BackendError> {
+        Ok(None)
     }
 }
 

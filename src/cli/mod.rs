@@ -72,7 +72,8 @@ struct RunArgs {
     #[arg(long)]
     realtime: bool,
     /// Who answers the operator steps (pause, fill, place). `terminal`: a person, who
-    /// presses Enter on stdin once the step is done (the end of stdin stops the run safely).
+    /// presses Enter on stdin once the step is done, or closes a pause's box on the Duet's
+    /// panel (the end of stdin stops the run safely).
     /// `auto`: the simulated operator answers at once, and says so (a simulated bench only).
     /// Default: `terminal` when stdin is a terminal and the run is on real hardware
     /// (`--camera DEVICE`) or `--realtime`; `auto` otherwise.

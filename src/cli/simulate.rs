@@ -4,13 +4,17 @@
 use std::collections::BTreeMap;
 use std::io::{self, BufRead, IsTerminal};
 use std::path::Path;
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::sync::{Mutex, OnceLock};
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use super::{compile, OperatorArg, EXIT_ABORTED, EXIT_INPUT, EXIT_OK};
 use crate::backend::{Gantry, Paced};
 use crate::exec::journal::{operator_message, Backend, RunRecord};
-use crate::exec::{Answerer, Executor, Journal, Ledger, Observer, Part, RunReport, Start};
+use crate::exec::{
+    Answer, Answerer, Executor, Journal, Ledger, Observer, Operator, Part, RunReport, Start,
+};
 use crate::plan::{PlanStep, StepAction};
 use crate::sim::render::Conditions;
 use crate::sim::{Injection, SimBench};
@@ -45,44 +49,142 @@ pub(crate) fn answerer(arg: Option<OperatorArg>, needs_person: bool) -> Answerer
 }
 
 /// The operator the executor calls at a pause, fill or place: `by` answers (the simulated
-/// operator at once, saying so; or a person, who presses Enter on stdin once it is done),
-/// then `hands` carries the step out (the simulated world does what it says; nothing on a
-/// real bench, where the person did it). Every line is printed above the progress bars.
+/// operator at once, saying so; or a person, who presses Enter on stdin once it is done, or
+/// presses OK in the board's own message box), then `hands` carries the step out (the
+/// simulated world does what it says; nothing on a real bench, where the person did it).
+/// Every line is printed above the progress bars.
 pub(crate) fn operator<'a>(
     by: Answerer,
     progress: &Progress,
-    mut hands: impl FnMut(&StepAction) -> Result<(), String> + 'a,
-) -> impl FnMut(&StepAction) -> Result<(), String> + 'a {
-    let multi = progress.multi.clone();
-    move |a: &StepAction| {
-        let message = operator_message(a);
-        match by {
-            Answerer::Auto => multi.suspend(|| {
-                super::say!(
-                    "operator: {message} (answered by the simulated operator, --operator auto)"
-                );
-            }),
-            Answerer::Terminal => multi.suspend(|| {
-                super::say!("operator: {message}");
-                super::say!("operator: press Enter when it is done");
-                confirm(&mut io::stdin().lock())
-            })?,
-        }
-        hands(a)
+    hands: impl FnMut(&StepAction) -> Result<(), String> + 'a,
+) -> impl Operator + 'a {
+    CliOperator {
+        by,
+        multi: progress.multi.clone(),
+        hands,
     }
 }
 
-/// Waits for a line on `input`: Enter. The end of the input (EOF) is an error, never a
-/// hang, since nobody is left to answer.
-fn confirm(input: &mut impl BufRead) -> Result<(), String> {
-    let mut line = String::new();
-    match input.read_line(&mut line) {
-        Ok(0) => Err(
-            "standard input ended (EOF) before anyone pressed Enter, so the step was not confirmed; with nobody at the keyboard, run with --operator auto on a simulated bench"
-                .into(),
-        ),
-        Ok(_) => Ok(()),
-        Err(e) => Err(format!("cannot read the answer from standard input: {e}")),
+struct CliOperator<H> {
+    by: Answerer,
+    multi: MultiProgress,
+    hands: H,
+}
+
+impl<H: FnMut(&StepAction) -> Result<(), String>> Operator for CliOperator<H> {
+    fn carry_out(
+        &mut self,
+        a: &StepAction,
+        panel: &mut dyn FnMut() -> Result<bool, String>,
+    ) -> Result<Answer, String> {
+        let message = operator_message(a);
+        let answer = match self.by {
+            Answerer::Auto => {
+                self.multi.suspend(|| {
+                    super::say!(
+                        "operator: {message} (answered by the simulated operator, --operator auto)"
+                    );
+                });
+                Answer::Here
+            }
+            Answerer::Terminal | Answerer::Panel => {
+                self.multi.suspend(|| {
+                    super::say!("operator: {message}");
+                    super::say!("operator: press Enter when it is done");
+                });
+                // At a terminal, an Enter pressed before the prompt (or after the panel
+                // answered the last one) confirms nothing; piped answers count in order.
+                let fresh = io::stdin().is_terminal();
+                let answer = wait_for_enter(typed(), fresh, PANEL_POLL, panel)?;
+                if answer == Answer::Panel {
+                    self.multi
+                        .suspend(|| super::say!("operator: answered on the board's panel"));
+                }
+                answer
+            }
+        };
+        (self.hands)(a)?;
+        Ok(answer)
+    }
+}
+
+/// How often a prompt asks the board whether somebody answered on its panel.
+const PANEL_POLL: std::time::Duration = std::time::Duration::from_millis(250);
+
+/// What one read of standard input gave.
+enum Typed {
+    Line,
+    End,
+    Failed(String),
+}
+
+/// Standard input, line by line, read by one thread for the whole process: a prompt can
+/// then wait for Enter and watch the board's panel at once. Started by the first prompt.
+fn typed() -> &'static Mutex<Receiver<Typed>> {
+    static TYPED: OnceLock<Mutex<Receiver<Typed>>> = OnceLock::new();
+    TYPED.get_or_init(|| {
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let mut input = io::stdin().lock();
+            loop {
+                let mut line = String::new();
+                let typed = match input.read_line(&mut line) {
+                    Ok(0) => Typed::End,
+                    Ok(_) => Typed::Line,
+                    Err(e) => Typed::Failed(e.to_string()),
+                };
+                let last = !matches!(typed, Typed::Line);
+                if tx.send(typed).is_err() || last {
+                    return;
+                }
+            }
+        });
+        Mutex::new(rx)
+    })
+}
+
+/// Waits for a line on `typed` (Enter), asking `panel` every `poll` whether somebody
+/// answered on the board's panel instead. With `fresh`, lines typed before the prompt do
+/// not count. The end of the input (EOF) is an error, never a hang, since nobody is left
+/// to answer.
+fn wait_for_enter(
+    typed: &Mutex<Receiver<Typed>>,
+    fresh: bool,
+    poll: std::time::Duration,
+    panel: &mut dyn FnMut() -> Result<bool, String>,
+) -> Result<Answer, String> {
+    let typed = typed.lock().unwrap_or_else(|e| e.into_inner());
+    // Only whole lines are passed over: the end of the input must still be seen.
+    let mut held = None;
+    if fresh {
+        held = loop {
+            match typed.try_recv() {
+                Ok(Typed::Line) => {}
+                Ok(other) => break Some(other),
+                Err(_) => break None,
+            }
+        };
+    }
+    loop {
+        let next = match held.take() {
+            Some(t) => Ok(t),
+            None => typed.recv_timeout(poll),
+        };
+        match next {
+            Ok(Typed::Line) => return Ok(Answer::Here),
+            Ok(Typed::End) | Err(RecvTimeoutError::Disconnected) => return Err(
+                "standard input ended (EOF) before anyone pressed Enter, so the step was not confirmed; with nobody at the keyboard, run with --operator auto on a simulated bench"
+                    .into(),
+            ),
+            Ok(Typed::Failed(e)) => {
+                return Err(format!("cannot read the answer from standard input: {e}"))
+            }
+            Err(RecvTimeoutError::Timeout) => {
+                if panel()? {
+                    return Ok(Answer::Panel);
+                }
+            }
+        }
     }
 }
 
@@ -307,7 +409,7 @@ pub(crate) fn execute<G: Gantry, C: crate::backend::Camera>(
     c: &crate::driver::Compiled,
     gantry: G,
     camera: C,
-    (operator, by): (impl FnMut(&StepAction) -> Result<(), String>, Answerer),
+    (operator, by): (impl Operator, Answerer),
     journal: Journal,
     progress: Progress,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
@@ -448,4 +550,81 @@ impl Observer for Progress {
 fn clock(t: f64) -> String {
     let t = t.max(0.0) as u64;
     format!("{}:{:02}:{:02}", t / 3600, t / 60 % 60, t % 60)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const POLL: std::time::Duration = std::time::Duration::from_millis(5);
+
+    fn typed(lines: Vec<Typed>) -> (mpsc::Sender<Typed>, Mutex<Receiver<Typed>>) {
+        let (tx, rx) = mpsc::channel();
+        for l in lines {
+            tx.send(l).unwrap();
+        }
+        (tx, Mutex::new(rx))
+    }
+
+    #[test]
+    fn enter_answers_and_the_end_of_input_is_an_error() {
+        let never = &mut || Ok(false);
+        let (_tx, rx) = typed(vec![Typed::Line]);
+        assert_eq!(wait_for_enter(&rx, false, POLL, never), Ok(Answer::Here));
+        let (_tx, rx) = typed(vec![Typed::End]);
+        let e = wait_for_enter(&rx, false, POLL, never).unwrap_err();
+        assert!(e.contains("standard input ended (EOF)"), "{e}");
+        let (tx, rx) = typed(vec![]);
+        drop(tx);
+        assert!(
+            wait_for_enter(&rx, false, POLL, never).is_err(),
+            "no reader: no hang"
+        );
+        let (_tx, rx) = typed(vec![Typed::Failed("broken pipe".into())]);
+        let e = wait_for_enter(&rx, false, POLL, never).unwrap_err();
+        assert!(e.contains("broken pipe"), "{e}");
+    }
+
+    #[test]
+    fn the_panel_answers_while_nobody_types() {
+        let (_tx, rx) = typed(vec![]);
+        let mut asked = 0;
+        let mut panel = || {
+            asked += 1;
+            Ok(asked == 3)
+        };
+        assert_eq!(
+            wait_for_enter(&rx, false, POLL, &mut panel),
+            Ok(Answer::Panel)
+        );
+        assert_eq!(asked, 3);
+        let mut broken = || Err("cannot ask the board".to_owned());
+        assert_eq!(
+            wait_for_enter(&rx, false, POLL, &mut broken),
+            Err("cannot ask the board".to_owned())
+        );
+    }
+
+    #[test]
+    fn at_a_terminal_an_enter_from_before_the_prompt_confirms_nothing() {
+        let (_tx, rx) = typed(vec![Typed::Line, Typed::Line]);
+        let mut asked = 0;
+        let mut panel = || {
+            asked += 1;
+            Ok(true)
+        };
+        assert_eq!(
+            wait_for_enter(&rx, true, POLL, &mut panel),
+            Ok(Answer::Panel)
+        );
+        // Piped answers count in order.
+        let (_tx, rx) = typed(vec![Typed::Line]);
+        assert_eq!(
+            wait_for_enter(&rx, false, POLL, &mut || Ok(true)),
+            Ok(Answer::Here)
+        );
+        // The end of the input is seen even after lines that do not count.
+        let (_tx, rx) = typed(vec![Typed::Line, Typed::End]);
+        assert!(wait_for_enter(&rx, true, POLL, &mut || Ok(false)).is_err());
+    }
 }

@@ -778,12 +778,18 @@ impl Gen<'_> {
             }
             StepAction::Pause { message } => {
                 self.emit(format_args!("M400"), "finish motion");
+                // S1 T0: a box with a Close button that stays until it is closed, and that
+                // holds no channel. labrun waits for its operator itself, and closes the box
+                // (M292) when the operator answers at its side. A blocking S2 would stack a
+                // machine state on the channel until an M292 for its box, and over USB RRF
+                // makes no box for an M292 to close (RepRap::SendAlert), so every pause
+                // would leave one behind until the stack overflows.
                 self.emit(
                     format_args!(
-                        "M291 P\"{}\" R\"labrun: operator\" S2",
+                        "M291 P\"{}\" R\"labrun: operator\" S1 T0",
                         sanitize_text(message, MAX_MESSAGE)
                     ),
-                    "wait for the operator",
+                    "show the operator's prompt, and wait for the operator",
                 );
             }
             StepAction::Fill { tube, volume_ul } => {

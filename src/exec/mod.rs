@@ -63,6 +63,10 @@ pub enum Part {
     SafeStop,
     /// What a resumed run does before it carries on (the `n`-th resume of the run).
     Resume(usize),
+    /// The `M292` that closes an operator step's message box on the board's panels once
+    /// the operator answered at labrun's side; the `operator` record after it names the
+    /// step. Not a line of the step, so a resume does not count it as one.
+    Panel,
 }
 
 impl Serialize for Part {
@@ -73,19 +77,20 @@ impl Serialize for Part {
             Part::Footer => s.serialize_str("footer"),
             Part::SafeStop => s.serialize_str("safe_stop"),
             Part::Resume(_) => s.serialize_str("resume"),
+            Part::Panel => s.serialize_str("panel"),
         }
     }
 }
 
 impl<'de> Deserialize<'de> for Part {
     /// As [`Part`] serialises: a step's number (from 1), or `header`, `footer`, `safe_stop`
-    /// or `resume` (which resume it was is not recorded: `Resume(0)`).
+    /// `resume` (which resume it was is not recorded: `Resume(0)`) or `panel`.
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         struct V;
         impl serde::de::Visitor<'_> for V {
             type Value = Part;
             fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                f.write_str("a step number from 1, or header, footer, safe_stop or resume")
+                f.write_str("a step number from 1, or header, footer, safe_stop, resume or panel")
             }
             fn visit_u64<E: serde::de::Error>(self, n: u64) -> Result<Part, E> {
                 match usize::try_from(n) {
@@ -99,6 +104,7 @@ impl<'de> Deserialize<'de> for Part {
                     "footer" => Ok(Part::Footer),
                     "safe_stop" => Ok(Part::SafeStop),
                     "resume" => Ok(Part::Resume(0)),
+                    "panel" => Ok(Part::Panel),
                     _ => Err(E::invalid_value(serde::de::Unexpected::Str(s), &self)),
                 }
             }
@@ -116,6 +122,9 @@ pub enum Answerer {
     Auto,
     /// A person at the keyboard, who presses Enter once the step is done.
     Terminal,
+    /// A person at the bench, who closed the step's message box on the board's panel
+    /// (Duet Web Control, PanelDue) before anyone answered at labrun's side.
+    Panel,
 }
 
 impl std::fmt::Display for Answerer {
@@ -123,6 +132,7 @@ impl std::fmt::Display for Answerer {
         f.write_str(match self {
             Answerer::Auto => "auto",
             Answerer::Terminal => "terminal",
+            Answerer::Panel => "panel",
         })
     }
 }
@@ -337,7 +347,38 @@ pub struct RunReport {
 }
 
 /// Carries out a step only a person can do; `Err` with why it could not be done.
-pub type Operator<'a> = Box<dyn FnMut(&StepAction) -> Result<(), String> + 'a>;
+pub trait Operator {
+    /// Carries out `action`'s operator part and returns once it is done, or says why it
+    /// was not. `panel` asks the board whether somebody answered on its panel meanwhile
+    /// (always `false` where the board shows no box, as over USB): an operator who waits
+    /// for a person polls it now and then, and returns [`Answer::Panel`] once it says so.
+    fn carry_out(
+        &mut self,
+        action: &StepAction,
+        panel: &mut dyn FnMut() -> Result<bool, String>,
+    ) -> Result<Answer, String>;
+}
+
+/// Where an operator step was answered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Answer {
+    /// At labrun's side: labrun closes the board's message box (`M292`).
+    Here,
+    /// On the board's panel, which closed its box itself.
+    Panel,
+}
+
+/// An operator that answers at labrun's side as soon as the closure returns: the simulated
+/// operator, or a person who is asked some other way.
+impl<F: FnMut(&StepAction) -> Result<(), String>> Operator for F {
+    fn carry_out(
+        &mut self,
+        action: &StepAction,
+        _panel: &mut dyn FnMut() -> Result<bool, String>,
+    ) -> Result<Answer, String> {
+        self(action).map(|()| Answer::Here)
+    }
+}
 
 /// Runs plans. `operator` carries out what the machine cannot: `pause`, `fill` and `place`
 /// steps (a person on a real bench; the simulated world in a simulation).
@@ -347,7 +388,7 @@ pub struct Executor<'a, G: Gantry, C: Camera> {
     gantry: G,
     camera: C,
     detector: Detector<'a>,
-    operator: Operator<'a>,
+    operator: Box<dyn Operator + 'a>,
     observers: Vec<Box<dyn Observer + 'a>>,
     ledger: Ledger,
     grip_open: String,
@@ -372,7 +413,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
         m: &'a Machine,
         gantry: G,
         camera: C,
-        operator: impl FnMut(&StepAction) -> Result<(), String> + 'a,
+        operator: impl Operator + 'a,
     ) -> Self {
         Executor {
             plan,
@@ -815,17 +856,55 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             action @ (StepAction::Pause { .. }
             | StepAction::Fill { .. }
             | StepAction::Place { .. }) => {
-                (self.operator)(action).map_err(|why| ExecError::Operator {
-                    step: n,
-                    line,
-                    why,
-                })?;
-                let (t, by) = (self.gantry.clock(), self.answerer);
+                let by = self.operator_step(action, n, line, report)?;
+                let t = self.gantry.clock();
                 notify(&mut self.observers, |o| o.operator_done(n, step, by, t))?;
             }
             _ => {}
         }
         Ok(())
+    }
+
+    /// Has the operator carry out step `n`'s `action`. A pause's `M291` has gone out: if the
+    /// board shows its box on a panel, the operator may answer there, and an answer at
+    /// labrun's side closes it (`M292 P0 S<seq>`, the box's own number, so that no other
+    /// box is closed), so the panel never shows a stale prompt. Returns who answered.
+    fn operator_step(
+        &mut self,
+        action: &StepAction,
+        n: usize,
+        line: usize,
+        report: &mut RunReport,
+    ) -> Result<Answerer, ExecError> {
+        let failed = |why: String| ExecError::Operator { step: n, line, why };
+        let shown = match action {
+            StepAction::Pause { .. } => self
+                .gantry
+                .message_box()
+                .map_err(|e| failed(format!("cannot ask the board for its message box: {e}")))?,
+            _ => None,
+        };
+        let gantry = &mut self.gantry;
+        let mut panel = || match shown {
+            None => Ok(false),
+            Some(seq) => gantry
+                .message_box()
+                .map(|b| b != Some(seq))
+                .map_err(|e| format!("cannot ask the board for its message box: {e}")),
+        };
+        match self
+            .operator
+            .carry_out(action, &mut panel)
+            .map_err(failed)?
+        {
+            Answer::Panel => Ok(Answerer::Panel),
+            Answer::Here => {
+                if let Some(seq) = shown {
+                    self.send_line(&format!("M292 P0 S{seq}"), Part::Panel, report)?;
+                }
+                Ok(self.answerer)
+            }
+        }
     }
 
     /// Captures until a frame agrees with the ledger, and takes the rotor angle from it.

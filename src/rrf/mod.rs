@@ -1,7 +1,7 @@
 //! The host's vocabulary for RepRapFirmware: what labrun knows of the board's language and
 //! replies, on its own side of the wire. Line framing and checksums ([`with_line_number`]),
 //! reading a G-code line ([`gcode`]), what a reply says ([`read_reply`]), M114 and M409
-//! answers ([`parse_m114`], [`parse_model_number`]), RRF's emergency-stop scan
+//! answers ([`parse_m114`], [`parse_model_number`], [`parse_message_box`]), RRF's emergency-stop scan
 //! ([`is_emergency_stop`]) and its buffer limits.
 //!
 //! The serial and HTTP transports, the executor and the motion guard use this module. The
@@ -19,5 +19,5 @@ mod reply;
 pub use frame::{
     checksum, is_emergency_stop, with_line_number, INPUT_BUFFER, MAX_LINE, OFF_AT_GLOBAL,
 };
-pub use model::{parse_m114, parse_model_number};
+pub use model::{parse_m114, parse_message_box, parse_model_number};
 pub use reply::{read_reply, Answer};

@@ -30,6 +30,17 @@ pub fn parse_model_number(text: &str) -> Option<f64> {
     v.get("result")?.as_f64()
 }
 
+/// The message box an M409 reply for `state.messageBox` shows: `Some(None)` when the
+/// board shows none (`"result":null`), `Some(Some(seq))` when it shows the box numbered
+/// `seq`, `None` when the reply says neither.
+pub fn parse_message_box(text: &str) -> Option<Option<u64>> {
+    let v: serde_json::Value = serde_json::from_str(text.trim()).ok()?;
+    match v.get("result")? {
+        serde_json::Value::Null => Some(None),
+        b => b.get("seq")?.as_u64().map(Some),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -54,5 +65,19 @@ mod tests {
         );
         assert_eq!(parse_model_number(r#"{"result":"idle"}"#), None);
         assert_eq!(parse_model_number("{"), None);
+    }
+
+    #[test]
+    fn m409_gives_the_open_message_box() {
+        assert_eq!(
+            parse_message_box(r#"{"key":"state.messageBox","flags":"","result":null}"#),
+            Some(None)
+        );
+        assert_eq!(
+            parse_message_box(r#"{"result":{"mode":1,"seq":7,"message":"m"}}"#),
+            Some(Some(7))
+        );
+        assert_eq!(parse_message_box(r#"{"result":{"mode":1}}"#), None);
+        assert_eq!(parse_message_box(""), None);
     }
 }

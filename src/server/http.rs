@@ -254,6 +254,8 @@ pub fn serve(addr: &str, bench: Arc<Mutex<Bench>>, opts: HttpOptions) -> io::Res
     let local = server.server_addr().to_ip().ok_or_else(|| {
         io::Error::other(format!("listening on {addr}, but not on an IP address"))
     })?;
+    // Every line comes in on the board's HTTP channel: an M291 opens a box on the panels.
+    lock(&bench).firmware.set_channel(crate::sim::Channel::Http);
     let stop = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stop);
     let brk = Breakpoints::default();

@@ -58,12 +58,10 @@ impl Bench {
         reply
     }
 
-    /// What the simulated operator does at a pause, fill or place step: presses OK on the
-    /// pause's message box, or changes the world as the step says.
+    /// What the simulated operator does at a pause, fill or place step: changes the world
+    /// as the step says (nothing, for a pause). It answers at the host's side, so the host
+    /// closes a pause's message box, as it would for a person at its terminal.
     pub fn operator_step(&mut self, action: &StepAction) -> Result<(), String> {
-        if let StepAction::Pause { .. } = action {
-            self.firmware.acknowledge();
-        }
         self.world
             .operator_step(action)
             .map(|_| ())

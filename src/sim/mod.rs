@@ -42,8 +42,8 @@ pub use bench::{Bench, Injection};
 pub use host::{SimBench, SimGantry};
 
 pub use firmware::{
-    checksum, trapezoid_time, Config, Event, EventKind, Executed, Firmware, MessageBox, OutputPort,
-    Reply, ReplyKind, Servo, AXIS_LETTERS, MAX_LINE, QUEUE_MOVES,
+    checksum, trapezoid_time, Channel, Config, Event, EventKind, Executed, Firmware, MessageBox,
+    OutputPort, Reply, ReplyKind, Servo, AXIS_LETTERS, MAX_LINE, QUEUE_MOVES,
 };
 pub use world::{
     Fault, FaultKind, Location, Spin, Tolerances, ToolState, Tube, World, WorldConfig, WorldError,

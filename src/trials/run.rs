@@ -529,6 +529,10 @@ impl Gantry for Timed {
     fn clock(&self) -> f64 {
         self.bench.clock()
     }
+
+    fn message_box(&mut self) -> Result<Option<u64>, BackendError> {
+        self.bench.message_box()
+    }
 }
 
 /// The bench as the camera, scoring every frame it gives against the frame's truth (with

@@ -91,11 +91,7 @@ impl Firmware {
             ('M', Some(122), None) => Ok(self.m122()),
             ('M', Some(280), None) => self.m280(cmd),
             ('M', Some(291), None) => self.m291(cmd),
-            ('M', Some(292), None) => {
-                let cancelled = matches!(cmd.num('P'), Ok(Some(p)) if p == 1.0);
-                self.close_message_box(cancelled);
-                Ok(String::new())
-            }
+            ('M', Some(292), None) => self.m292(cmd),
             ('M', Some(400), None) => {
                 self.wait_for_standstill();
                 Ok(String::new())
@@ -283,32 +279,71 @@ impl Firmware {
         if mode == 0 && timeout <= 0.0 {
             return Err("Attempt to create a message box that cannot be dismissed".to_owned());
         }
+        if self.channel == Channel::Usb {
+            // RepRap::SendAlert: no box, the text on the channel.
+            if mode >= 2 {
+                if self.stacked_waits >= MAX_STACK_DEPTH {
+                    return Err("Push(): stack overflow on USB".to_owned());
+                }
+                self.stacked_waits += 1;
+            }
+            let mut lines = Vec::new();
+            if !title.is_empty() {
+                lines.push(format!("- {title} -"));
+            }
+            lines.push(message);
+            match mode {
+                2 => lines.push("Send M292 to continue".to_owned()),
+                3 => lines.push("Send M292 to continue or M292 P1 to cancel".to_owned()),
+                _ => {}
+            }
+            return Ok(lines.join("\n"));
+        }
         let seq = self.next_msg_seq;
         self.next_msg_seq = self.next_msg_seq.wrapping_add(1);
-        // A non-blocking box is queued behind motion, a blocking one shows at once.
-        let at = if mode >= 2 {
-            self.now
-        } else {
-            self.motion_end()
-        };
         let b = MessageBox {
             seq,
             message,
             title,
             mode,
-            timeout,
-            opened_at: at,
+            // MessageBox::Create: only a box that can be dismissed times out.
+            timeout: if mode <= 1 || mode == 3 { timeout } else { 0.0 },
+            opened_at: self.now,
             closed_at: None,
             cancelled: false,
         };
         self.messages.push(b.clone());
-        if mode >= 2 {
-            self.close_message_box(false);
-            self.message_box = Some(b);
-        }
+        self.close_message_box(false);
+        self.message_box = Some(b);
         self.seq_state = self.seq_state.wrapping_add(1);
-        self.event(at, EventKind::MessageOpened { seq });
+        self.event(self.now, EventKind::MessageOpened { seq });
         Ok(String::new())
+    }
+
+    /// M292: closes the box shown if `S` is its number, or if there is no `S` (as
+    /// `MessageBox::Acknowledge` does with 0); anything else is ignored, without an error.
+    pub(super) fn m292(&mut self, cmd: &Command) -> Handled {
+        let seq = cmd.uint('S', u32::MAX)?.unwrap_or(0);
+        let cancelled = matches!(cmd.num('P'), Ok(Some(p)) if p == 1.0);
+        if self
+            .message_box
+            .as_ref()
+            .is_some_and(|b| seq == 0 || b.seq == seq)
+        {
+            self.close_message_box(cancelled);
+        }
+        Ok(String::new())
+    }
+
+    /// Closes the box shown once its timeout has run out.
+    pub(super) fn time_out_message_box(&mut self) {
+        if self
+            .message_box
+            .as_ref()
+            .is_some_and(|b| b.timeout > 0.0 && self.now >= b.opened_at + b.timeout)
+        {
+            self.close_message_box(false);
+        }
     }
 
     pub(super) fn m564(&mut self, cmd: &Command) -> Handled {

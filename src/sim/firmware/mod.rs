@@ -51,9 +51,15 @@
 //!   moves already queued, as RRF's `GCodeQueue` does, so a gripper closes when the move down
 //!   to the tube has ended: [`Firmware::events`] records when each took effect and where the
 //!   arm really was.
-//! - **Message boxes.** `M291 S2` (blocking) opens a box that stays open until `M292` or
-//!   [`Firmware::acknowledge`]; as in RRF 3.5 (`GCodes::DoMessageBox`) the `ok` comes at once
-//!   and the USB channel keeps reading, so it is the host that must wait for its operator.
+//! - **Message boxes** (RRF 3.5: `GCodes::DoMessageBox`, `RepRap::SendAlert`, `MessageBox`).
+//!   Where the box goes depends on the [`Channel`] the M291 came in on. Over HTTP it opens a
+//!   box on the panels (`state.messageBox`, numbered by `seq`) that stays until `M292` (with
+//!   `S` its `seq`, or none) or [`Firmware::acknowledge`] closes it, or its timeout ends
+//!   (`T`; 0 is none); a new box replaces the one shown, where RRF queues it. Over USB RRF
+//!   makes no box: it prints the title and the message on the channel, and a blocking one
+//!   (`S2`, `S3`) stacks a machine state that no M292 can release, so the eleventh fails with
+//!   `Push(): stack overflow on USB` (`MaxStackDepth` 10). Either way the `ok` comes at once
+//!   and the channel keeps reading, so it is the host that must wait for its operator.
 //! - **Noise.** Where the arm really ends up is the target plus Gaussian noise per moved axis
 //!   ([`Config::noise_sigma`], seeded). The firmware cannot see it: M114 and M409 report the
 //!   commanded position; [`Firmware::actual_position`] is for the simulated world.
@@ -118,6 +124,9 @@ const MIN_FEED: f64 = 30.0;
 
 /// Output ports and servos a Duet 2 can create with M950.
 const MAX_PORTS: u32 = 20;
+
+/// How deep a channel's stack of machine states goes (RRF's `MaxStackDepth`).
+const MAX_STACK_DEPTH: u32 = 10;
 
 const MAX_SERVOS: u32 = 16;
 
@@ -273,6 +282,16 @@ pub struct Servo {
     pub degrees: Option<f64>,
 }
 
+/// Where a board's lines come in, as far as M291 is concerned (see the module
+/// documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Channel {
+    /// USB (and the in-process bench): an M291 prints its message and makes no box.
+    Usb,
+    /// HTTP, Duet Web Control's: an M291 opens a box on the panels.
+    Http,
+}
+
 /// A message box opened with M291.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MessageBox {
@@ -378,6 +397,9 @@ pub struct Firmware {
     message_box: Option<MessageBox>,
     messages: Vec<MessageBox>,
     next_msg_seq: u32,
+    channel: Channel,
+    /// Machine states a blocking M291 over USB stacked (see the module documentation).
+    stacked_waits: u32,
 
     counts: BTreeMap<String, u64>,
     executed: Vec<Executed>,
@@ -438,6 +460,8 @@ impl Firmware {
             message_box: None,
             messages: Vec::new(),
             next_msg_seq: 1,
+            channel: Channel::Usb,
+            stacked_waits: 0,
             counts: BTreeMap::new(),
             executed: Vec::new(),
             dropped: 0,
@@ -471,6 +495,7 @@ impl Firmware {
         self.ports.clear();
         self.servos.clear();
         self.close_message_box(false);
+        self.stacked_waits = 0;
         // config.g runs again: its globals are declared afresh.
         self.globals.clear();
         if self.cfg.spin_fallback {
@@ -579,13 +604,21 @@ impl Firmware {
             self.now = t;
         }
         self.retire(self.now);
+        self.time_out_message_box();
+    }
+
+    /// Says which channel the lines come in on (by default USB): the HTTP server serves
+    /// its board on HTTP.
+    pub fn set_channel(&mut self, channel: Channel) {
+        self.channel = channel;
     }
 
     pub fn advance(&mut self, dt: f64) {
         self.advance_to(self.now + dt);
     }
 
-    /// The operator presses OK on the open message box (as an M292 from another channel).
+    /// The operator presses OK (or Close) on the box the panels show, on a PanelDue: an
+    /// M292 that comes in on none of the host's channels.
     pub fn acknowledge(&mut self) {
         self.close_message_box(false);
     }
@@ -801,8 +834,10 @@ mod tests {
         assert_eq!(fw.line("g1 x12 y13 f6000").text, "ok\n");
         assert_eq!(&fw.commanded_position()[..2], &[12.0, 13.0]);
         assert_eq!(fw.line("M950 P3 C\"out9\"").text, "ok\n");
-        assert_eq!(fw.line("M291 P\"say \"\"hi\"\"; now\" S2").text, "ok\n");
-        assert_eq!(fw.message_box().unwrap().message, "say \"hi\"; now");
+        assert_eq!(
+            fw.line("M291 P\"say \"\"hi\"\"; now\" S1 T0").text,
+            "say \"hi\"; now\nok\n"
+        );
     }
 
     #[test]
@@ -915,27 +950,68 @@ mod tests {
     }
 
     #[test]
-    fn blocking_messages_wait_for_an_acknowledgement() {
+    fn over_http_a_message_box_shows_until_it_is_closed() {
         let mut fw = ready();
-        let r = fw.line("M291 P\"Put the column in rack.B1\" R\"labrun: operator\" S2");
+        fw.set_channel(Channel::Http);
+        let r = fw.line("M291 P\"Put the column in rack.B1\" R\"labrun: operator\" S1 T0");
         assert_eq!(
             r.text, "ok\n",
             "RRF answers at once; the host waits for its operator"
         );
-        let b = fw.message_box().expect("open");
-        assert!(b.is_blocking());
+        let b = fw.message_box().expect("open").clone();
+        assert!(!b.is_blocking());
         assert_eq!(b.title, "labrun: operator");
-        // The channel keeps reading while the box is open.
+        // The channel keeps reading, and a box with T0 never times out.
         assert_eq!(fw.line("G1 X10 F6000").text, "ok\n");
-        fw.acknowledge();
+        fw.advance(3600.0);
+        assert_eq!(fw.object_model()["state"]["messageBox"]["seq"], b.seq);
+        // An M292 for another box is ignored, as RRF ignores a late one (issue 730).
+        assert_eq!(fw.line(&format!("M292 P0 S{}", b.seq + 1)).text, "ok\n");
+        assert!(fw.message_box().is_some());
+        assert_eq!(fw.line(&format!("M292 P0 S{}", b.seq)).text, "ok\n");
+        assert!(fw.message_box().is_none());
+        assert!(fw.object_model()["state"]["messageBox"].is_null());
+        // A timeout closes a box by itself; P1 cancels one.
+        fw.line("M291 P\"brief\" S1 T2");
+        fw.advance(1.0);
+        assert!(fw.message_box().is_some());
+        fw.advance(1.5);
         assert!(fw.message_box().is_none());
         assert_eq!(fw.line("M291 P\"again\" S3").text, "ok\n");
+        assert!(fw.message_box().unwrap().is_blocking());
         assert_eq!(fw.line("M292 P1").text, "ok\n");
-        assert!(fw.messages()[1].cancelled);
+        assert!(fw.messages().last().unwrap().cancelled);
+        // A press on a PanelDue closes whatever is shown.
+        fw.line("M291 P\"panel\" S2");
+        fw.acknowledge();
+        assert!(fw.message_box().is_none());
         assert_eq!(fw.line("M292").text, "ok\n", "nothing open: nothing to do");
         assert!(
             fw.line("M291 P\"x\" S0 T0").is_error(),
             "a box that cannot be dismissed"
         );
+    }
+
+    #[test]
+    fn over_usb_a_message_box_is_only_printed_and_a_blocking_one_stacks() {
+        let mut fw = ready();
+        let r = fw.line("M291 P\"Put the column in rack.B1\" R\"labrun: operator\" S2");
+        assert_eq!(
+            r.text,
+            "- labrun: operator -\nPut the column in rack.B1\nSend M292 to continue\nok\n"
+        );
+        assert!(fw.message_box().is_none() && fw.messages().is_empty());
+        assert!(fw.object_model()["state"]["messageBox"].is_null());
+        // No box, so no M292 releases the state the blocking M291 stacked.
+        for _ in 0..20 {
+            assert_eq!(fw.line("M292 P0").text, "ok\n");
+        }
+        for i in 2..=MAX_STACK_DEPTH {
+            assert!(!fw.line("M291 P\"again\" S2").is_error(), "{i}");
+        }
+        let r = fw.line("M291 P\"one too many\" S2");
+        assert!(r.text.contains("stack overflow on USB"), "{}", r.text);
+        // A box that blocks nothing stacks nothing.
+        assert_eq!(fw.line("M291 P\"fine\" S1 T0").text, "fine\nok\n");
     }
 }

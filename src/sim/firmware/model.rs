@@ -69,7 +69,12 @@ impl Firmware {
     pub(super) fn status(&self) -> &'static str {
         if self.halted {
             "halted"
-        } else if self.motion_end() > self.now || self.message_box.is_some() {
+        } else if self.motion_end() > self.now
+            || self
+                .message_box
+                .as_ref()
+                .is_some_and(MessageBox::is_blocking)
+        {
             "busy"
         } else {
             "idle"
