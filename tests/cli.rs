@@ -41,6 +41,13 @@ fn valid_protocols_check_clean() {
             .count(),
         3
     );
+    // Each spins, and is told what the bench cannot see of a spin.
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout)
+            .matches("is not noticed")
+            .count(),
+        3
+    );
 }
 
 #[test]

@@ -262,6 +262,65 @@ fn a_stuck_rotor_stops_the_run_at_the_detect_after_the_spin() {
 }
 
 #[test]
+fn a_spin_the_board_cut_short_stops_the_run_before_the_rotor_is_trusted() {
+    // The board's own fallback switches the centrifuge off 4 s into a 30 s spin. The rotor
+    // turned, so it stands somewhere new, and the angle check alone would pass it.
+    let o = run(
+        "protocols/minimal.proto",
+        &Injection::EarlyOff { after_s: 4 },
+        Preset::Default,
+        1,
+    );
+    assert_eq!(o.code.as_deref(), Some("labrun::exec::spin_power"));
+    assert!(o.world_faults.is_empty(), "{:?}", o.world_faults);
+    assert_eq!(o.spins, 1);
+    // The rotor turned where no camera saw it, so the journal's bucket numbers (the
+    // rotor's own) agree with the world's up to a turn of the rotor.
+    let stop = o.journal.last().unwrap();
+    let said: Vec<(String, String)> = stop["ledger"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (
+                e["tube"].as_str().unwrap().to_owned(),
+                e["at"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect();
+    assert!(
+        (0..o.buckets).any(|k| said
+            .iter()
+            .zip(&o.world)
+            .all(|((t, at), (w, truth))| t == w && renumber(at, k, o.buckets) == *truth)),
+        "{said:?} against {:?}",
+        o.world
+    );
+    // It stopped in the spin step, before the spin's off line went out.
+    let stop = o.journal.last().unwrap();
+    assert!(
+        stop["error"].as_str().unwrap().contains("(port 0) is off"),
+        "{stop}"
+    );
+    let last_step = o.journal.iter().rev().find(|r| r["ev"] == "step").unwrap();
+    assert_eq!(last_step["action"], "spin", "{last_step}");
+    let step = last_step["step"].clone();
+    let acked: Vec<&str> = o
+        .journal
+        .iter()
+        .filter(|r| r["ev"] == "ack" && r["step"] == step)
+        .map(|r| r["gcode"].as_str().unwrap())
+        .collect();
+    assert!(
+        acked.iter().any(|l| l.starts_with("M42 P0 S1")),
+        "{acked:?}"
+    );
+    assert!(!acked.contains(&"M42 P0 S0"), "{acked:?}");
+    // Nothing was unloaded from a rotor that did not spin its time.
+    assert!(o.world.iter().all(|(_, at)| at.starts_with("bucket")));
+}
+
+#[test]
 fn a_rotor_that_seems_still_once_is_spun_again_and_the_run_goes_on() {
     // The rotor sticks for the first spin only, as a rotor that turned and stopped where it
     // started would look: the executor spins again, and the run finishes.
@@ -357,6 +416,7 @@ fn every_fault_exits_3_from_the_command_line_with_a_journal() {
     for (fault, extra) in [
         ("grip", None),
         ("stuck-rotor", None),
+        ("early-off@4", None),
         ("firmware-error@40", None),
         ("spurious-bucket", Some("paper")),
     ] {

@@ -135,6 +135,30 @@ pub trait Gantry {
             .on_line(line)
         })
     }
+
+    /// The value the board's output `port` has now (`state.gpOut[port].pwm`, 0 to 1): 0
+    /// where the port is not configured (a board that reset has none). `None` where the
+    /// gantry cannot say (a dry run). By default `M409 K"state.gpOut"` (the whole array:
+    /// RRF's keys take `[]`, not an index); a reply that says nothing readable is an error
+    /// of kind [`ErrorKind::Rejected`].
+    fn output(&mut self, port: u32) -> Result<Option<f64>, BackendError> {
+        let line = "M409 K\"state.gpOut\"";
+        let reply = self.send(line)?;
+        let v: Option<serde_json::Value> = serde_json::from_str(reply.trim()).ok();
+        let ports = v.as_ref().and_then(|v| v.get("result")?.as_array());
+        match ports.map(|a| a.get(port as usize).map(|p| &p["pwm"])) {
+            Some(None | Some(serde_json::Value::Null)) => Ok(Some(0.0)),
+            Some(Some(pwm)) if pwm.as_f64().is_some() => Ok(pwm.as_f64()),
+            _ => Err(BackendError::new(
+                ErrorKind::Rejected,
+                format!(
+                    "the board's answer to `{line}` gives no value for port {port}: `{}`",
+                    crate::diag::shown(reply.trim(), 200)
+                ),
+            )
+            .on_line(line)),
+        }
+    }
 }
 
 /// The object-model query for the message box a board shows.
@@ -151,6 +175,10 @@ impl<G: Gantry + ?Sized> Gantry for Box<G> {
 
     fn message_box(&mut self) -> Result<Option<u64>, BackendError> {
         (**self).message_box()
+    }
+
+    fn output(&mut self, port: u32) -> Result<Option<f64>, BackendError> {
+        (**self).output(port)
     }
 }
 
@@ -208,6 +236,10 @@ impl<G: Gantry> Gantry for Paced<G> {
     fn message_box(&mut self) -> Result<Option<u64>, BackendError> {
         self.inner.message_box()
     }
+
+    fn output(&mut self, port: u32) -> Result<Option<f64>, BackendError> {
+        self.inner.output(port)
+    }
 }
 
 /// What a board's reply text (everything before its `ok`) means to the executor, for a
@@ -255,6 +287,11 @@ impl Gantry for Recorder {
 
     /// A dry run shows no box, and asks nothing.
     fn message_box(&mut self) -> Result<Option<u64>, BackendError> {
+        Ok(None)
+    }
+
+    /// A dry run cannot say, and asks nothing.
+    fn output(&mut self, _port: u32) -> Result<Option<f64>, BackendError> {
         Ok(None)
     }
 }

@@ -313,6 +313,14 @@ pub(crate) fn compile(file: &Path, machine: Option<&str>) -> Result<Compiled, u8
     }
 }
 
+/// What `check` says of every protocol that spins: what the bench can and cannot see of a
+/// spin (ARCHITECTURE.md, "A spin that did not happen").
+const SPIN_RESIDUAL_RISK: &str =
+    "  note: each spin is checked by the board's own state of the centrifuge's output (on \
+after the on line, still on before the off line) and by the rotor's angle after it (a rotor \
+that did not turn stops the run); a centrifuge that loses mains power part-way through a \
+spin while its output stays on is not noticed, since the rotor still ends at a new angle";
+
 fn check(files: &[PathBuf], machine: Option<&str>) -> u8 {
     let mut failed = 0;
     for f in files {
@@ -325,6 +333,13 @@ fn check(files: &[PathBuf], machine: Option<&str>) -> u8 {
                     c.plan.steps.len(),
                     c.warnings.summary()
                 );
+                if c.plan
+                    .steps
+                    .iter()
+                    .any(|s| matches!(s.action, crate::plan::StepAction::Spin { .. }))
+                {
+                    println!("{SPIN_RESIDUAL_RISK}");
+                }
             }
             Err(_) => failed += 1,
         }

@@ -261,6 +261,18 @@ pub enum ExecError {
         diff_deg: f64,
     },
 
+    #[error("{}: the board says the centrifuge's output (port {port}) is off {after_s:.1} s after labrun switched it on, and before labrun switched it off: the rotor ran short, or not at all", at(*step, *line))]
+    #[diagnostic(
+        code(labrun::exec::spin_power),
+        help("check the centrifuge's power, and the port's M950 and daemon.g on the board; the samples may not have been spun for the time the protocol says, and `labrun resume` spins them again")
+    )]
+    SpinPower {
+        step: usize,
+        line: usize,
+        port: u32,
+        after_s: f64,
+    },
+
     #[error("{}: {why}", at(*step, *line))]
     #[diagnostic(
         code(labrun::exec::codegen),
@@ -317,6 +329,7 @@ impl ExecError {
             ExecError::Backend { step, .. }
             | ExecError::Vision { step, .. }
             | ExecError::RotorStill { step, .. }
+            | ExecError::SpinPower { step, .. }
             | ExecError::Codegen { step, .. }
             | ExecError::Operator { step, .. }
             | ExecError::Guard { step, .. }
@@ -842,7 +855,11 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                 o.step_resumed(n, step, from, lines.len() - from, t)
             })?;
         }
-        self.send_all(&lines[from..], Part::Step(n), report)?;
+        if matches!(step.action, StepAction::Spin { .. }) {
+            self.send_spin(&lines[from..], n, line, report)?;
+        } else {
+            self.send_all(&lines[from..], Part::Step(n), report)?;
+        }
         if from > 0 {
             // What follows a step's lines happened, or was settled, before the resume.
             return Ok(());
@@ -863,6 +880,66 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             _ => {}
         }
         Ok(())
+    }
+
+    /// A spin's lines (step `n`), with the board asked right after the centrifuge's on line
+    /// and right before its off line whether the centrifuge's output is on
+    /// ([`Gantry::output`]): a spin the board did not power, or stopped powering before its
+    /// end (its own fallback, a reset, a port set up wrong), stops the run before the rotor
+    /// is trusted. A centrifuge whose mains failed behind a relay that is on is not seen
+    /// here; only the angle check after the spin can see it, and only if the rotor never
+    /// turned (ARCHITECTURE.md, the spin's residual risk).
+    fn send_spin(
+        &mut self,
+        lines: &[String],
+        n: usize,
+        line: usize,
+        report: &mut RunReport,
+    ) -> Result<(), ExecError> {
+        let port = self.m.ports.centrifuge_power.port;
+        let mut on_since = None;
+        for l in lines {
+            let switch = crate::rrf::gcode::port_write(l)
+                .filter(|&(p, _)| p == port)
+                .map(|(_, v)| v > 0.0);
+            if let (Some(false), Some(t0)) = (switch, on_since) {
+                self.expect_power(n, line, port, t0)?;
+            }
+            self.send_line(l, Part::Step(n), report)?;
+            if switch == Some(true) {
+                let t0 = self.gantry.clock();
+                self.expect_power(n, line, port, t0)?;
+                on_since = Some(t0);
+            }
+        }
+        Ok(())
+    }
+
+    /// The centrifuge's output must be on (since `since`, machine time).
+    fn expect_power(
+        &mut self,
+        n: usize,
+        line: usize,
+        port: u32,
+        since: f64,
+    ) -> Result<(), ExecError> {
+        let value = self
+            .gantry
+            .output(port)
+            .map_err(|source| ExecError::Backend {
+                step: n,
+                line,
+                source,
+            })?;
+        match value {
+            Some(v) if v <= 0.0 => Err(ExecError::SpinPower {
+                step: n,
+                line,
+                port,
+                after_s: (self.gantry.clock() - since).max(0.0),
+            }),
+            _ => Ok(()),
+        }
     }
 
     /// Has the operator carry out step `n`'s `action`. A pause's `M291` has gone out: if the

@@ -182,14 +182,10 @@ impl Lines {
 
     /// `Some(true)` for a centrifuge power-on line, `Some(false)` for power-off.
     fn centrifuge(&self, line: &str) -> Option<bool> {
-        let mut words = line.split_whitespace();
-        if gcode::command(words.next()?) != Some(('M', 42))
-            || words.next()? != format!("P{}", self.centrifuge_port)
-        {
-            return None;
+        match gcode::port_write(line)? {
+            (port, s) if port == self.centrifuge_port => Some(s > 0.0),
+            _ => None,
         }
-        let s: f64 = words.next()?.strip_prefix('S')?.parse().ok()?;
-        Some(s > 0.0)
     }
 
     /// A G4's dwell, seconds (0 for any other line).

@@ -31,6 +31,18 @@ pub fn dwell<'a>(words: impl Iterator<Item = &'a str>) -> Duration {
     Duration::try_from_secs_f64(secs).unwrap_or_default()
 }
 
+/// The port and value of an `M42 P<port> S<value>` line, as labrun writes it (its
+/// comment aside); `None` for any other line.
+pub fn port_write(line: &str) -> Option<(u32, f64)> {
+    let mut words = strip_comment(line).split_whitespace();
+    if command(words.next()?) != Some(('M', 42)) {
+        return None;
+    }
+    let port = words.next()?.strip_prefix(['P', 'p'])?.parse().ok()?;
+    let value: f64 = words.next()?.strip_prefix(['S', 's'])?.parse().ok()?;
+    value.is_finite().then_some((port, value))
+}
+
 /// The dwell of a `G4` line (its comment aside); `None` for any other line.
 pub fn dwell_of(line: &str) -> Option<Duration> {
     let mut words = strip_comment(line).split_whitespace();

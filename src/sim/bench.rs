@@ -125,6 +125,7 @@ impl Bench {
             Injection::Grip => self.world.fail_next_grip(),
             Injection::SpuriousBucket => self.world.set_spurious_bucket(true),
             Injection::StuckRotor => self.world.set_stuck_rotor(true),
+            Injection::EarlyOff { after_s } => self.firmware.fallback_early(*after_s as f64),
             Injection::FirmwareError { nth } => self
                 .firmware
                 .refuse_command(*nth, "over temperature shutdown reported by driver(s) 1"),
@@ -143,10 +144,14 @@ pub enum Injection {
     StuckRotor,
     /// The board refuses the n-th command with a driver fault.
     FirmwareError { nth: u64 },
+    /// The board's spin fallback switches the centrifuge off `after_s` seconds into each
+    /// spin, before the host does.
+    EarlyOff { after_s: u64 },
 }
 
 impl Injection {
-    pub const KINDS: &'static str = "grip, spurious-bucket, stuck-rotor, firmware-error[@N]";
+    pub const KINDS: &'static str =
+        "grip, spurious-bucket, stuck-rotor, firmware-error[@N], early-off[@S]";
 }
 
 impl std::str::FromStr for Injection {
@@ -161,19 +166,25 @@ impl std::str::FromStr for Injection {
             None => Ok(i),
             Some(_) => Err(format!("`{kind}` takes no `@N`")),
         };
+        // `@N`, from 1 to `max`; `default` without one.
+        let count = |arg: Option<&str>, default: u64, max: u64, what: &str| match arg {
+            None => Ok(default),
+            Some(a) => a
+                .parse::<u64>()
+                .ok()
+                .filter(|n| (1..=max).contains(n))
+                .ok_or_else(|| format!("`{a}` is not {what}")),
+        };
         match kind {
             "grip" => no_arg(Injection::Grip),
             "spurious-bucket" => no_arg(Injection::SpuriousBucket),
             "stuck-rotor" => no_arg(Injection::StuckRotor),
+            "early-off" => {
+                let after_s = count(arg, 5, 86_400, "a number of seconds from 1")?;
+                Ok(Injection::EarlyOff { after_s })
+            }
             "firmware-error" => {
-                let nth = match arg {
-                    None => 60,
-                    Some(a) => a
-                        .parse::<u64>()
-                        .ok()
-                        .filter(|n| (1..=10_000_000).contains(n))
-                        .ok_or_else(|| format!("`{a}` is not a command number from 1"))?,
-                };
+                let nth = count(arg, 60, 10_000_000, "a command number from 1")?;
                 Ok(Injection::FirmwareError { nth })
             }
             _ => Err(format!(

@@ -533,6 +533,10 @@ impl Gantry for Timed {
     fn message_box(&mut self) -> Result<Option<u64>, BackendError> {
         self.bench.message_box()
     }
+
+    fn output(&mut self, port: u32) -> Result<Option<f64>, BackendError> {
+        self.bench.output(port)
+    }
 }
 
 /// The bench as the camera, scoring every frame it gives against the frame's truth (with

@@ -40,7 +40,15 @@ impl Firmware {
                 if !self.globals.contains_key(name) {
                     return err(format!("unknown variable '{name}'"));
                 }
-                Some(self.assign(name, expr))
+                let out = self.assign(name, expr);
+                if let (OFF_AT, Some(after)) = (name, self.early_off) {
+                    // An injected fault: the deadline comes early.
+                    if self.globals.get(OFF_AT).is_some_and(|&d| d > 0.0) {
+                        let early = self.up_time(self.now) + after;
+                        self.globals.insert(OFF_AT.to_owned(), early);
+                    }
+                }
+                Some(out)
             }
             "echo" => match self.eval(rest) {
                 Ok(v) => Some(Outcome::Ok(format!("{v}"))),
@@ -60,6 +68,13 @@ impl Firmware {
             }
             Err(e) => Outcome::Error(format!("meta command: {e}")),
         }
+    }
+
+    /// An injected fault: every spin fallback deadline the host sets comes `after_s`
+    /// seconds after it is set, whatever the host asked (a `daemon.g` or `config.g` that
+    /// is wrong), so the board switches the centrifuge off early.
+    pub fn fallback_early(&mut self, after_s: f64) {
+        self.early_off = Some(after_s);
     }
 
     /// A global's value, if it is declared.

@@ -398,6 +398,8 @@ pub struct Firmware {
     messages: Vec<MessageBox>,
     next_msg_seq: u32,
     channel: Channel,
+    /// [`Firmware::fallback_early`]'s fault.
+    early_off: Option<f64>,
     /// Machine states a blocking M291 over USB stacked (see the module documentation).
     stacked_waits: u32,
 
@@ -461,6 +463,7 @@ impl Firmware {
             messages: Vec::new(),
             next_msg_seq: 1,
             channel: Channel::Usb,
+            early_off: None,
             stacked_waits: 0,
             counts: BTreeMap::new(),
             executed: Vec::new(),
