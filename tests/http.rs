@@ -84,7 +84,7 @@ fn the_minimal_protocol_runs_over_http() {
     let c = compile("protocols/minimal.proto");
     let bench = bench_for(&c, Conditions::Hard, 7);
     // Paced: rr_gcode only queues, and the gantry waits on the object model as on a board.
-    let server = start(&bench, paced(&c, 50.0));
+    let server = start(&bench, paced(&c, 10.0));
     let report = run_over_http(&c, &server).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(
         common::world_places(&bench.lock().unwrap().world),
@@ -667,8 +667,9 @@ fn press_ok_in_dwc(url: String, done: Arc<std::sync::atomic::AtomicBool>) -> usi
     pressed
 }
 
-/// A person who answers only on the board's panel: waits until the panel says so.
-struct AtTheBench;
+/// A person who answers pauses only on the board's panel (waits until the panel says so);
+/// the simulated world's part of a fill or a place is the served operator's.
+struct AtTheBench(HttpOperator);
 
 impl Operator for AtTheBench {
     fn carry_out(
@@ -677,7 +678,7 @@ impl Operator for AtTheBench {
         panel: &mut dyn FnMut() -> Result<bool, String>,
     ) -> Result<Answer, String> {
         if !matches!(action, StepAction::Pause { .. }) {
-            return Ok(Answer::Here);
+            return self.0.step(action).map(|()| Answer::Here);
         }
         let until = std::time::Instant::now() + Duration::from_secs(30);
         while std::time::Instant::now() < until {
@@ -692,11 +693,11 @@ impl Operator for AtTheBench {
 
 #[test]
 fn a_pause_answered_on_the_panel_lets_the_run_go_on() {
-    let c = compile("protocols/repeat_wash.proto");
+    let c = compile("protocols/balance_demo.proto");
     let bench = bench_for(&c, Conditions::Clean, 6);
     // Paced, so that the lines after the panel's M292 are judged on a board that takes
     // time over them.
-    let server = start(&bench, paced(&c, 50.0));
+    let server = start(&bench, paced(&c, 10.0));
     let url = server.url();
     let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let dwc = {
@@ -709,7 +710,7 @@ fn a_pause_answered_on_the_panel_lets_the_run_go_on() {
         &c.machine,
         HttpGantry::connect(&url, "").unwrap(),
         HttpCamera::new(&url).unwrap(),
-        AtTheBench,
+        AtTheBench(HttpOperator::new(&url, &c.plan).unwrap()),
     )
     .answered_by(labrun::exec::Answerer::Terminal)
     .observe(WatchPanel {
@@ -742,7 +743,8 @@ fn a_pause_answered_on_the_panel_lets_the_run_go_on() {
         .executed()
         .iter()
         .map(|e| e.command.as_str())
-        .filter(|l| !l.starts_with("M292"))
+        // Less DWC's presses, and the executor's object-model queries (not journalled).
+        .filter(|l| !l.starts_with("M292") && !l.starts_with("M409"))
         .collect();
     let sent: Vec<&str> = seen.sent.iter().map(String::as_str).collect();
     assert_eq!(ran, sent);

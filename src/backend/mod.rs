@@ -144,12 +144,9 @@ pub trait Gantry {
     fn output(&mut self, port: u32) -> Result<Option<f64>, BackendError> {
         let line = "M409 K\"state.gpOut\"";
         let reply = self.send(line)?;
-        let v: Option<serde_json::Value> = serde_json::from_str(reply.trim()).ok();
-        let ports = v.as_ref().and_then(|v| v.get("result")?.as_array());
-        match ports.map(|a| a.get(port as usize).map(|p| &p["pwm"])) {
-            Some(None | Some(serde_json::Value::Null)) => Ok(Some(0.0)),
-            Some(Some(pwm)) if pwm.as_f64().is_some() => Ok(pwm.as_f64()),
-            _ => Err(BackendError::new(
+        match crate::rrf::parse_output(&reply, port) {
+            Some(v) => Ok(Some(v)),
+            None => Err(BackendError::new(
                 ErrorKind::Rejected,
                 format!(
                     "the board's answer to `{line}` gives no value for port {port}: `{}`",

@@ -317,7 +317,7 @@ pub(crate) fn compile(file: &Path, machine: Option<&str>) -> Result<Compiled, u8
 /// spin (ARCHITECTURE.md, "A spin that did not happen").
 const SPIN_RESIDUAL_RISK: &str =
     "  note: each spin is checked by the board's own state of the centrifuge's output (on \
-after the on line, still on before the off line) and by the rotor's angle after it (a rotor \
+once the first slice is done, still on before the off line) and by the rotor's angle after it (a rotor \
 that did not turn stops the run); a centrifuge that loses mains power part-way through a \
 spin while its output stays on is not noticed, since the rotor still ends at a new angle";
 

@@ -151,12 +151,17 @@ impl Program {
 }
 
 /// Seconds of uptime after which the board's own fallback switches the centrifuge off, for
-/// a spin of `total_s` (spin-up included): past its end, whole seconds (`state.upTime` is
-/// whole seconds, so a deadline set at uptime u fires at u + this or later), with a margin
-/// for the daemon's poll, so that it never cuts a spin the host is still running.
-pub fn fallback_after_s(total_s: f64) -> u64 {
+/// a spin of `total_s` (spin-up included) held in `slices` dwells: past its end, whole
+/// seconds (`state.upTime` is whole seconds, so a deadline set at uptime u fires at u +
+/// this or later), with a margin for the daemon's poll and for the host's turn between two
+/// slices (`HOST_TURN_S` each: the centrifuge stays on while the host reads one slice's
+/// reply and sends the next), so that it never cuts a spin the host is still running.
+pub fn fallback_after_s(total_s: f64, slices: usize) -> u64 {
     const MARGIN_S: f64 = 2.0;
-    let s = (total_s.max(0.0) + MARGIN_S).ceil();
+    // A slow Wi-Fi link takes a few round trips of tens of ms; the wired links measure
+    // about 1 ms (`cargo bench --bench link -- slicing`).
+    const HOST_TURN_S: f64 = 0.25;
+    let s = (total_s.max(0.0) + MARGIN_S + HOST_TURN_S * slices as f64).ceil();
     if s.is_finite() {
         s.min(1e9) as u64
     } else {
@@ -738,10 +743,11 @@ impl Gen<'_> {
                     "the gantry is parked: wait for it to stop",
                 );
                 let total = c.spin_up_s + duration_s.0;
+                let slices = spin_slices(total, c.spin_slice_s);
                 self.emit(
                     format_args!(
                         "set global.{OFF_AT_GLOBAL} = state.upTime + {}",
-                        fallback_after_s(total)
+                        fallback_after_s(total, slices.len())
                     ),
                     "should the host go, the board's daemon.g switches it off then",
                 );
@@ -749,7 +755,6 @@ impl Gen<'_> {
                     format_args!("M42 P{port} S{}", Num(duty)),
                     &format!("centrifuge on, {} rpm", Num(rpm.0.round())),
                 );
-                let slices = spin_slices(total, c.spin_slice_s);
                 let n = slices.len();
                 for (i, s) in slices.into_iter().enumerate() {
                     let what = if i == 0 {

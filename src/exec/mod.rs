@@ -622,9 +622,8 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             Part::Resume(resume),
             &mut report,
         )?;
-        let v: serde_json::Value = serde_json::from_str(reply.trim()).unwrap_or_default();
-        Ok(v["result"]
-            .as_array()
+        let v = crate::rrf::m409_result(&reply, "move.axes[].homed").unwrap_or_default();
+        Ok(v.as_array()
             .is_some_and(|a| !a.is_empty() && a.iter().all(|h| h.as_bool() == Some(true))))
     }
 
@@ -882,8 +881,9 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
         Ok(())
     }
 
-    /// A spin's lines (step `n`), with the board asked right after the centrifuge's on line
-    /// and right before its off line whether the centrifuge's output is on
+    /// A spin's lines (step `n`), with the board asked after the first dwell after the
+    /// centrifuge's on line and right before its off line whether the centrifuge's output
+    /// is on
     /// ([`Gantry::output`]): a spin the board did not power, or stopped powering before its
     /// end (its own fallback, a reset, a port set up wrong), stops the run before the rotor
     /// is trusted. A centrifuge whose mains failed behind a relay that is on is not seen
@@ -898,6 +898,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
     ) -> Result<(), ExecError> {
         let port = self.m.ports.centrifuge_power.port;
         let mut on_since = None;
+        let mut first_dwell = false;
         for l in lines {
             let switch = crate::rrf::gcode::port_write(l)
                 .filter(|&(p, _)| p == port)
@@ -907,9 +908,15 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             }
             self.send_line(l, Part::Step(n), report)?;
             if switch == Some(true) {
-                let t0 = self.gantry.clock();
+                on_since = Some(self.gantry.clock());
+                first_dwell = true;
+            } else if let (true, Some(_), Some(t0)) =
+                (first_dwell, crate::rrf::gcode::dwell_of(l), on_since)
+            {
+                // M42 waits behind the moves queued before it (RRF's GCodeQueue); a G4
+                // waits for them all, so once the first slice is done the port is set.
+                first_dwell = false;
                 self.expect_power(n, line, port, t0)?;
-                on_since = Some(t0);
             }
         }
         Ok(())

@@ -19,5 +19,5 @@ mod reply;
 pub use frame::{
     checksum, is_emergency_stop, with_line_number, INPUT_BUFFER, MAX_LINE, OFF_AT_GLOBAL,
 };
-pub use model::{parse_m114, parse_message_box, parse_model_number};
+pub use model::{m409_result, parse_m114, parse_message_box, parse_model_number, parse_output};
 pub use reply::{read_reply, Answer};

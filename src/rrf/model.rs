@@ -30,14 +30,35 @@ pub fn parse_model_number(text: &str) -> Option<f64> {
     v.get("result")?.as_f64()
 }
 
+/// The `result` of the M409 reply for `key` in `text`: the last line that is one. Over
+/// HTTP a line's reply text may carry replies to earlier lines too (the board keeps its
+/// reply buffer for a session that went away), so the reply is picked by its key.
+pub fn m409_result(text: &str, key: &str) -> Option<serde_json::Value> {
+    text.lines().rev().find_map(|l| {
+        let mut v: serde_json::Value = serde_json::from_str(l.trim()).ok()?;
+        (v.get("key")?.as_str()? == key)
+            .then(|| v.get_mut("result").map(serde_json::Value::take))?
+    })
+}
+
 /// The message box an M409 reply for `state.messageBox` shows: `Some(None)` when the
 /// board shows none (`"result":null`), `Some(Some(seq))` when it shows the box numbered
 /// `seq`, `None` when the reply says neither.
 pub fn parse_message_box(text: &str) -> Option<Option<u64>> {
-    let v: serde_json::Value = serde_json::from_str(text.trim()).ok()?;
-    match v.get("result")? {
+    match m409_result(text, "state.messageBox")? {
         serde_json::Value::Null => Some(None),
         b => b.get("seq")?.as_u64().map(Some),
+    }
+}
+
+/// The value of output `port` in an M409 reply for `state.gpOut`: 0 for a port that is
+/// not configured (`null`, or past the end of the array), `None` when the reply says
+/// nothing.
+pub fn parse_output(text: &str, port: u32) -> Option<f64> {
+    let ports = m409_result(text, "state.gpOut")?;
+    match ports.as_array()?.get(port as usize) {
+        None | Some(serde_json::Value::Null) => Some(0.0),
+        Some(p) => p.get("pwm")?.as_f64(),
     }
 }
 
@@ -73,11 +94,30 @@ mod tests {
             parse_message_box(r#"{"key":"state.messageBox","flags":"","result":null}"#),
             Some(None)
         );
+        let k = r#""key":"state.messageBox","flags":"""#;
         assert_eq!(
-            parse_message_box(r#"{"result":{"mode":1,"seq":7,"message":"m"}}"#),
+            parse_message_box(&format!(r#"{{{k},"result":{{"mode":1,"seq":7}}}}"#)),
             Some(Some(7))
         );
-        assert_eq!(parse_message_box(r#"{"result":{"mode":1}}"#), None);
+        assert_eq!(
+            parse_message_box(&format!(r#"{{{k},"result":{{"mode":1}}}}"#)),
+            None
+        );
+        assert_eq!(parse_message_box(r#"{"result":null}"#), None, "no key");
         assert_eq!(parse_message_box(""), None);
+    }
+
+    #[test]
+    fn m409_replies_are_picked_by_their_key() {
+        // Replies to earlier lines may come first (a session that went away).
+        let text = "{\"key\":\"move.axes[].homed\",\"flags\":\"\",\"result\":[true]}\nX:280.000 Y:20.000\n\n{\"key\":\"state.gpOut\",\"flags\":\"\",\"result\":[{\"pwm\":1},null]}\n";
+        assert_eq!(parse_output(text, 0), Some(1.0));
+        assert_eq!(parse_output(text, 1), Some(0.0), "not configured");
+        assert_eq!(parse_output(text, 7), Some(0.0), "past the end");
+        assert_eq!(
+            parse_output("{\"key\":\"move.axes[].homed\",\"result\":[]}", 0),
+            None
+        );
+        assert_eq!(parse_output("garbage", 0), None);
     }
 }
