@@ -122,18 +122,12 @@ pub trait Gantry {
     /// line and is not journalled. By default it is `M409 K"state.messageBox"`; a reply
     /// that does not say is an error of kind [`ErrorKind::Rejected`].
     fn message_box(&mut self) -> Result<Option<u64>, BackendError> {
-        let line = MESSAGE_BOX_QUERY;
-        let reply = self.send(line)?;
-        crate::rrf::parse_message_box(&reply).ok_or_else(|| {
-            BackendError::new(
-                ErrorKind::Rejected,
-                format!(
-                    "the board's answer to `{line}` names no message box: `{}`",
-                    crate::diag::shown(reply.trim(), 200)
-                ),
-            )
-            .on_line(line)
-        })
+        ask(
+            self,
+            MESSAGE_BOX_QUERY,
+            "names no message box",
+            crate::rrf::parse_message_box,
+        )
     }
 
     /// The value the board's output `port` has now (`state.gpOut[port].pwm`, 0 to 1): 0
@@ -142,20 +136,33 @@ pub trait Gantry {
     /// RRF's keys take `[]`, not an index); a reply that says nothing readable is an error
     /// of kind [`ErrorKind::Rejected`].
     fn output(&mut self, port: u32) -> Result<Option<f64>, BackendError> {
-        let line = "M409 K\"state.gpOut\"";
-        let reply = self.send(line)?;
-        match crate::rrf::parse_output(&reply, port) {
-            Some(v) => Ok(Some(v)),
-            None => Err(BackendError::new(
-                ErrorKind::Rejected,
-                format!(
-                    "the board's answer to `{line}` gives no value for port {port}: `{}`",
-                    crate::diag::shown(reply.trim(), 200)
-                ),
-            )
-            .on_line(line)),
-        }
+        let what = format!("gives no value for port {port}");
+        ask(self, "M409 K\"state.gpOut\"", &what, |r| {
+            crate::rrf::parse_output(r, port)
+        })
+        .map(Some)
     }
+}
+
+/// Sends the query `line` and reads its reply with `parse`; a reply it cannot read is
+/// [`ErrorKind::Rejected`]: "the board's answer to `line` {what}".
+fn ask<G: Gantry + ?Sized, T>(
+    g: &mut G,
+    line: &str,
+    what: &str,
+    parse: impl FnOnce(&str) -> Option<T>,
+) -> Result<T, BackendError> {
+    let reply = g.send(line)?;
+    parse(&reply).ok_or_else(|| {
+        BackendError::new(
+            ErrorKind::Rejected,
+            format!(
+                "the board's answer to `{line}` {what}: `{}`",
+                crate::diag::shown(reply.trim(), 200)
+            ),
+        )
+        .on_line(line)
+    })
 }
 
 /// The object-model query for the message box a board shows.

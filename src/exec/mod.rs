@@ -961,20 +961,18 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
         report: &mut RunReport,
     ) -> Result<Answerer, ExecError> {
         let failed = |why: String| ExecError::Operator { step: n, line, why };
+        let ask = |g: &mut G| {
+            g.message_box()
+                .map_err(|e| format!("cannot ask the board for its message box: {e}"))
+        };
         let shown = match action {
-            StepAction::Pause { .. } => self
-                .gantry
-                .message_box()
-                .map_err(|e| failed(format!("cannot ask the board for its message box: {e}")))?,
+            StepAction::Pause { .. } => ask(&mut self.gantry).map_err(failed)?,
             _ => None,
         };
         let gantry = &mut self.gantry;
         let mut panel = || match shown {
             None => Ok(false),
-            Some(seq) => gantry
-                .message_box()
-                .map(|b| b != Some(seq))
-                .map_err(|e| format!("cannot ask the board for its message box: {e}")),
+            Some(seq) => ask(gantry).map(|b| b != Some(seq)),
         };
         match self
             .operator
