@@ -127,7 +127,9 @@ enum Point {
     Operator(usize, String),
 }
 
-/// Where a killed run ended: the last step record's number and kind, and the last record.
+/// Where a killed run ended: the last step record's number and kind, and the last record
+/// with how many records the journal holds (kills after two slices of one spin end after
+/// the same `ack G4 S2`, but not alike).
 type Ended = (u64, String, String);
 
 /// Where a journal ends.
@@ -146,7 +148,7 @@ fn where_it_ended(journal: &Path) -> Ended {
             });
     let last = records
         .last()
-        .map(|r| format!("{} {}", r["ev"], r["gcode"]))
+        .map(|r| format!("{} {} (record {})", r["ev"], r["gcode"], records.len()))
         .unwrap_or_default();
     (step.0, step.1, last)
 }
