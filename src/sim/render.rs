@@ -603,8 +603,8 @@ fn hash(seed: u64, x: i64, y: i64) -> f32 {
 
 /// Smooth value noise in [-1, 1], one lattice cell per unit.
 fn vnoise(seed: u64, x: f64, y: f64) -> f32 {
-    let (xf, yf) = (x.floor(), y.floor());
-    let (xi, yi) = (xf as i64, yf as i64);
+    let (xi, yi) = (ifloor(x), ifloor(y));
+    let (xf, yf) = (xi as f64, yi as f64);
     let (tx, ty) = ((x - xf) as f32, (y - yf) as f32);
     let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
     let a = hash(seed, xi, yi);
@@ -614,6 +614,19 @@ fn vnoise(seed: u64, x: f64, y: f64) -> f32 {
     let top = a + (b - a) * sx;
     let bottom = c + (d - c) * sx;
     top + (bottom - top) * sy
+}
+
+/// `x.floor() as i64`, exactly, without a call into libm: the target has no rounding
+/// instruction, and the renderer floors at every pixel of every layer.
+fn ifloor(x: f64) -> i64 {
+    let t = x as i64;
+    t - i64::from((t as f64) > x)
+}
+
+/// A radiance (0..255, unbounded) as its 8-bit sensor value: `x.round().clamp(0, 255)`,
+/// exactly (half away from zero, as `round`), without a call into libm.
+fn to_byte(x: f32) -> u8 {
+    (f64::from(x) + 0.5).clamp(0.0, 255.0) as u8
 }
 
 /// Signed distance to a regular hexagon of apothem `r` (negative inside).
@@ -779,11 +792,7 @@ fn draw_base(
     cv.apply(center, None, |q, out| {
         let d = q.norm();
         let (wx, wy) = (center.x + q.x, center.y + q.y);
-        let grain = hash(
-            seed ^ 7,
-            (wx * 5.0).floor() as i64,
-            (wy * 5.0).floor() as i64,
-        );
+        let grain = hash(seed ^ 7, ifloor(wx * 5.0), ifloor(wy * 5.0));
         let mut v = layered(s, d, &radii, |k| match k {
             0 => {
                 let tex = 7.0 * vnoise(seed ^ 1, wx / 9.0, wy / 9.0)
@@ -807,7 +816,7 @@ fn draw_base(
             4 => {
                 // Rotor frame: brushing is concentric and turns with the rotor.
                 let (rx, ry) = (cr * q.x + sr * q.y, -sr * q.x + cr * q.y);
-                let ring = hash(seed ^ 4, (d * 4.0).floor() as i64, 0);
+                let ring = hash(seed ^ 4, ifloor(d * 4.0), 0);
                 let spot = vnoise(seed ^ 5, rx / 7.0, ry / 7.0);
                 let phi = q.y.atan2(q.x);
                 let sheen = 5.0 * (2.0 * (phi - light_angle)).cos() as f32;
@@ -822,7 +831,7 @@ fn draw_base(
                 )
             }
             _ => {
-                let ring = hash(seed ^ 6, (d * 6.0).floor() as i64, 1);
+                let ring = hash(seed ^ 6, ifloor(d * 6.0), 1);
                 let groove = (0.2 - (d - 0.78 * p.hub).abs()).max(-1.0);
                 let g = 1.0 - 0.5 * cover(groove, s);
                 let edge = 1.0 - 0.3 * smoothstep(p.hub - 0.4, p.hub, d) as f32;
@@ -864,7 +873,7 @@ fn draw_bucket(cv: &mut Canvas, c: Point2<f64>, p: &Proportions, seed: u64, ligh
             1 => grey(18.0, 0.15),
             2 => px(metal, 0.66 + 0.08 * facing, 0.0, 0.4),
             3 => {
-                let ring = hash(seed, (d * 8.0).floor() as i64, 2);
+                let ring = hash(seed, ifloor(d * 8.0), 2);
                 px(metal, 1.0, 3.0 * ring + 6.0 * facing, 0.45)
             }
             4 => {
@@ -1259,13 +1268,13 @@ pub fn render(m: &Machine, scene: &Scene) -> Result<(Mat, Truth), VisionError> {
                     let x = planes[c][i];
                     let k = sigma * ((x.max(0.0) + 24.0) / 152.0).sqrt();
                     let x = x + k * (0.55 * common[i] + 0.85 * own[c][i]);
-                    bytes[i * 3 + c] = x.round().clamp(0.0, 255.0) as u8;
+                    bytes[i * 3 + c] = to_byte(x);
                 }
             }
         } else {
             for i in 0..w * h {
                 for c in 0..3 {
-                    bytes[i * 3 + c] = planes[c][i].round().clamp(0.0, 255.0) as u8;
+                    bytes[i * 3 + c] = to_byte(planes[c][i]);
                 }
             }
         }
