@@ -18,7 +18,7 @@
 use std::f64::consts::TAU;
 use std::time::Instant;
 
-use nalgebra::{Point2, Vector2};
+use nalgebra::{Point2, Rotation2, Vector2};
 use opencv::core::{self, Mat, Point, Scalar, Size, Vector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
@@ -521,40 +521,59 @@ impl<'m> Detector<'m> {
 
         // 2. The rotor: every pair of candidates that the bucket polygon can explain, and
         //    every single candidate about the nominal centre, scored by the votes at all
-        //    the places that rotor puts its buckets.
+        //    the places that rotor puts its buckets; the best of them judged by their holes'
+        //    own edges (step 3).
         let period = TAU / n as f64;
-        let mut hyps: Vec<RotorModel> = Vec::new();
-        for (a, _) in &cands {
+        // The rotor about the expected axis whose bucket 1 is the hole at `a`, at the
+        // expected scale: its axis moved along the line to `a` so that the hole lies on
+        // its bucket circle.
+        let about_axis = |a: Point2<f64>| {
             let d = a - nominal;
-            hyps.push(RotorModel {
-                center: nominal,
+            let center = if d.norm() > 1e-9 {
+                a - d * (rb / d.norm())
+            } else {
+                nominal
+            };
+            RotorModel {
+                center,
                 radius: rb,
                 theta: d.y.atan2(d.x),
-            });
-            for (b, _) in &cands {
-                if a == b {
+            }
+        };
+        // Every rotor the bucket polygon allows with holes at `a` and `b` (any two of its
+        // buckets), at a scale and an axis the priors allow.
+        let through_pair = |a: Point2<f64>, b: Point2<f64>, out: &mut Vec<RotorModel>| {
+            let chord = b - a;
+            let len = chord.norm();
+            if len < 1e-9 {
+                return;
+            }
+            for k in 1..n {
+                let half = std::f64::consts::PI * k as f64 / n as f64;
+                let r = len / (2.0 * half.sin());
+                if (r / rb - 1.0).abs() > scale_tol {
                     continue;
                 }
-                let chord = b - a;
-                let len = chord.norm();
-                for k in 1..n {
-                    let half = std::f64::consts::PI * k as f64 / n as f64;
-                    let r = len / (2.0 * half.sin());
-                    if (r / rb - 1.0).abs() > scale_tol {
-                        continue;
-                    }
-                    let u = chord / len;
-                    let c = Point2::from((a.coords + b.coords) / 2.0)
-                        + Vector2::new(-u.y, u.x) * (r * half.cos());
-                    if (c - nominal).norm() > tol {
-                        continue;
-                    }
-                    let d = a - c;
-                    hyps.push(RotorModel {
-                        center: c,
-                        radius: r,
-                        theta: d.y.atan2(d.x),
-                    });
+                let u = chord / len;
+                let c = Point2::from((a.coords + b.coords) / 2.0)
+                    + Vector2::new(-u.y, u.x) * (r * half.cos());
+                if (c - nominal).norm() > tol {
+                    continue;
+                }
+                let d = a - c;
+                out.push(RotorModel {
+                    center: c,
+                    radius: r,
+                    theta: d.y.atan2(d.x),
+                });
+            }
+        };
+        let mut hyps: Vec<RotorModel> = Vec::new();
+        for (a, _) in &cands {
+            hyps.push(about_axis(*a));
+            for (b, _) in &cands {
+                if a != b {
+                    through_pair(*a, *b, &mut hyps);
                 }
             }
         }
@@ -567,32 +586,12 @@ impl<'m> Detector<'m> {
         let mut scored: Vec<(f64, RotorModel)> =
             hyps.into_iter().map(|h| (support(&h), h)).collect();
         scored.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let Some(&(best_support, best)) = scored.first() else {
+        let Some(&(top_support, _)) = scored.first() else {
             return self.fallback(img).map(none);
         };
-        if best_support < MIN_VOTES {
+        if top_support < MIN_VOTES {
             return self.fallback(img).map(none);
         }
-        // The best rival: a rotor that puts every one of its buckets elsewhere. One that
-        // shares a hole with the best (pivoted about a plainly seen hole, its other holes
-        // on a faint one's surroundings) is no rival rotor: where a faint hole lies is that
-        // hole's own confidence, from its votes and its edge, below.
-        let rival = scored
-            .iter()
-            .find(|(_, h)| {
-                (0..n).all(|i| {
-                    (0..n)
-                        .map(|k| (h.position(k, n) - best.position(i, n)).norm())
-                        .fold(f64::INFINITY, f64::min)
-                        > 0.35 * rh
-                })
-            })
-            .map_or(0.0, |(s, _)| *s);
-        let margin = ((1.0 - rival / best_support) / 0.3).clamp(0.0, 1.0);
-        let mut model = RotorModel {
-            theta: best.theta.rem_euclid(period),
-            ..best
-        };
 
         // 3. Each hole to sub-pixel precision from its edge, then the rotor refitted.
         // From where the rotor puts the hole and from the votes' peak near it, the better:
@@ -603,7 +602,7 @@ impl<'m> Detector<'m> {
         // nearer circle; from within a few px the true edge wins every ray.
         let fit_score =
             |f: &holes::Refined| f.quality * (-0.5 * ((f.radius / rh - 1.0) / 0.3).powi(2)).exp();
-        let locate = |model: &RotorModel| -> Vec<Option<holes::Refined>> {
+        let locate = |model: &RotorModel, thorough: bool| -> Vec<Option<holes::Refined>> {
             (0..n)
                 .map(|i| {
                     let want = model.position(i, n);
@@ -623,9 +622,10 @@ impl<'m> Detector<'m> {
                             .max_by(|a, b| fit_score(a).total_cmp(&fit_score(b)))
                     };
                     let first = try_from(&mut [want, peak].into_iter());
-                    if first
-                        .as_ref()
-                        .is_some_and(|f| (f.radius / rh - 1.0).abs() <= 0.2 && f.quality >= 0.95)
+                    if !thorough
+                        || first.as_ref().is_some_and(|f| {
+                            (f.radius / rh - 1.0).abs() <= 0.2 && f.quality >= 0.95
+                        })
                     {
                         return first;
                     }
@@ -645,10 +645,170 @@ impl<'m> Detector<'m> {
                 })
                 .collect()
         };
-        let mut fits = locate(&model);
-        model = fit_rotor(&fits, n, &model, tol, scale_tol + 0.02);
-        fits = locate(&model);
-        model = fit_rotor(&fits, n, &model, tol, scale_tol + 0.02);
+        // The best-voted rotors that put their buckets in different places, each refined
+        // and judged by how sure its holes' own edges make it. Votes alone pick the wrong
+        // rotor where a cap barely differs from its bucket in gray and a pin or a body's
+        // corner votes more: that rotor pivots on the plainly seen hole with its centre
+        // pulled off, and its other hole has no edge of a hole's size where it is put.
+        let same = |a: &RotorModel, b: &RotorModel| {
+            (0..n)
+                .all(|i| (0..n).any(|k| (a.position(i, n) - b.position(k, n)).norm() <= 0.35 * rh))
+        };
+        // A rotor refined to its holes' own edges, and how well each hole's edge fits a
+        // hole of the expected size where the rotor puts it.
+        let verify = |h: &RotorModel, thorough: bool| {
+            let mut model = RotorModel {
+                theta: h.theta.rem_euclid(period),
+                ..*h
+            };
+            let mut fits = locate(&model, thorough);
+            model = fit_rotor(&fits, n, &model, tol, scale_tol + 0.02);
+            if thorough {
+                fits = locate(&model, true);
+                model = fit_rotor(&fits, n, &model, tol, scale_tol + 0.02);
+            }
+            let sure: f64 = fits
+                .iter()
+                .enumerate()
+                .filter_map(|(i, f)| {
+                    let off = (f.as_ref()?.center - model.position(i, n)).norm();
+                    Some(fit_score(f.as_ref()?) * (1.0 - off / (0.3 * rh)).clamp(0.0, 1.0))
+                })
+                .sum::<f64>();
+            (sure, model, fits)
+        };
+        let mut voted: Vec<(f64, RotorModel)> = Vec::with_capacity(VERIFIED);
+        for &(s, h) in &scored {
+            if voted.len() == VERIFIED || s < VERIFIED_SHARE * top_support {
+                break;
+            }
+            if !voted.iter().any(|(_, v)| same(v, &h)) {
+                voted.push((s, h));
+            }
+        }
+        // A rotor whose every hole has an edge all its rays agree on, of the hole's size,
+        // where the rotor puts it, is settled: nothing else need be tried.
+        let clear = |model: &RotorModel, fits: &[Option<holes::Refined>]| {
+            fits.iter().enumerate().all(|(i, f)| {
+                f.as_ref().is_some_and(|f| {
+                    f.quality >= 0.95
+                        && (f.radius / rh - 1.0).abs() <= 0.2
+                        && (f.center - model.position(i, n)).norm() <= 0.1 * rh
+                })
+            })
+        };
+        let mut tried: Vec<RotorModel> = Vec::new();
+        // The chosen rotor: how sure its holes' edges make it, its votes, and the rotor as
+        // proposed.
+        let mut chosen: Option<(f64, f64, RotorModel)> = None;
+        let mut settled = false;
+        let mut consider = |support: f64, h: RotorModel| {
+            if tried.iter().any(|t| same(t, &h)) {
+                return false;
+            }
+            tried.push(h);
+            let (sure, model, fits) = verify(&h, false);
+            if chosen.as_ref().is_none_or(|c| sure > c.0 + SWITCH) {
+                let settles = clear(&model, &fits);
+                chosen = Some((sure, support, h));
+                return settles;
+            }
+            false
+        };
+        for (support, h) in voted {
+            settled = consider(support, h);
+            if settled {
+                break;
+            }
+        }
+        // Beside them, rotors through each of the two most-voted holes whose other holes are
+        // looked for by their own edges wherever the priors allow them: the rotor's axis
+        // anywhere within `tol` of the expected one, at a scale they allow. A hole that
+        // differs little from its bucket's body, or whose edges are weaker than the frame's
+        // busiest (a white spoked rotor, a square body), gets too few votes to be a
+        // candidate, even among the edges near it; the rays of [`holes::refine`] still find
+        // its rim.
+        let search = |a: Point2<f64>| -> Vec<RotorModel> {
+            let mut found: Vec<RotorModel> = Vec::new();
+            let step = 0.25 * rh;
+            let k = (tol / step).ceil() as i32;
+            for i in 1..n {
+                let p = about_axis(a).position(i, n);
+                if cands.iter().any(|(c, _)| (c - p).norm() <= 0.35 * rh) {
+                    continue;
+                }
+                let turn = Rotation2::new(TAU * i as f64 / n as f64);
+                let mut starts: Vec<Point2<f64>> = Vec::new();
+                for gy in -k..=k {
+                    for gx in -k..=k {
+                        let c = nominal + Vector2::new(gx as f64, gy as f64) * step;
+                        let r = (a - c).norm();
+                        if (c - nominal).norm() > tol || (r / rb - 1.0).abs() > scale_tol {
+                            continue;
+                        }
+                        let b = c + turn * (a - c);
+                        if !starts.iter().any(|s| (s - b).norm() < 0.5 * step) {
+                            starts.push(b);
+                        }
+                    }
+                }
+                let mut fits: Vec<holes::Refined> = starts
+                    .iter()
+                    .filter_map(|s| holes::refine(&g, *s, radius, Some(rh)))
+                    .filter(|f| fit_score(f) >= SEARCH_FIT)
+                    .collect();
+                fits.sort_by(|x, y| fit_score(y).total_cmp(&fit_score(x)));
+                let mut kept: Vec<Point2<f64>> = Vec::new();
+                for f in fits {
+                    if kept.len() < 3 && !kept.iter().any(|q| (q - f.center).norm() < 0.35 * rh) {
+                        kept.push(f.center);
+                        through_pair(a, f.center, &mut found);
+                    }
+                }
+            }
+            found
+        };
+        if !settled {
+            let looked: Vec<RotorModel> = cands
+                .iter()
+                .take(2)
+                .flat_map(|(a, _)| std::iter::once(about_axis(*a)).chain(search(*a)))
+                .collect();
+            for h in looked {
+                if consider(support(&h), h) {
+                    break;
+                }
+            }
+        }
+        let Some((chosen_sure, best_support, proposed)) = chosen else {
+            return self.fallback(img).map(none);
+        };
+        let (_, mut model, mut fits) = verify(&proposed, true);
+        // The best rival: a rotor that puts every one of its buckets elsewhere. One that
+        // shares a hole with the chosen one (pivoted about a plainly seen hole, its other
+        // holes on a faint one's surroundings) is no rival rotor: where a faint hole lies is
+        // that hole's own confidence, from its votes and its edge, below.
+        let rival = scored
+            .iter()
+            .find(|(_, h)| {
+                (0..n).all(|i| {
+                    (0..n)
+                        .map(|k| (h.position(k, n) - model.position(i, n)).norm())
+                        .fold(f64::INFINITY, f64::min)
+                        > 0.35 * rh
+                })
+            })
+            .copied();
+        // Nearly as many votes, or edges nearly as good, make the reading ambiguous; a rival
+        // far behind on either is none.
+        let margin = rival.map_or(1.0, |(votes, h)| {
+            let by_votes = (1.0 - votes / best_support) / 0.3;
+            if by_votes >= 1.0 {
+                return 1.0;
+            }
+            let by_edges = (1.0 - verify(&h, false).0 / chosen_sure.max(1e-9)) / 0.3;
+            by_votes.max(by_edges).clamp(0.0, 1.0)
+        });
         // A rotor is seen only where its holes are: at least half of them located by their
         // own edges.
         if 2 * fits.iter().flatten().count() < n {
@@ -762,6 +922,18 @@ type Answer = (Option<Point2<f64>>, Vec<BucketSeen>, Method);
 /// The default preset's answer, what it measured of each located hole, and how sure its
 /// reading of the rotor's fiducial is.
 type Reading = (Answer, Vec<Option<Measured>>, Option<f64>);
+
+/// How many of the best-voted rotors that differ are refined and judged by their holes'
+/// edges, and the least share of the best one's votes one of them must have.
+const VERIFIED: usize = 4;
+const VERIFIED_SHARE: f64 = 0.5;
+/// How much better its holes' edges must fit (summed over the holes, each from 0 to 1)
+/// for a rotor with fewer votes to be chosen over one with more: one hole's poor fit
+/// turned into a good one, not two poor fits' noise.
+const SWITCH: f64 = 0.3;
+/// The least fit score (its share of rays, lowered for a radius unlike the hole's) of a
+/// hole's edge found by searching for it.
+const SEARCH_FIT: f64 = 0.7;
 
 /// Votes (see [`holes::votes`]) below which a place on the bucket circle holds no hole. An
 /// even grey bench with sensor noise (σ 12) reaches about 0.27; holes on the frames of every
