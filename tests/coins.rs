@@ -87,13 +87,13 @@ fn guess(i: usize, c: &Coin) -> [f64; 2] {
     ]
 }
 
-// Known defect, kept visible: from a guess 3 px off, with no expected radius, the refinement
-// once took the pile of edges most rays agree on, an inner relief ring on 4 of the 10 coins
-// (13, 15, 17, 18). It now takes the circle that best parts inside from outside, and 19 of the
-// 20 windows pass; in one (coin 7, the window 10% low) it takes a bevel 1.2 px inside the rim,
-// 0.2 px beyond the tolerance. Run it with `cargo test --test coins -- --ignored`.
+// From a guess 3 px off, with no expected radius, the refinement once took the pile of edges
+// most rays agree on, an inner relief ring on 4 of the 10 coins (13, 15, 17, 18); then, taking
+// the circle that best parts inside from outside, a bevel 1.2 px inside coin 7's rim in one
+// window, because from an origin off the centre one edge spreads over several radii along the
+// rays. Each pile's circle is now also followed round the edge it lies on, and every window
+// passes.
 #[test]
-#[ignore = "known defect: refine_circle takes a bevel inside coin 7's rim in one window (issue 11)"]
 fn refine_finds_each_coins_rim_from_a_displaced_guess() {
     let img = gray();
     let t = truth();

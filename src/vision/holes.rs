@@ -705,18 +705,45 @@ fn consensus(
     out
 }
 
-/// Each ray's edge of polarity `pol` nearest radius `want` from `c`, if one lies within
-/// `window` px of it: the edge's point and strength.
+/// Where along each ray from the rays' origin an edge is looked for: at one radius, or
+/// where the ray crosses a circle already fitted (from an origin off its centre, the
+/// edge's radius differs from ray to ray).
+#[derive(Debug, Clone, Copy)]
+enum Expect {
+    Radius(f64),
+    Circle(Point2<f64>, f64),
+}
+
+impl Expect {
+    /// How far along the ray from `c` in direction `dir` (a unit vector).
+    fn along(self, c: Point2<f64>, dir: &Vector2<f64>) -> Option<f64> {
+        match self {
+            Expect::Radius(r) => Some(r),
+            Expect::Circle(fc, fr) => {
+                // |c + t·dir − fc| = fr, the crossing ahead of c.
+                let d = c - fc;
+                let b = dir.dot(&d);
+                let disc = b * b - (d.norm_squared() - fr * fr);
+                let t = -b + disc.max(0.0).sqrt();
+                (disc >= 0.0 && t > 0.0).then_some(t)
+            }
+        }
+    }
+}
+
+/// Each ray's edge of polarity `pol` nearest where `want` expects it along the ray from
+/// `c`, if one lies within `window` px of that: the edge's point and strength.
 fn nearest_edges(
     rays: &Rays,
     c: Point2<f64>,
     pol: usize,
-    want: f64,
+    want: Expect,
     window: f64,
 ) -> Vec<(Point2<f64>, f64)> {
     rays.all()
         .zip(ray_dirs())
         .filter_map(|(r, dir)| {
+            let want = want.along(c, dir)?;
             let &(rad, v) = r?[pol]
                 .iter()
                 .filter(|(rad, _)| (rad - want).abs() <= window)
@@ -726,13 +753,14 @@ fn nearest_edges(
         .collect()
 }
 
-/// The circle through the rays' edges of polarity `pol` nearest radius `want` (within
-/// `window` px) from `c`: fitted, with the outliers trimmed; the kept share of rays.
+/// The circle through the rays' edges of polarity `pol` nearest where `want` expects them
+/// (within `window` px) along the rays from `c`: fitted, with the outliers trimmed; the kept
+/// share of rays.
 fn fit_edges(
     rays: &Rays,
     c: Point2<f64>,
     pol: usize,
-    want: f64,
+    want: Expect,
     window: f64,
 ) -> Option<(Point2<f64>, f64, f64)> {
     let pts = nearest_edges(rays, c, pol, want, window);
@@ -780,17 +808,35 @@ fn fit_best(
 ) -> Option<(usize, Point2<f64>, f64)> {
     let piles = consensus(rays, lo, hi, prior, if prior.is_some() { 1 } else { 8 });
     let &(pol, want, w) = piles.first()?;
+    // A pile's circle, then the same edge followed round from where that circle puts it on
+    // each ray: from a start a few px off the centre, one edge spreads over several radii,
+    // and the edges at the pile's radius alone are partly another's.
+    let follow = |r: f64| {
+        let (mut fc, mut fr, mut q) = fit_edges(rays, c, pol, Expect::Radius(r), window)?;
+        for _ in 0..2 {
+            match fit_edges(rays, c, pol, Expect::Circle(fc, fr), window) {
+                Some(f) if f.1 >= lo && f.1 <= hi => (fc, fr, q) = f,
+                _ => break,
+            }
+        }
+        Some((fc, fr, q))
+    };
     if prior.is_some() {
-        let (fc, fr, _) = fit_edges(rays, c, pol, want, window)?;
+        let (fc, fr, _) = fit_edges(rays, c, pol, Expect::Radius(want), window)?;
         return Some((pol, fc, fr));
     }
+    // Each pile's circle as fitted and as followed round, whichever parts inside from
+    // outside better: following moves a boundary's circle onto it, and nothing onto a
+    // circle no boundary is on.
     let fits: Vec<(Point2<f64>, f64, f64)> = piles
         .iter()
         .filter(|p| p.0 == pol && p.2 >= OUTER_SHARE * w)
-        .filter_map(|&(_, r, _)| {
-            let (fc, fr, q) = fit_edges(rays, c, pol, r, window)?;
-            Some((fc, fr, q * contrast(g, fc, fr)?))
+        .flat_map(|&(_, r, _)| {
+            let plain = fit_edges(rays, c, pol, Expect::Radius(r), window);
+            [plain, plain.and_then(|_| follow(r))]
         })
+        .flatten()
+        .filter_map(|(fc, fr, q)| Some((fc, fr, q * contrast(g, fc, fr)?)))
         .collect();
     fits.into_iter()
         .max_by(|a, b| a.2.total_cmp(&b.2))
@@ -851,7 +897,7 @@ pub(crate) fn refine(
     }
     // Then once more on the same edge, tightly.
     rays.cast(g, c, lo, hi, Some((pol, r, 1.0)));
-    let (c, r, q) = fit_edges(&rays, c, pol, r, 1.0)?;
+    let (c, r, q) = fit_edges(&rays, c, pol, Expect::Radius(r), 1.0)?;
     if r < lo || r > hi || (c - guess).norm() > hi {
         return None;
     }
@@ -873,7 +919,7 @@ pub(crate) fn opening(g: &Plane<'_>, start: Point2<f64>, r: f64) -> Option<(Poin
     let mut share = 0.0;
     for tol in [2.5, 1.5, 1.0, 0.8] {
         rays.cast(g, c, (r - tol).max(1.0), r + tol, Some((0, r, tol)));
-        let pts = nearest_edges(&rays, c, 0, r, tol);
+        let pts = nearest_edges(&rays, c, 0, Expect::Radius(r), tol);
         if pts.len() < RAYS / 4 {
             return None;
         }
