@@ -824,7 +824,7 @@ impl<'m> Detector<'m> {
         });
 
         // 4. Occupancy and colour of each bucket.
-        let white = bright_level(&g, model.center, rb + radius[1]);
+        let white = bright_level(&g, model.center, LIGHT_REACH * rb + radius[1]);
         // The votes this frame's noise and texture give a place on the bucket circle that
         // holds no hole: a faint hole (a clear tube over it) counts as seen when it stands
         // well above that, even below the absolute level a noisy frame needs.
@@ -934,6 +934,14 @@ const SWITCH: f64 = 0.3;
 /// The least fit score (its share of rays, lowered for a radius unlike the hole's) of a
 /// hole's edge found by searching for it.
 const SEARCH_FIT: f64 = 0.7;
+
+/// How far from the rotor axis, in bucket-circle radii, the scene's light surfaces are
+/// looked for (the light level occupancy and colour are read against): out past the rotor to
+/// the housing and the bench, since a dark rotor has no light surface of its own, and
+/// against its own darkness an empty hole's lit wall looks like a cap. On the varied family
+/// the rotor's reach alone (1.0) read 3 buckets wrong with full confidence and 1.6 one; from
+/// 2.0 out, the labrun family named 5 caps' colours wrong instead of 1.
+const LIGHT_REACH: f64 = 1.6;
 
 /// Votes (see [`holes::votes`]) below which a place on the bucket circle holds no hole. An
 /// even grey bench with sensor noise (σ 12) reaches about 0.27; holes on the frames of every
