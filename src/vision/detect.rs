@@ -1251,6 +1251,8 @@ fn occupancy(
         .or_else(|| ring_median(g, c, 1.25 * rh))
         .unwrap_or(white);
     let mut grays = Vec::with_capacity(160);
+    // Where each of `grays` was sampled (px from `c`).
+    let mut at: Vec<(f64, f64)> = Vec::with_capacity(160);
     let mut saturation = Vec::with_capacity(160);
     let mut chroma_hue: Vec<(f64, f64, f64)> = Vec::with_capacity(240);
     let step = (rh / 8.0).max(1.0);
@@ -1266,6 +1268,7 @@ fn occupancy(
                     let (b, gr, r) = (b as f64, gr as f64, r as f64);
                     if d2 <= inner * inner {
                         grays.push(0.114 * b + 0.587 * gr + 0.299 * r);
+                        at.push((x, y));
                     }
                     if !clipped {
                         let max = b.max(gr).max(r);
@@ -1300,10 +1303,12 @@ fn occupancy(
             chroma: 0.0,
         };
     }
+    // The hole's texture: what a plane through its grays leaves over. A smooth slope of
+    // light across it (glare, a lamp's falloff) is no texture; a cap's ridges, a liquid's
+    // meniscus and a clear cap's dome are.
+    let sd = planar_residual(&at, &grays);
     grays.sort_by(f64::total_cmp);
     let median = grays[grays.len() / 2];
-    let mean = grays.iter().sum::<f64>() / grays.len() as f64;
-    let sd = (grays.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / grays.len() as f64).sqrt();
     let white = white.max(40.0);
     // How light the hole is against its surround, and how light the darkest tenth of it
     // (an empty hole's floor, whatever light its walls catch) against the scene's light
@@ -1381,6 +1386,26 @@ fn occupancy(
         hue,
         chroma,
     }
+}
+
+/// The standard deviation of `v` about the plane through it fitted by least squares over
+/// the points `at` (its spread, where a plane cannot be fitted).
+fn planar_residual(at: &[(f64, f64)], v: &[f64]) -> f64 {
+    let n = v.len().max(1) as f64;
+    let mut ata = nalgebra::Matrix3::<f64>::zeros();
+    let mut atb = nalgebra::Vector3::<f64>::zeros();
+    for (&(x, y), &g) in at.iter().zip(v) {
+        let row = nalgebra::Vector3::new(1.0, x, y);
+        ata += row * row.transpose();
+        atb += row * g;
+    }
+    let fit = ata.try_inverse().map(|inv| inv * atb);
+    let mean = v.iter().sum::<f64>() / n;
+    let residual = |(&(x, y), &g): (&(f64, f64), &f64)| match fit {
+        Some(p) => g - (p[0] + p[1] * x + p[2] * y),
+        None => g - mean,
+    };
+    (at.iter().zip(v).map(|p| residual(p).powi(2)).sum::<f64>() / n).sqrt()
 }
 
 /// Names a cap's hue (degrees) where no palette was learned, from [`HUES`]; in red's range,
@@ -1652,6 +1677,32 @@ mod tests {
         let cap = read(110.0, |img| disc(img, 28, green));
         assert_eq!(cap.color, Some("green"));
         assert!(cap.confidence >= LOW_CONFIDENCE, "{}", cap.confidence);
+    }
+
+    #[test]
+    fn a_slope_of_light_is_no_texture_and_ridges_are() {
+        let at: Vec<(f64, f64)> = (-8..=8)
+            .flat_map(|y| (-8..=8).map(move |x| (x as f64, y as f64)))
+            .collect();
+        // Glare falling off across the hole: 6 gray levels a px.
+        let slope: Vec<f64> = at.iter().map(|(x, y)| 90.0 + 6.0 * x - 2.0 * y).collect();
+        assert!(planar_residual(&at, &slope) < 1e-6);
+        // The same slope with ridges of ±10 on it.
+        let ridged: Vec<f64> = at
+            .iter()
+            .zip(&slope)
+            .map(|((x, _), v)| {
+                v + if (*x as i64).rem_euclid(2) == 0 {
+                    10.0
+                } else {
+                    -10.0
+                }
+            })
+            .collect();
+        let r = planar_residual(&at, &ridged);
+        assert!((r - 10.0).abs() < 0.5, "{r}");
+        // Too few points for a plane: the plain spread.
+        assert!((planar_residual(&[(0.0, 0.0), (1.0, 0.0)], &[4.0, 8.0]) - 2.0).abs() < 1e-9);
     }
 
     #[test]
