@@ -730,8 +730,10 @@ impl<'m> Detector<'m> {
         // its rim.
         let search = |a: Point2<f64>| -> Vec<RotorModel> {
             let mut found: Vec<RotorModel> = Vec::new();
-            let step = 0.25 * rh;
-            let k = (tol / step).ceil() as i32;
+            // A quarter of the hole's radius apart, and at most `SEARCH_STEPS` each way: a
+            // machine file's tiny hole must not make the grid huge.
+            let step = (0.25 * rh).max(tol / SEARCH_STEPS as f64);
+            let k = ((tol / step).ceil() as i32).clamp(0, SEARCH_STEPS);
             for i in 1..n {
                 let p = about_axis(a).position(i, n);
                 if cands.iter().any(|(c, _)| (c - p).norm() <= 0.35 * rh) {
@@ -934,6 +936,8 @@ const SWITCH: f64 = 0.3;
 /// The least fit score (its share of rays, lowered for a radius unlike the hole's) of a
 /// hole's edge found by searching for it.
 const SEARCH_FIT: f64 = 0.7;
+/// The most grid steps each way from the expected axis that the partner search tries.
+const SEARCH_STEPS: i32 = 12;
 
 /// How far from the rotor axis, in bucket-circle radii, the scene's light surfaces are
 /// looked for (the light level occupancy and colour are read against): out past the rotor to
