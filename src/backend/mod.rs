@@ -145,14 +145,23 @@ pub trait Gantry {
 }
 
 /// Sends the query `line` and reads its reply with `parse`; a reply it cannot read is
-/// [`ErrorKind::Rejected`]: "the board's answer to `line` {what}".
+/// [`ErrorKind::Rejected`]: "the board's answer to `line` {what}". A blank reply is no
+/// answer (over HTTP, `M409 K"state.gpOut"` once came back blank in 176 resumed runs of the
+/// crash test, and the run stopped): the query changes nothing on the board, so it is
+/// asked again, up to [`ASKS`] times in all.
 fn ask<G: Gantry + ?Sized, T>(
     g: &mut G,
     line: &str,
     what: &str,
-    parse: impl FnOnce(&str) -> Option<T>,
+    parse: impl Fn(&str) -> Option<T>,
 ) -> Result<T, BackendError> {
-    let reply = g.send(line)?;
+    let mut reply = g.send(line)?;
+    for _ in 1..ASKS {
+        if !reply.trim().is_empty() {
+            break;
+        }
+        reply = g.send(line)?;
+    }
     parse(&reply).ok_or_else(|| {
         BackendError::new(
             ErrorKind::Rejected,
@@ -164,6 +173,9 @@ fn ask<G: Gantry + ?Sized, T>(
         .on_line(line)
     })
 }
+
+/// How many times [`ask`] sends a query whose reply is blank.
+const ASKS: usize = 3;
 
 /// The object-model query for the message box a board shows.
 pub const MESSAGE_BOX_QUERY: &str = "M409 K\"state.messageBox\"";
@@ -322,6 +334,36 @@ mod tests {
             .unwrap_err()
             .message
             .contains("no reason"));
+    }
+
+    /// Answers each line with the next of its replies, counting the lines.
+    struct Replies(Vec<&'static str>, usize);
+
+    impl Gantry for Replies {
+        fn send(&mut self, _line: &str) -> Result<String, BackendError> {
+            self.1 += 1;
+            Ok(self.0.get(self.1 - 1).copied().unwrap_or("").to_owned())
+        }
+
+        fn clock(&self) -> f64 {
+            0.0
+        }
+    }
+
+    #[test]
+    fn a_blank_reply_to_a_query_is_asked_again_and_an_unreadable_one_is_refused() {
+        let on = r#"{"key":"state.gpOut","flags":"","result":[{"pwm":1.0}]}"#;
+        let mut g = Replies(vec!["", " ", on], 0);
+        assert_eq!(g.output(0).unwrap(), Some(1.0));
+        assert_eq!(g.1, 3);
+        // Blank every time: asked three times, then refused.
+        let mut g = Replies(vec![], 0);
+        let e = g.output(0).unwrap_err();
+        assert_eq!((e.kind, g.1), (ErrorKind::Rejected, 3));
+        // Something that is not the answer is refused at once.
+        let mut g = Replies(vec!["ok?", on], 0);
+        assert_eq!(g.output(0).unwrap_err().kind, ErrorKind::Rejected);
+        assert_eq!(g.1, 1);
     }
 
     #[test]
