@@ -602,6 +602,8 @@ impl<'m> Detector<'m> {
         // nearer circle; from within a few px the true edge wins every ray.
         let fit_score =
             |f: &holes::Refined| f.quality * (-0.5 * ((f.radius / rh - 1.0) / 0.3).powi(2)).exp();
+        // An edge every ray agrees on, of about the hole's size.
+        let sharp = |f: &holes::Refined| (f.radius / rh - 1.0).abs() <= 0.2 && f.quality >= 0.95;
         let locate = |model: &RotorModel, thorough: bool| -> Vec<Option<holes::Refined>> {
             (0..n)
                 .map(|i| {
@@ -622,11 +624,7 @@ impl<'m> Detector<'m> {
                             .max_by(|a, b| fit_score(a).total_cmp(&fit_score(b)))
                     };
                     let first = try_from(&mut [want, peak].into_iter());
-                    if !thorough
-                        || first.as_ref().is_some_and(|f| {
-                            (f.radius / rh - 1.0).abs() <= 0.2 && f.quality >= 0.95
-                        })
-                    {
+                    if !thorough || first.as_ref().is_some_and(sharp) {
                         return first;
                     }
                     let around = first.as_ref().map_or(peak, |f| f.center);
@@ -650,10 +648,14 @@ impl<'m> Detector<'m> {
         // rotor where a cap barely differs from its bucket in gray and a pin or a body's
         // corner votes more: that rotor pivots on the plainly seen hole with its centre
         // pulled off, and its other hole has no edge of a hole's size where it is put.
-        let same = |a: &RotorModel, b: &RotorModel| {
+        // How far bucket `i` of `a` lies from the nearest bucket of `b`; two rotors are the
+        // same where every bucket of one lies on a bucket of the other.
+        let gap = |a: &RotorModel, i: usize, b: &RotorModel| {
             (0..n)
-                .all(|i| (0..n).any(|k| (a.position(i, n) - b.position(k, n)).norm() <= 0.35 * rh))
+                .map(|k| (a.position(i, n) - b.position(k, n)).norm())
+                .fold(f64::INFINITY, f64::min)
         };
+        let same = |a: &RotorModel, b: &RotorModel| (0..n).all(|i| gap(a, i, b) <= 0.35 * rh);
         // A rotor refined to its holes' own edges, and how well each hole's edge fits a
         // hole of the expected size where the rotor puts it.
         let verify = |h: &RotorModel, thorough: bool| {
@@ -691,9 +693,7 @@ impl<'m> Detector<'m> {
         let clear = |model: &RotorModel, fits: &[Option<holes::Refined>]| {
             fits.iter().enumerate().all(|(i, f)| {
                 f.as_ref().is_some_and(|f| {
-                    f.quality >= 0.95
-                        && (f.radius / rh - 1.0).abs() <= 0.2
-                        && (f.center - model.position(i, n)).norm() <= 0.1 * rh
+                    sharp(f) && (f.center - model.position(i, n)).norm() <= 0.1 * rh
                 })
             })
         };
@@ -734,8 +734,9 @@ impl<'m> Detector<'m> {
             // machine file's tiny hole must not make the grid huge.
             let step = (0.25 * rh).max(tol / SEARCH_STEPS as f64);
             let k = ((tol / step).ceil() as i32).clamp(0, SEARCH_STEPS);
+            let axis = about_axis(a);
             for i in 1..n {
-                let p = about_axis(a).position(i, n);
+                let p = axis.position(i, n);
                 if cands.iter().any(|(c, _)| (c - p).norm() <= 0.35 * rh) {
                     continue;
                 }
@@ -771,11 +772,10 @@ impl<'m> Detector<'m> {
             found
         };
         if !settled {
-            let looked: Vec<RotorModel> = cands
-                .iter()
-                .take(2)
-                .flat_map(|(a, _)| std::iter::once(about_axis(*a)).chain(search(*a)))
-                .collect();
+            // Searched one hole at a time: a settled rotor ends the search.
+            let looked = cands.iter().take(2).flat_map(|(a, _)| {
+                std::iter::once(about_axis(*a)).chain(std::iter::once_with(|| search(*a)).flatten())
+            });
             for h in looked {
                 if consider(support(&h), h) {
                     break;
@@ -792,14 +792,7 @@ impl<'m> Detector<'m> {
         // that hole's own confidence, from its votes and its edge, below.
         let rival = scored
             .iter()
-            .find(|(_, h)| {
-                (0..n).all(|i| {
-                    (0..n)
-                        .map(|k| (h.position(k, n) - model.position(i, n)).norm())
-                        .fold(f64::INFINITY, f64::min)
-                        > 0.35 * rh
-                })
-            })
+            .find(|(_, h)| (0..n).all(|i| gap(&model, i, h) > 0.35 * rh))
             .copied();
         // Nearly as many votes, or edges nearly as good, make the reading ambiguous; a rival
         // far behind on either is none.

@@ -808,34 +808,30 @@ fn fit_best(
 ) -> Option<(usize, Point2<f64>, f64)> {
     let piles = consensus(rays, lo, hi, prior, if prior.is_some() { 1 } else { 8 });
     let &(pol, want, w) = piles.first()?;
-    // A pile's circle, then the same edge followed round from where that circle puts it on
-    // each ray: from a start a few px off the centre, one edge spreads over several radii,
-    // and the edges at the pile's radius alone are partly another's.
-    let follow = |r: f64| {
-        let (mut fc, mut fr, mut q) = fit_edges(rays, c, pol, Expect::Radius(r), window)?;
+    if prior.is_some() {
+        let (fc, fr, _) = fit_edges(rays, c, pol, Expect::Radius(want), window)?;
+        return Some((pol, fc, fr));
+    }
+    // A pile's circle, followed round its edge from where the circle puts it on each ray:
+    // from a start a few px off the centre, one edge spreads over several radii, and the
+    // edges at the pile's radius alone are partly another's.
+    let follow = |(mut fc, mut fr, mut q): (Point2<f64>, f64, f64)| {
         for _ in 0..2 {
             match fit_edges(rays, c, pol, Expect::Circle(fc, fr), window) {
                 Some(f) if f.1 >= lo && f.1 <= hi => (fc, fr, q) = f,
                 _ => break,
             }
         }
-        Some((fc, fr, q))
+        (fc, fr, q)
     };
-    if prior.is_some() {
-        let (fc, fr, _) = fit_edges(rays, c, pol, Expect::Radius(want), window)?;
-        return Some((pol, fc, fr));
-    }
     // Each pile's circle as fitted and as followed round, whichever parts inside from
     // outside better: following moves a boundary's circle onto it, and nothing onto a
     // circle no boundary is on.
     let fits: Vec<(Point2<f64>, f64, f64)> = piles
         .iter()
         .filter(|p| p.0 == pol && p.2 >= OUTER_SHARE * w)
-        .flat_map(|&(_, r, _)| {
-            let plain = fit_edges(rays, c, pol, Expect::Radius(r), window);
-            [plain, plain.and_then(|_| follow(r))]
-        })
-        .flatten()
+        .filter_map(|&(_, r, _)| fit_edges(rays, c, pol, Expect::Radius(r), window))
+        .flat_map(|plain| [plain, follow(plain)])
         .filter_map(|(fc, fr, q)| Some((fc, fr, q * contrast(g, fc, fr)?)))
         .collect();
     fits.into_iter()
