@@ -362,7 +362,7 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
     let mut points: Vec<Point> = (0..POINTS)
         .map(|k| Point::Lines(1 + k * (total - 2) / (POINTS - 1)))
         .collect();
-    points.extend(breaks(&c.plan, &program));
+    points.extend(breaks(&c.plan, &program, Aim::FirstMiddleLast));
     let ended = kill_everywhere(&points, Board::Pty, 0);
     // Kills aimed at lines close together, or at a line an evenly spread point also reached,
     // can leave journals that end alike.
@@ -382,8 +382,9 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
     }
 }
 
-/// The same over the Duet HTTP API (`--duet URL`): every aimed point, and a few evenly
-/// spread. This covers the resume's transport (the homed query and M114 through `rr_gcode`
+/// The same over the Duet HTTP API (`--duet URL`): every aimed point (the first step of
+/// each kind at its middle line only: the pty board walks its first and last), and a few
+/// evenly spread. This covers the resume's transport (the homed query and M114 through `rr_gcode`
 /// and `rr_reply`, and a resume that finds the run's own `--duet`), on a board that kept
 /// power as the pty's did.
 #[test]
@@ -394,7 +395,7 @@ fn a_run_over_http_killed_and_resumed_ends_where_the_protocol_says() {
     let mut points: Vec<Point> = (0..HTTP_POINTS)
         .map(|i| Point::Lines((2 * i + 1) * total / (2 * HTTP_POINTS)))
         .collect();
-    points.extend(breaks(&c.plan, &program));
+    points.extend(breaks(&c.plan, &program, Aim::Middle));
     // Over HTTP the host queues lines ahead, so kills at lines close together can leave
     // journals that end alike: each landing was checked instead.
     let ended = kill_everywhere(&points, Board::Http, 1000);
@@ -403,7 +404,8 @@ fn a_run_over_http_killed_and_resumed_ends_where_the_protocol_says() {
 
 /// Exact kill points, as breakpoints on the board:
 ///
-/// - the first step of every kind stopped at its first, middle and last line, and, for an
+/// - the first step of every kind stopped at its first, middle and last line (with
+///   [`Aim::Middle`], its middle line only), and, for an
 ///   operator step (pause, fill, place), with the operator's part done and the host not
 ///   told;
 /// - each spin of the protocol stopped at one of its lines in turn (the centrifuge switched
@@ -414,7 +416,7 @@ fn a_run_over_http_killed_and_resumed_ends_where_the_protocol_says() {
 /// A line's count in the program is its count in the run as long as nothing the camera
 /// sees adds lines before it (a look again from a side): the kill's landing is checked, so
 /// a count that drifted fails rather than passes unaimed.
-fn breaks(plan: &labrun::plan::Plan, program: &Program) -> Vec<Point> {
+fn breaks(plan: &labrun::plan::Plan, program: &Program, aim: Aim) -> Vec<Point> {
     use labrun::plan::StepAction;
     let detects = program
         .steps()
@@ -443,7 +445,10 @@ fn breaks(plan: &labrun::plan::Plan, program: &Program) -> Vec<Point> {
         // Indices into `lines` to stop at.
         let mut aimed: BTreeSet<usize> = BTreeSet::new();
         if first_of_kind && !lines.is_empty() {
-            aimed.extend([0, lines.len() / 2, lines.len() - 1]);
+            aimed.insert(lines.len() / 2);
+            if aim == Aim::FirstMiddleLast {
+                aimed.extend([0, lines.len() - 1]);
+            }
         }
         match action {
             StepAction::Spin { .. } => {
@@ -482,6 +487,13 @@ fn breaks(plan: &labrun::plan::Plan, program: &Program) -> Vec<Point> {
     }
     assert!(spins >= 4, "too few spins to aim at: {points:?}");
     points
+}
+
+/// Which lines of the first step of each kind [`breaks`] aims at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Aim {
+    FirstMiddleLast,
+    Middle,
 }
 
 /// Kills an in-process simulated run of `protocol` once its journal shows `at` lines sent
