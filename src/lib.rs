@@ -13,6 +13,7 @@
 
 pub mod codegen;
 pub mod diag;
+pub mod draw;
 pub mod driver;
 pub mod guard;
 pub mod machine;

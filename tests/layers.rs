@@ -20,8 +20,8 @@ const RULES: &[Rule] = &[
         under: &["rrf"],
         except: &[],
         forbidden: &[
-            "backend", "cli", "codegen", "diag", "driver", "exec", "guard", "machine", "plan",
-            "server", "sim", "span", "syntax", "trials", "units", "vision", "yamlspan",
+            "backend", "cli", "codegen", "diag", "draw", "driver", "exec", "guard", "machine",
+            "plan", "server", "sim", "span", "syntax", "trials", "units", "vision", "yamlspan",
         ],
     },
     Rule {
@@ -44,8 +44,8 @@ const RULES: &[Rule] = &[
         forbidden: &["sim", "server", "trials", "cli", "exec", "backend"],
     },
     Rule {
-        why: "the compile stages depend on no I/O, runtime or simulator module",
-        under: &["syntax", "plan", "codegen"],
+        why: "the compile stages and their pictures depend on no I/O, runtime or simulator module",
+        under: &["syntax", "plan", "codegen", "draw"],
         except: &[],
         forbidden: &[
             "backend", "exec", "sim", "server", "trials", "cli", "vision", "driver",

@@ -159,12 +159,19 @@ enum Command {
         /// Print the plan as JSON.
         #[arg(long)]
         json: bool,
+        /// Also draw the plan's timeline against the estimate, as SVG, to this file.
+        #[arg(long, value_name = "OUT")]
+        svg: Option<PathBuf>,
         #[command(flatten)]
         machine: MachineArg,
     },
     /// Print the G-code preview (the same as `labrun FILE --dry-run`).
     Gcode {
         file: PathBuf,
+        /// Also draw the toolpath (a top view of the deck with every move), as SVG, to this
+        /// file.
+        #[arg(long, value_name = "OUT")]
+        svg: Option<PathBuf>,
         #[command(flatten)]
         gen: GenArgs,
     },
@@ -247,9 +254,10 @@ fn run(cli: Cli) -> u8 {
         Some(Command::Plan {
             file,
             json,
+            svg,
             machine,
-        }) => plan(&file, json, machine.machine.as_deref()),
-        Some(Command::Gcode { file, gen }) => gcode(&file, &gen),
+        }) => plan(&file, json, svg.as_deref(), machine.machine.as_deref()),
+        Some(Command::Gcode { file, svg, gen }) => gcode(&file, &gen, svg.as_deref()),
         Some(Command::Vision(v)) => vision::run(v),
         Some(Command::Sim {
             command: SimCommand::Serve(a),
@@ -264,7 +272,7 @@ fn run(cli: Cli) -> u8 {
                 return EXIT_USAGE;
             };
             if cli.run.dry_run {
-                gcode(&file, &cli.run.gen)
+                gcode(&file, &cli.run.gen, None)
             } else if let Some(board) = cli.run.board.port.as_deref().map(link::Board::Port).or(cli
                 .run
                 .board
@@ -352,11 +360,24 @@ fn check(files: &[PathBuf], machine: Option<&str>) -> u8 {
     }
 }
 
-fn plan(file: &Path, json: bool, machine: Option<&str>) -> u8 {
+fn plan(file: &Path, json: bool, svg: Option<&Path>, machine: Option<&str>) -> u8 {
     let c = match compile(file, machine) {
         Ok(c) => c,
         Err(code) => return code,
     };
+    if let Some(out) = svg {
+        let Some(e) = crate::sim::estimate::estimate(&c.plan, &c.machine) else {
+            eprintln!("labrun: cannot draw the timeline: the plan's G-code cannot be timed");
+            return EXIT_INPUT;
+        };
+        let code = emit(
+            &crate::draw::timeline(&c.plan, &e.steps, e.total_s),
+            Some(out),
+        );
+        if code != EXIT_OK {
+            return code;
+        }
+    }
     let text = if json {
         match serde_json::to_string_pretty(&c.plan) {
             Ok(s) => s + "\n",
@@ -402,7 +423,7 @@ fn plan(file: &Path, json: bool, machine: Option<&str>) -> u8 {
     emit(&text, None)
 }
 
-fn gcode(file: &Path, gen: &GenArgs) -> u8 {
+fn gcode(file: &Path, gen: &GenArgs, svg: Option<&Path>) -> u8 {
     if !gen.rotor_angle.is_finite() {
         eprintln!("labrun: --rotor-angle must be a finite number of degrees");
         return EXIT_USAGE;
@@ -417,7 +438,22 @@ fn gcode(file: &Path, gen: &GenArgs) -> u8 {
             rotor_deg: gen.rotor_angle,
         },
     ) {
-        Ok(p) => emit(&p.render(), gen.output.as_deref()),
+        Ok(p) => {
+            if let Some(out) = svg {
+                let picture = crate::draw::toolpath(&c.plan, &c.machine, &p, gen.rotor_angle);
+                let code = match picture {
+                    Ok(picture) => emit(&picture, Some(out)),
+                    Err(e) => {
+                        eprintln!("labrun: cannot draw the toolpath: {e}");
+                        EXIT_INPUT
+                    }
+                };
+                if code != EXIT_OK {
+                    return code;
+                }
+            }
+            emit(&p.render(), gen.output.as_deref())
+        }
         Err(d) => {
             report(&d);
             EXIT_INPUT

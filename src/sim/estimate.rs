@@ -6,6 +6,7 @@
 
 use super::{Config, Firmware, ReplyKind, CAPTURE_S};
 use crate::codegen::{self, Options};
+use crate::draw::StepTime;
 use crate::machine::Machine;
 use crate::plan::Plan;
 
@@ -19,6 +20,8 @@ pub struct Estimate {
     pub parts: Vec<Vec<(Part, f64)>>,
     /// For each kind, in the same order: its longest step, seconds.
     pub max_s: Vec<f64>,
+    /// Every step's start and duration, in plan order: the timeline (`labrun plan --svg`).
+    pub steps: Vec<StepTime>,
 }
 
 /// What a step's time goes on.
@@ -94,6 +97,7 @@ pub fn estimate(plan: &Plan, m: &Machine) -> Option<Estimate> {
     let mut by_kind: Vec<(&'static str, usize, f64)> = Vec::new();
     let mut parts: Vec<Vec<(Part, f64)>> = Vec::new();
     let mut max_s: Vec<f64> = Vec::new();
+    let mut steps: Vec<StepTime> = Vec::new();
     for s in program.steps() {
         let start = fw.clock();
         let mut step_parts: Vec<(Part, f64)> = Vec::new();
@@ -124,6 +128,11 @@ pub fn estimate(plan: &Plan, m: &Machine) -> Option<Estimate> {
         }
         let k = action.kind();
         let dt = fw.clock() - start;
+        steps.push(StepTime {
+            step: s.step,
+            start_s: start,
+            dur_s: dt,
+        });
         match by_kind.iter().position(|(name, _, _)| *name == k) {
             Some(i) => {
                 by_kind[i].1 += 1;
@@ -157,6 +166,7 @@ pub fn estimate(plan: &Plan, m: &Machine) -> Option<Estimate> {
         by_kind,
         parts,
         max_s,
+        steps,
     })
 }
 
@@ -181,6 +191,17 @@ mod tests {
             let s: f64 = parts.iter().map(|p| p.1).sum();
             assert!((s - t).abs() < 0.01 * t.max(1.0), "{kind}: {s} vs {t}");
         }
+        // Every step is timed once, in order, end to end.
+        assert_eq!(e.steps.len(), c.plan.steps.len());
+        for (i, w) in e.steps.windows(2).enumerate() {
+            assert_eq!(w[0].step, i);
+            assert!(
+                (w[0].start_s + w[0].dur_s - w[1].start_s).abs() < 1e-9,
+                "{w:?}"
+            );
+        }
+        let timed: f64 = e.steps.iter().map(|s| s.dur_s).sum();
+        assert!((timed - sum).abs() < 1e-6, "{timed} vs {sum}");
         // A load goes mostly on Z travel, and has exactly two grip dwells.
         let i = e.by_kind.iter().position(|k| k.0 == "load").unwrap();
         let loads = e.by_kind[i].1 as f64;
