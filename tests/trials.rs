@@ -87,6 +87,124 @@ fn twenty_trials_of_each_kind_mostly_succeed_with_the_default_preset() {
         assert!(s.run_time.average_s > 5.0, "{:?}", s.run_time);
     }
     assert!(r.detect.run_time.average_s > 0.5, "{:?}", r.detect.run_time);
+    the_page_shows_the_results(&r);
+}
+
+/// `labrun trials --html`: the page, read back by an XML parser, holds the very counts of
+/// the results beside the paper's, and each bar is as long as its value.
+fn the_page_shows_the_results(r: &labrun::trials::Results) {
+    let page = r.render_html();
+    let opts = roxmltree::ParsingOptions {
+        allow_dtd: true,
+        ..Default::default()
+    };
+    let doc = roxmltree::Document::parse_with_options(&page, opts).expect("well-formed XHTML");
+    assert!(doc.descendants().all(|n| n.tag_name().name() != "script"));
+    let by_id = |id: &str| {
+        doc.descendants()
+            .find(|n| n.attribute("id") == Some(id))
+            .unwrap_or_else(|| panic!("no #{id}"))
+    };
+    let cells = |row: roxmltree::Node| -> Vec<String> {
+        row.children()
+            .filter(|n| n.tag_name().name() == "td")
+            .skip(1)
+            .map(|n| n.text().unwrap_or("").to_owned())
+            .collect()
+    };
+    let paper = labrun::trials::Paper::figures();
+    for (id, table, paper) in [
+        ("table-1", &r.detect.table, &paper.detect.table),
+        ("table-2", &r.remove.table, &paper.remove.table),
+        ("table-3", &r.insert.table, &paper.insert.table),
+    ] {
+        let t = by_id(id);
+        let row = |class: &str, metric: &str| {
+            t.children()
+                .find(|n| {
+                    n.attribute("class") == Some(class)
+                        && n.attribute("data-metric") == Some(metric)
+                })
+                .unwrap_or_else(|| panic!("{id}: no {class} {metric} row"))
+        };
+        let ours: Vec<String> = table
+            .iter()
+            .flat_map(|c| {
+                [
+                    c.detection.actual.to_string(),
+                    c.detection.desired.to_string(),
+                ]
+            })
+            .collect();
+        assert_eq!(cells(row("ours", "Detection")), ours, "{id}");
+        let ours: Vec<String> = table
+            .iter()
+            .flat_map(|c| {
+                [
+                    c.identification.actual.to_string(),
+                    c.identification.desired.to_string(),
+                ]
+            })
+            .collect();
+        assert_eq!(cells(row("ours", "Identification")), ours, "{id}");
+        let theirs: Vec<String> = paper
+            .iter()
+            .flat_map(|c| [c.detection[0].to_string(), c.detection[1].to_string()])
+            .collect();
+        assert_eq!(cells(row("paper", "Detection")), theirs, "{id}");
+    }
+    // Every bar is as long as its value: one scale within a chart, and one scale across the
+    // charts of rates, where a full bar is 100 %.
+    let charts: Vec<roxmltree::Node> = doc
+        .descendants()
+        .filter(|n| n.attribute("class") == Some("bars"))
+        .collect();
+    assert_eq!(
+        charts.len(),
+        6,
+        "two per experiment 2 table, one for 1, one for 3"
+    );
+    let mut rate_scales = Vec::new();
+    for chart in charts {
+        let bars: Vec<(f64, f64)> = chart
+            .descendants()
+            .filter(|n| n.attribute("class") == Some("bar"))
+            .map(|n| {
+                let f = |a: &str| n.attribute(a).unwrap().parse::<f64>().unwrap();
+                (f("data-value"), f("width"))
+            })
+            .collect();
+        let (v, w) = bars
+            .iter()
+            .copied()
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .expect("bars");
+        assert!(v > 0.0);
+        let k = w / v;
+        for (value, width) in &bars {
+            assert!(
+                (width - value * k).abs() < 0.02,
+                "{value} drawn {width}, scale {k}"
+            );
+        }
+        if v <= 1.0 {
+            rate_scales.push(k);
+        }
+    }
+    assert!(rate_scales.len() >= 2, "{rate_scales:?}");
+    assert!(
+        rate_scales
+            .iter()
+            .all(|k| (k - rate_scales[0]).abs() < 0.05),
+        "{rate_scales:?}"
+    );
+    // The success rates appear as the text does.
+    let text = doc
+        .root()
+        .descendants()
+        .filter_map(|n| n.text())
+        .collect::<String>();
+    assert!(text.contains(&format!("({} of {})", r.detect.success, r.detect.trials)));
 }
 
 #[test]

@@ -38,6 +38,10 @@ pub(crate) struct TrialsArgs {
     /// Print the results as one JSON object.
     #[arg(long)]
     json: bool,
+    /// Also write the results as one self-contained web page (Tables I–III beside the
+    /// paper's figures, with bar charts) to this file.
+    #[arg(long, value_name = "OUT")]
+    html: Option<std::path::PathBuf>,
     #[command(flatten)]
     machine: MachineArg,
 }
@@ -94,6 +98,12 @@ pub(crate) fn run(a: TrialsArgs) -> u8 {
             return EXIT_INPUT;
         }
     };
+    if let Some(out) = &a.html {
+        let code = emit(&results.render_html(), Some(out));
+        if code != super::EXIT_OK {
+            return code;
+        }
+    }
     let text = if a.json {
         match serde_json::to_string_pretty(&results) {
             Ok(s) => s + "\n",

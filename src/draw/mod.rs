@@ -1,11 +1,13 @@
 //! Pictures of a plan, as self-contained SVG text: the [`timeline`] of its steps against the
 //! estimate (`labrun plan FILE --svg OUT`) and the [`toolpath`] of its dry run over a top
-//! view of the deck (`labrun gcode FILE --svg OUT`).
+//! view of the deck (`labrun gcode FILE --svg OUT`); and the [`bars`] that set labrun's
+//! trials beside the paper's (`labrun trials --html OUT`).
 //!
 //! Drawing is part of the compile core: it reads a plan, a machine and a program, and needs
 //! no I/O and no runtime crate. Every string that came from a protocol or a machine file is
 //! escaped ([`esc`]), so a tube named `<script>` is drawn as text and never read as markup.
 
+pub mod bars;
 pub mod timeline;
 pub mod toolpath;
 

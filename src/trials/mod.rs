@@ -29,6 +29,7 @@
 //! analysis time of every frame. No I/O.
 
 mod classify;
+mod html;
 mod report;
 mod run;
 mod setup;

@@ -510,7 +510,7 @@ impl Paper {
 // ---------------------------------------------------------------------------------------------
 // Text
 
-fn pct(n: usize, of: usize) -> String {
+pub(super) fn pct(n: usize, of: usize) -> String {
     if of == 0 {
         "—".to_owned()
     } else {
@@ -518,8 +518,38 @@ fn pct(n: usize, of: usize) -> String {
     }
 }
 
-fn tubes_word(n: usize) -> String {
+pub(super) fn tubes_word(n: usize) -> String {
     format!("{n} tube{}", if n == 1 { "" } else { "s" })
+}
+
+/// The paper's column for trials with `tubes` tubes in the rotor.
+pub(super) fn column(paper: &[PaperColumn; 3], tubes: usize) -> Option<&PaperColumn> {
+    paper.iter().find(|p| p.tubes == tubes)
+}
+
+/// A metric of a table: its name, and how to read it from one of our columns and from one
+/// of the paper's.
+pub(super) type Metric = (
+    &'static str,
+    fn(&Column) -> Option<Pair>,
+    fn(&PaperColumn) -> Option<[usize; 2]>,
+);
+
+/// The metrics of a table: detection and identification, and localization for a table of
+/// moves.
+pub(super) fn metrics(localization: bool) -> Vec<Metric> {
+    let mut rows: Vec<Metric> = vec![
+        ("Detection", |c| Some(c.detection), |p| Some(p.detection)),
+        (
+            "Identification",
+            |c| Some(c.identification),
+            |p| Some(p.identification),
+        ),
+    ];
+    if localization {
+        rows.push(("Localization", |c| c.localization, |p| p.localization));
+    }
+    rows
 }
 
 /// A table in the paper's layout, with the paper's row under each of ours.
@@ -540,20 +570,7 @@ fn table(out: &mut String, ours: &[Column], paper: &[PaperColumn; 3], localizati
         let _ = write!(out, "{:>17}", c.trials);
     }
     out.push('\n');
-    type Get = fn(&Column) -> Option<Pair>;
-    type GetPaper = fn(&PaperColumn) -> Option<[usize; 2]>;
-    let mut rows: Vec<(&str, Get, GetPaper)> = vec![
-        ("Detection", |c| Some(c.detection), |p| Some(p.detection)),
-        (
-            "Identification",
-            |c| Some(c.identification),
-            |p| Some(p.identification),
-        ),
-    ];
-    if localization {
-        rows.push(("Localization", |c| c.localization, |p| p.localization));
-    }
-    for (name, get, get_paper) in rows {
+    for (name, get, get_paper) in metrics(localization) {
         let _ = write!(out, "  {name:<22}");
         for c in ours {
             match get(c) {
@@ -568,11 +585,7 @@ fn table(out: &mut String, ours: &[Column], paper: &[PaperColumn; 3], localizati
         out.push('\n');
         let _ = write!(out, "  {:<22}", "  paper (20 trials)");
         for c in ours {
-            match paper
-                .iter()
-                .find(|p| p.tubes == c.tubes)
-                .and_then(get_paper)
-            {
+            match column(paper, c.tubes).and_then(get_paper) {
                 Some([a, d]) => {
                     let _ = write!(out, "{a:>8} {d:>8}");
                 }
@@ -592,10 +605,7 @@ fn run_times(out: &mut String, name: &str, ours: &RunTimes, paper: &PaperExperim
         "tubes", "timed", "mean s", "machine s", "vision ms", "paper s"
     );
     for r in &ours.by_tubes {
-        let paper_s = paper
-            .table
-            .iter()
-            .find(|p| p.tubes == r.tubes)
+        let paper_s = column(&paper.table, r.tubes)
             .map_or("—".to_owned(), |p| format!("{:.3}", p.run_time_s));
         if r.trials == 0 {
             let _ = writeln!(
