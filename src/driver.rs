@@ -100,6 +100,41 @@ pub fn compile_bytes(
     plan_for(source, &ast, machine)
 }
 
+/// Compiles a protocol's bytes that came from elsewhere (`labrun serve`'s API) for the one
+/// bench there is, `bench`, named `bench_name`: with no I/O at all. A protocol that names a
+/// machine must name that one; any other name (a file, an expression, another built-in) is
+/// refused as an unknown machine, and nothing is read.
+pub fn compile_for_bench(
+    name: &str,
+    bytes: &[u8],
+    format: Format,
+    bench: &Machine,
+    bench_name: &str,
+) -> Result<Compiled, Diagnostics> {
+    let (source, ast) = parse_source(name, bytes, format)?;
+    if let Some((spec, span)) = protocol_machine(&ast) {
+        if spec != bench_name && spec != bench.name {
+            let mut d = Diagnostics::new();
+            d.push(
+                &source,
+                MachineError::new(
+                    MachineCode::Unknown,
+                    span,
+                    format!(
+                        "no machine `{spec}` here: this bench is `{bench_name}`, and a protocol sent to it may name only that machine"
+                    ),
+                )
+                .label("not this bench")
+                .help(format!(
+                    "name `{bench_name}`, or leave the machine line out to run on this bench"
+                )),
+            );
+            return Err(d);
+        }
+    }
+    plan_for(source, &ast, bench.clone())
+}
+
 /// Compiles a protocol's text for `machine`, with no I/O at all: the machine given is the
 /// one planned for, whatever the protocol's `machine` line names (as `--machine` does).
 /// `name` is what diagnostics call the source.

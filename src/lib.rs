@@ -41,5 +41,7 @@ pub mod vision;
 pub mod cli;
 #[cfg(feature = "sim-server")]
 pub mod server;
+#[cfg(feature = "sim-server")]
+pub mod web;
 
 pub use driver::{compile, Compiled};

@@ -20,7 +20,8 @@ pub(crate) use say;
 
 mod link;
 mod resume;
-mod simulate;
+mod serve;
+pub(crate) mod simulate;
 mod trials;
 mod vision;
 
@@ -192,6 +193,9 @@ enum Command {
     /// Reproduce the paper's experiments (detection, insertion, removal, run time) on the
     /// simulated bench.
     Trials(trials::TrialsArgs),
+    /// Own one bench and serve its web page: queue protocols, watch the run, answer the
+    /// operator, stop (Ctrl-C stops the run safely and the server).
+    Serve(serve::ServeArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -234,7 +238,7 @@ fn run(cli: Cli) -> u8 {
         None => !cli.run.dry_run,
         Some(c) => matches!(
             c,
-            Command::Resume(_) | Command::Send(_) | Command::Sim { .. }
+            Command::Resume(_) | Command::Send(_) | Command::Sim { .. } | Command::Serve(_)
         ),
     };
     if !drives_a_machine {
@@ -266,6 +270,7 @@ fn run(cli: Cli) -> u8 {
         Some(Command::Resume(a)) => resume::resume(a),
         Some(Command::Status(a)) => resume::status(a),
         Some(Command::Trials(a)) => trials::run(a),
+        Some(Command::Serve(a)) => serve::run(a),
         None => {
             let Some(file) = cli.run.file else {
                 eprintln!("labrun: give a protocol to run, or a command; see `labrun --help`");

@@ -87,7 +87,7 @@ impl<H: FnMut(&StepAction) -> Result<(), String>> Operator for CliOperator<H> {
                 });
                 Answer::Here
             }
-            Answerer::Terminal | Answerer::Panel => {
+            Answerer::Terminal | Answerer::Panel | Answerer::Web => {
                 self.multi.suspend(|| {
                     super::say!("operator: {message}");
                     super::say!("operator: press Enter when it is done");

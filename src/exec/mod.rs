@@ -125,6 +125,8 @@ pub enum Answerer {
     /// A person at the bench, who closed the step's message box on the board's panel
     /// (Duet Web Control, PanelDue) before anyone answered at labrun's side.
     Panel,
+    /// A person who pressed Continue on `labrun serve`'s bench page.
+    Web,
 }
 
 impl std::fmt::Display for Answerer {
@@ -133,6 +135,7 @@ impl std::fmt::Display for Answerer {
             Answerer::Auto => "auto",
             Answerer::Terminal => "terminal",
             Answerer::Panel => "panel",
+            Answerer::Web => "web",
         })
     }
 }

@@ -1,0 +1,83 @@
+//! `labrun serve`: starts [`crate::web::WebServer`] and waits for Ctrl-C.
+
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+
+use clap::Args;
+
+use super::{BoardArgs, MachineArg, EXIT_INPUT, EXIT_OK, EXIT_USAGE};
+use crate::web::{WebOptions, WebServer};
+
+#[derive(Args, Debug)]
+pub(crate) struct ServeArgs {
+    /// The bench: the built-in simulator (the default).
+    #[arg(long)]
+    sim: bool,
+    #[command(flatten)]
+    board: BoardArgs,
+    #[command(flatten)]
+    machine: MachineArg,
+    /// HOST:PORT to listen on. Any address but loopback needs a token.
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080")]
+    listen: String,
+    /// The token every change must carry (Authorization: Bearer TOKEN); off loopback one
+    /// is generated and printed when not given.
+    #[arg(long, value_name = "TOKEN")]
+    token: Option<String>,
+    /// Where run folders are written (as `labrun FILE --runs`).
+    #[arg(long, value_name = "DIR", default_value = "runs")]
+    runs: PathBuf,
+    /// The protocols a client may start by name.
+    #[arg(long, value_name = "DIR", default_value = "protocols")]
+    protocols: PathBuf,
+    /// Seed of the simulated bench; each run adds its ticket number.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Run on the wall clock (spins take as long as they say) instead of fast-forward.
+    #[arg(long)]
+    realtime: bool,
+}
+
+pub(crate) fn run(a: ServeArgs) -> u8 {
+    if a.board.port.is_some() || a.board.duet.is_some() || a.board.camera.is_some() {
+        eprintln!(
+            "labrun serve: only the simulated bench (--sim) is served so far; for a board, run `labrun FILE --port PATH` or `--duet URL`"
+        );
+        return EXIT_USAGE;
+    }
+    if a.token
+        .as_deref()
+        .is_some_and(|t| t.len() < 16 || t.chars().any(|c| !c.is_ascii_graphic()))
+    {
+        eprintln!("labrun serve: a token is at least 16 printable characters, with no spaces");
+        return EXIT_USAGE;
+    }
+    let _ = a.sim;
+    let opts = WebOptions {
+        listen: a.listen,
+        token: a.token,
+        runs: a.runs,
+        protocols: a.protocols,
+        machine: a.machine.machine.unwrap_or_else(|| "benchtop".into()),
+        seed: a.seed,
+        realtime: a.realtime,
+    };
+    let stop = super::stop_flag();
+    let server = match WebServer::start(opts) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("{:?}", miette::Report::new(e));
+            return EXIT_INPUT;
+        }
+    };
+    match server.token() {
+        Some(t) => println!("labrun serve: {}/#token={t}", server.url()),
+        None => println!("labrun serve: {}/", server.url()),
+    }
+    while !stop.load(Ordering::SeqCst) {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    eprintln!("labrun serve: stopping the run under way safely, then the server");
+    server.shutdown();
+    EXIT_OK
+}

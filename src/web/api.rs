@@ -1,0 +1,598 @@
+//! The JSON API and the page, request by request. Errors are JSON:
+//! `{"error": {"code": "labrun::…", "message": "…", "diagnostics": "…"}}`, with the same
+//! diagnostic codes as the command line.
+
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Duration;
+
+use serde_json::{json, Value};
+use tiny_http::{Header, Method, Request, Response, StatusCode};
+
+use super::{Queued, Shared};
+use crate::diag::Style;
+use crate::syntax::{Format, MAX_SOURCE_BYTES};
+
+/// The page, with everything it needs inside it.
+const PAGE: &str = include_str!("page.html");
+/// The largest request body read: a protocol at its size limit, quoted as JSON.
+const MAX_BODY: usize = 2 * MAX_SOURCE_BYTES + 4096;
+/// How long a request's body may take to arrive.
+const BODY_TIMEOUT: Duration = Duration::from_secs(10);
+/// How often a watcher with nothing to hear gets a comment, so a gone browser is noticed.
+const KEEPALIVE: Duration = Duration::from_secs(10);
+
+type Reply = Response<std::io::Cursor<Vec<u8>>>;
+
+fn header(k: &str, v: &str) -> Header {
+    Header::from_bytes(k.as_bytes(), v.as_bytes()).expect("a valid header")
+}
+
+fn json_reply(status: u16, v: &Value) -> Reply {
+    Response::from_string(v.to_string())
+        .with_status_code(StatusCode(status))
+        .with_header(header("Content-Type", "application/json"))
+        .with_header(header("Cache-Control", "no-store"))
+}
+
+/// An error as JSON, with a diagnostic code.
+pub(super) fn error(status: u16, code: &str, message: &str) -> Reply {
+    json_reply(
+        status,
+        &json!({"error": {"code": code, "message": message}}),
+    )
+}
+
+pub(super) fn handle(mut req: Request, shared: &Arc<Shared>) {
+    let url = req.url().to_owned();
+    let path = url.split(['?', '#']).next().unwrap_or("").to_owned();
+    let parts: Vec<&str> = path.split('/').filter(|s| !s.is_empty()).collect();
+    let method = req.method().clone();
+    if method == Method::Post {
+        if let Err(reply) = authorised(&req, shared) {
+            let _ = req.respond(reply);
+            return;
+        }
+    }
+    let reply = match (&method, parts.as_slice()) {
+        (Method::Get, []) => Response::from_string(PAGE)
+            .with_header(header("Content-Type", "text/html; charset=utf-8"))
+            .with_header(header(
+                "Content-Security-Policy",
+                "default-src 'self'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; img-src 'self' data:; connect-src 'self'",
+            )),
+        (Method::Get, ["api", "bench"]) => json_reply(200, &bench(shared)),
+        (Method::Get, ["api", "events"]) => {
+            events(req, shared);
+            return;
+        }
+        (Method::Get, ["api", "runs"]) => json_reply(200, &runs(shared)),
+        (Method::Post, ["api", "runs"]) => {
+            let raw = req.headers().iter().any(|h| {
+                h.field.equiv("Content-Type")
+                    && h.value.as_str().starts_with("application/octet-stream")
+            });
+            match body(&mut req) {
+                Ok(b) if raw => submit(
+                    shared,
+                    &json!({"name": query(&url, "name").unwrap_or("protocol.proto")}),
+                    Some(b),
+                ),
+                Ok(b) => match json_body(&b) {
+                    Ok(v) => submit(shared, &v, None),
+                    Err(reply) => reply,
+                },
+                Err(reply) => reply,
+            }
+        }
+        (Method::Get, ["api", "runs", id]) => match run_dir(shared, id) {
+            Some(dir) => run_detail(&dir, id),
+            None => no_run(id),
+        },
+        (Method::Post, ["api", "runs", id, "stop"]) => stop(shared, id),
+        (Method::Post, ["api", "runs", id, "operator"]) => operator(shared, id),
+        (Method::Get, ["api", "runs", id, "frames", n]) => frame(shared, id, n),
+        (Method::Get | Method::Post, _) => {
+            error(404, "labrun::web::not_found", "no such page or API")
+        }
+        _ => error(405, "labrun::web::method", "only GET and POST are served"),
+    };
+    let _ = req.respond(reply);
+}
+
+/// A change needs a JSON body (so another site's page cannot send it without a preflight)
+/// and, where the server has one, the token.
+fn authorised(req: &Request, shared: &Shared) -> Result<(), Reply> {
+    let get = |name: &'static str| {
+        req.headers()
+            .iter()
+            .find(|h| h.field.equiv(name))
+            .map(|h| h.value.as_str().to_owned())
+    };
+    // Neither is a type a form on another site can send without a preflight.
+    let typed = get("Content-Type").is_some_and(|v| {
+        matches!(
+            v.split(';').next().unwrap_or("").trim(),
+            "application/json" | "application/octet-stream"
+        )
+    });
+    if !typed {
+        return Err(error(
+            415,
+            "labrun::web::content_type",
+            "a change is a POST with Content-Type: application/json (or application/octet-stream for a protocol file's bytes)",
+        ));
+    }
+    if let Some(token) = &shared.opts.token {
+        let given = get("Authorization");
+        let ok = given
+            .as_deref()
+            .and_then(|v| v.strip_prefix("Bearer "))
+            .is_some_and(|t| constant_time_eq(t.trim().as_bytes(), token.as_bytes()));
+        if !ok {
+            return Err(error(
+                401,
+                "labrun::web::token",
+                "this server needs its token: Authorization: Bearer TOKEN",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Compares without stopping at the first difference, so the time taken says nothing of
+/// how much of a guess was right.
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// The request's body, at most [`MAX_BODY`] bytes.
+fn body(req: &mut Request) -> Result<Vec<u8>, Reply> {
+    if req.body_length().is_some_and(|n| n > MAX_BODY) {
+        return Err(error(
+            413,
+            "labrun::syntax::too_large",
+            "the request is larger than a protocol may be",
+        ));
+    }
+    let started = std::time::Instant::now();
+    let mut bytes = Vec::new();
+    let mut reader = req.as_reader().take(MAX_BODY as u64 + 1);
+    let mut buf = [0u8; 8192];
+    loop {
+        if started.elapsed() > BODY_TIMEOUT {
+            return Err(error(
+                408,
+                "labrun::web::slow",
+                "the request's body took too long",
+            ));
+        }
+        match reader.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => bytes.extend_from_slice(&buf[..n]),
+            Err(e) => {
+                return Err(error(
+                    400,
+                    "labrun::web::body",
+                    &format!("cannot read the body: {e}"),
+                ))
+            }
+        }
+    }
+    if bytes.len() > MAX_BODY {
+        return Err(error(
+            413,
+            "labrun::syntax::too_large",
+            "the request is larger than a protocol may be",
+        ));
+    }
+    Ok(bytes)
+}
+
+fn json_body(bytes: &[u8]) -> Result<Value, Reply> {
+    serde_json::from_slice(bytes).map_err(|e| {
+        error(
+            400,
+            "labrun::web::json",
+            &format!("the body is not the JSON this API takes: {e}"),
+        )
+    })
+}
+
+/// A query parameter's value (`?name=…`), undecoded: only the characters a file name keeps
+/// are used from it.
+fn query<'a>(url: &'a str, key: &str) -> Option<&'a str> {
+    url.split_once('?')?
+        .1
+        .split('&')
+        .find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
+}
+
+fn bench(shared: &Shared) -> Value {
+    // Read from the disk before the lock is taken: nothing holds it across I/O.
+    let protocols = protocol_names(&shared.opts.protocols);
+    let interrupted = interrupted(shared);
+    let st = shared.lock();
+    json!({
+        "bench": "sim",
+        "machine": shared.machine.name,
+        "seed": shared.opts.seed,
+        "realtime": shared.opts.realtime,
+        "token_needed": shared.opts.token.is_some(),
+        "current": st.current,
+        "queued": st.queue.iter().map(|q| json!({"ticket": q.ticket, "protocol": q.compiled.plan.protocol})).collect::<Vec<_>>(),
+        "done": st.done.iter().map(|(t, id, how)| json!({"ticket": t, "run": id, "how": how})).collect::<Vec<_>>(),
+        "watchers": shared.hub.watchers(),
+        "protocols": protocols,
+        "interrupted": interrupted,
+    })
+}
+
+/// The protocol files a client may name: `protocols/*.proto`, `*.yaml`, `*.yml`.
+fn protocol_names(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| e.path().is_file())
+        .filter_map(|e| e.file_name().to_str().map(str::to_owned))
+        .filter(|n| {
+            matches!(
+                Path::new(n).extension().and_then(|e| e.to_str()),
+                Some("proto" | "yaml" | "yml")
+            )
+        })
+        .collect();
+    names.sort();
+    names
+}
+
+/// The run folders under `runs/`, newest first.
+fn run_ids(shared: &Shared) -> Vec<String> {
+    let mut ids: Vec<String> = std::fs::read_dir(&shared.opts.runs)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| e.path().join("journal.jsonl").is_file())
+        .filter_map(|e| e.file_name().to_str().map(str::to_owned))
+        .collect();
+    ids.sort();
+    ids.reverse();
+    ids
+}
+
+/// The folder of run `id`, if `id` names one: looked up among the folders that exist, so no
+/// `..` or `/` can reach anything else.
+fn run_dir(shared: &Shared, id: &str) -> Option<PathBuf> {
+    run_ids(shared)
+        .into_iter()
+        .find(|r| r == id)
+        .map(|r| shared.opts.runs.join(r))
+}
+
+fn no_run(id: &str) -> Reply {
+    error(
+        404,
+        "labrun::web::no_run",
+        &format!("no run `{}` under the runs folder", id.escape_debug()),
+    )
+}
+
+/// A journal's records, as far as they can be read.
+fn records(dir: &Path) -> Vec<Value> {
+    crate::exec::journal::read(&dir.join("journal.jsonl"))
+        .map(|r| r.values())
+        .unwrap_or_default()
+}
+
+/// How a run's journal ends: `finished`, `stopped` (a safe stop) or `cut off` (the process
+/// ended mid-run: a resume can carry it on).
+fn ending(records: &[Value]) -> &'static str {
+    match records.last().and_then(|r| r["ev"].as_str()) {
+        Some("end") => "finished",
+        Some("stop") => "stopped",
+        _ => "cut off",
+    }
+}
+
+fn runs(shared: &Shared) -> Value {
+    let current = shared.lock().current.as_ref().map(|c| c.id.clone());
+    let list: Vec<Value> = run_ids(shared)
+        .into_iter()
+        .take(200)
+        .map(|id| {
+            let recs = records(&shared.opts.runs.join(&id));
+            let first = recs.first().cloned().unwrap_or(Value::Null);
+            let state = if current.as_deref() == Some(id.as_str()) {
+                "running"
+            } else {
+                ending(&recs)
+            };
+            json!({
+                "id": id,
+                "protocol": first["protocol"],
+                "backend": first["backend"],
+                "steps": first["steps"],
+                "records": recs.len(),
+                "state": state,
+            })
+        })
+        .collect();
+    json!({ "runs": list })
+}
+
+/// Runs that were cut off (not the one under way): a resume can carry them on.
+fn interrupted(shared: &Shared) -> Vec<String> {
+    let current = shared.lock().current.as_ref().map(|c| c.id.clone());
+    run_ids(shared)
+        .into_iter()
+        .take(50)
+        .filter(|id| current.as_deref() != Some(id.as_str()))
+        .filter(|id| ending(&records(&shared.opts.runs.join(id))) == "cut off")
+        .collect()
+}
+
+fn run_detail(dir: &Path, id: &str) -> Reply {
+    let recs = records(dir);
+    let frames: Vec<&Value> = recs.iter().filter(|r| r["frame"].is_string()).collect();
+    json_reply(
+        200,
+        &json!({
+            "id": id,
+            "state": ending(&recs),
+            "frames": frames.len(),
+            "records": recs,
+        }),
+    )
+}
+
+/// Frame `n` (0-based, in the journal's order) of run `id`: the file the journal names,
+/// which lies in the run's own `frames/`.
+fn frame(shared: &Shared, id: &str, n: &str) -> Reply {
+    let Some(dir) = run_dir(shared, id) else {
+        return no_run(id);
+    };
+    let Ok(n) = n.parse::<usize>() else {
+        return error(400, "labrun::web::frame", "a frame is a number from 0");
+    };
+    let recs = records(&dir);
+    let Some(name) = recs
+        .iter()
+        .filter_map(|r| r["frame"].as_str())
+        .nth(n)
+        .and_then(|f| f.strip_prefix("frames/"))
+        .filter(|f| !f.contains(['/', '\\']) && !f.starts_with('.'))
+    else {
+        return error(404, "labrun::web::frame", "no such frame in this run");
+    };
+    match std::fs::read(dir.join("frames").join(name)) {
+        Ok(bytes) => Response::from_data(bytes)
+            .with_header(header("Content-Type", "image/jpeg"))
+            .with_header(header("Cache-Control", "max-age=3600")),
+        Err(e) => error(
+            404,
+            "labrun::web::frame",
+            &format!("the frame cannot be read: {e}"),
+        ),
+    }
+}
+
+/// `POST /api/runs`: `{"protocol": NAME}` for a file in `protocols/`, or `{"text": TEXT,
+/// "format": "proto"|"yaml", "name": NAME}` for a protocol's text, or a file's own bytes
+/// (`application/octet-stream`, `?name=NAME.proto`). The text is checked as a file is,
+/// planned for the server's machine, saved under `runs/uploads/` (so that `status` and
+/// `resume` find it as they find any run's file) and queued.
+fn submit(shared: &Shared, body: &Value, raw: Option<Vec<u8>>) -> Reply {
+    let (name, file, text) = if let Some(bytes) = raw {
+        let name = body["name"].as_str().unwrap_or("protocol.proto");
+        let (stem, ext) = name.rsplit_once('.').unwrap_or((name, "proto"));
+        let format = if matches!(ext, "yaml" | "yml") {
+            "yaml"
+        } else {
+            "proto"
+        };
+        (
+            format!("{}.{format}", file_stem(stem)),
+            PathBuf::new(),
+            bytes,
+        )
+    } else if let Some(p) = body["protocol"].as_str() {
+        match protocol_names(&shared.opts.protocols)
+            .into_iter()
+            .find(|n| n == p)
+        {
+            Some(n) => {
+                let file = shared.opts.protocols.join(&n);
+                match std::fs::read(&file) {
+                    Ok(bytes) => (n, file, bytes),
+                    Err(e) => {
+                        return error(
+                            500,
+                            "labrun::web::read",
+                            &format!("cannot read the protocol: {e}"),
+                        )
+                    }
+                }
+            }
+            None => {
+                return error(
+                    404,
+                    "labrun::web::no_protocol",
+                    &format!("no protocol `{}` in the protocols folder", p.escape_debug()),
+                )
+            }
+        }
+    } else if let Some(t) = body["text"].as_str() {
+        let format = match body["format"].as_str().unwrap_or("proto") {
+            "proto" => "proto",
+            "yaml" | "yml" => "yaml",
+            other => {
+                return error(
+                    400,
+                    "labrun::web::format",
+                    &format!("`{}` is not a format: proto or yaml", other.escape_debug()),
+                )
+            }
+        };
+        (
+            format!(
+                "{}.{format}",
+                file_stem(body["name"].as_str().unwrap_or("protocol"))
+            ),
+            PathBuf::new(),
+            t.as_bytes().to_vec(),
+        )
+    } else {
+        return error(
+            400,
+            "labrun::web::json",
+            "give {\"protocol\": NAME} or {\"text\": TEXT, \"format\": \"proto\"|\"yaml\"}",
+        );
+    };
+    let format = Format::from_path(&name);
+    let compiled = match crate::driver::compile_for_bench(
+        &name,
+        &text,
+        format,
+        &shared.machine,
+        &shared.opts.machine,
+    ) {
+        Ok(c) => c,
+        Err(d) => {
+            return json_reply(
+                422,
+                &json!({"error": {
+                    "code": d.codes().first().cloned().unwrap_or_else(|| "labrun::syntax".into()),
+                    "message": "the protocol has errors",
+                    "codes": d.codes(),
+                    "diagnostics": d.render(Style::Plain { width: 100 }),
+                }}),
+            )
+        }
+    };
+    // A protocol's text is kept beside the runs, as a file is.
+    let file = if file.as_os_str().is_empty() {
+        let dir = shared.opts.runs.join("uploads");
+        let stamp = crate::exec::journal::utc_stamp(std::time::SystemTime::now());
+        let path = dir.join(format!("{stamp}-{name}"));
+        let saved = std::fs::create_dir_all(&dir)
+            .and_then(|_| std::fs::File::create_new(&path))
+            .and_then(|mut f| f.write_all(&text).and_then(|_| f.sync_all()));
+        if let Err(e) = saved {
+            return error(
+                500,
+                "labrun::web::save",
+                &format!("cannot keep the protocol's text: {e}"),
+            );
+        }
+        path
+    } else {
+        file
+    };
+    let mut st = shared.lock();
+    if st.shutting_down {
+        return error(503, "labrun::web::shutting_down", "the server is stopping");
+    }
+    st.next_ticket += 1;
+    let ticket = st.next_ticket;
+    let protocol = compiled.plan.protocol.clone();
+    st.queue.push_back(Queued {
+        ticket,
+        name: file.to_string_lossy().into_owned(),
+        compiled,
+    });
+    let ahead = st.queue.len() - 1 + usize::from(st.current.is_some());
+    drop(st);
+    shared.wake.notify_all();
+    json_reply(
+        202,
+        &json!({"ticket": ticket, "protocol": protocol, "ahead": ahead}),
+    )
+}
+
+/// A name a client gave, as a file name's stem: letters, digits, `_` and `-`, at most 40.
+fn file_stem(name: &str) -> String {
+    let stem: String = name
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-'))
+        .take(40)
+        .collect();
+    if stem.is_empty() {
+        "protocol".into()
+    } else {
+        stem
+    }
+}
+
+fn stop(shared: &Shared, id: &str) -> Reply {
+    let mut st = shared.lock();
+    match st.current.as_mut() {
+        Some(c) if c.id == id => {
+            c.stopping = true;
+            shared.stop.store(true, Ordering::SeqCst);
+            drop(st);
+            shared.hub.publish("stopping", &json!({"run": id}));
+            json_reply(202, &json!({"run": id, "stopping": true}))
+        }
+        _ => error(
+            409,
+            "labrun::web::not_running",
+            &format!("run `{}` is not under way", id.escape_debug()),
+        ),
+    }
+}
+
+fn operator(shared: &Shared, id: &str) -> Reply {
+    let running = shared
+        .lock()
+        .current
+        .as_ref()
+        .is_some_and(|c| c.id == id && c.prompt.is_some());
+    let tx = shared
+        .answer
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .clone();
+    match tx {
+        Some(tx) if running => {
+            let _ = tx.try_send(());
+            json_reply(202, &json!({"run": id, "answered": true}))
+        }
+        _ => error(
+            409,
+            "labrun::web::no_prompt",
+            "no operator request is waiting in that run",
+        ),
+    }
+}
+
+/// `GET /api/events`: Server-Sent Events, one per journal-worthy moment of the run, until
+/// the browser goes. Written straight to the connection and flushed event by event.
+fn events(req: Request, shared: &Arc<Shared>) {
+    let rx = shared.hub.subscribe();
+    let hello = json!({"bench": bench(shared)});
+    let mut w = req.into_writer();
+    let head = "HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nCache-Control: no-store\r\nConnection: close\r\nX-Accel-Buffering: no\r\n\r\n";
+    if w.write_all(head.as_bytes())
+        .and_then(|_| write!(w, "event: hello\ndata: {hello}\n\n"))
+        .and_then(|_| w.flush())
+        .is_err()
+    {
+        return;
+    }
+    loop {
+        let msg = match rx.recv_timeout(KEEPALIVE) {
+            Ok(m) => m,
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => ": keep-alive\n\n".to_owned(),
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return,
+        };
+        if shared.lock().shutting_down {
+            return;
+        }
+        if w.write_all(msg.as_bytes()).and_then(|_| w.flush()).is_err() {
+            return;
+        }
+    }
+}

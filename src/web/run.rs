@@ -1,0 +1,310 @@
+//! The runner: takes queued protocols one at a time and runs each on the simulated bench,
+//! exactly as `labrun FILE` does (the same run folder, journal and frames), with the web
+//! page as its operator and a live observer that publishes every step, line and frame.
+
+use std::io;
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::RecvTimeoutError;
+use std::sync::Arc;
+use std::time::Duration;
+
+use serde_json::json;
+
+use super::{Current, Queued, Shared};
+use crate::backend::{Gantry, Paced};
+use crate::exec::journal::{operator_message, Backend};
+use crate::exec::{
+    Answer, Answerer, ExecError, Executor, Ledger, Observer, Operator, Part, RunReport, Start,
+};
+use crate::plan::{PlanStep, StepAction};
+use crate::sim::render::Conditions;
+use crate::sim::SimBench;
+
+/// How often an operator's wait looks at the stop flag.
+const OPERATOR_POLL: Duration = Duration::from_millis(100);
+
+pub(super) fn runner(shared: &Arc<Shared>) {
+    loop {
+        let job = {
+            let mut st = shared.lock();
+            loop {
+                if st.shutting_down {
+                    return;
+                }
+                if let Some(job) = st.queue.pop_front() {
+                    break job;
+                }
+                st = shared.wake.wait(st).unwrap_or_else(|e| e.into_inner());
+            }
+        };
+        shared.stop.store(false, Ordering::SeqCst);
+        run_one(shared, job);
+    }
+}
+
+/// The ledger as the page shows it: each tube and where it is.
+fn ledger_json(l: &Ledger) -> serde_json::Value {
+    l.entries()
+        .iter()
+        .map(|e| {
+            json!({
+                "tube": e.tube,
+                "at": e.at.to_string(),
+                "doubt": e.doubt.as_ref().map(|d| d.to_string()),
+            })
+        })
+        .collect()
+}
+
+fn run_one(shared: &Arc<Shared>, job: Queued) {
+    let Queued {
+        ticket,
+        name,
+        compiled: c,
+    } = job;
+    let seed = shared.opts.seed + ticket;
+    let backend = Backend::Sim {
+        seed,
+        conditions: "hard".into(),
+        preset: format!("{:?}", c.machine.vision.preset).to_lowercase(),
+        realtime: shared.opts.realtime,
+        faults: Vec::new(),
+    };
+    let file = std::path::Path::new(&name);
+    let journal = match crate::cli::simulate::run_folder(
+        &shared.opts.runs,
+        file,
+        &c,
+        Some(&shared.opts.machine),
+        backend,
+    ) {
+        Ok(j) => j,
+        Err(_) => {
+            shared.hub.publish(
+                "refused",
+                &json!({"ticket": ticket, "why": "cannot create the run folder"}),
+            );
+            shared
+                .lock()
+                .done
+                .push((ticket, String::new(), "no run folder".into()));
+            return;
+        }
+    };
+    let id = journal
+        .dir()
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let estimate_s = crate::sim::estimate::estimate(&c.plan, &c.machine).map_or(0.0, |e| e.total_s);
+    shared.lock().current = Some(Current {
+        ticket,
+        id: id.clone(),
+        protocol: c.plan.protocol.clone(),
+        steps: c.plan.steps.len(),
+        step: 0,
+        step_text: String::new(),
+        line: 0,
+        lines: 0,
+        t: 0.0,
+        estimate_s,
+        prompt: None,
+        frames: 0,
+        stopping: false,
+    });
+    shared.hub.publish(
+        "started",
+        &json!({"ticket": ticket, "run": id, "protocol": c.plan.protocol, "steps": c.plan.steps.len(), "estimate_s": estimate_s}),
+    );
+
+    let bench = SimBench::for_plan(&c.machine, &c.plan, Conditions::Hard, seed);
+    let operator = WebOperator {
+        shared: shared.clone(),
+        run: id.clone(),
+        hands: bench.operator(|_| {}),
+    };
+    let gantry: Box<dyn Gantry> = if shared.opts.realtime {
+        Box::new(Paced::new(bench.clone()).until(shared.stop.clone()))
+    } else {
+        Box::new(bench.clone())
+    };
+    let live = Live {
+        shared: shared.clone(),
+        run: id.clone(),
+    };
+    let mut ex = Executor::new(&c.plan, &c.machine, gantry, bench.clone(), operator)
+        .answered_by(Answerer::Web)
+        .observe(journal)
+        .observe(live)
+        .interrupt_on(shared.stop.clone());
+    let result = ex.start(Start::Fresh);
+    let ledger = ledger_json(ex.ledger());
+    drop(ex);
+    // A stop asked for from the page ends in the executor's safe stop, whether it came
+    // between two lines or while the operator's answer was awaited.
+    let asked = shared.stop.load(Ordering::SeqCst);
+    let how = match &result {
+        Ok(_) => "finished".to_owned(),
+        Err(ExecError::Interrupted { .. }) => "stopped safely".to_owned(),
+        Err(ExecError::Operator { .. }) if asked => "stopped safely".to_owned(),
+        Err(e) => format!("stopped: {e}"),
+    };
+    {
+        let mut st = shared.lock();
+        st.current = None;
+        st.done.push((ticket, id.clone(), how.clone()));
+    }
+    shared.hub.publish(
+        "ended",
+        &json!({"ticket": ticket, "run": id, "how": how, "ok": result.is_ok(), "ledger": ledger}),
+    );
+}
+
+/// The web page as the operator: the request is shown on the page (and published), and the
+/// step is carried out once somebody presses Continue (`POST /api/runs/{id}/operator`). A
+/// stop while it waits ends the wait, and the run stops safely.
+struct WebOperator<H> {
+    shared: Arc<Shared>,
+    run: String,
+    hands: H,
+}
+
+impl<H: FnMut(&StepAction) -> Result<(), String>> Operator for WebOperator<H> {
+    fn carry_out(
+        &mut self,
+        a: &StepAction,
+        panel: &mut dyn FnMut() -> Result<bool, String>,
+    ) -> Result<Answer, String> {
+        let message = operator_message(a);
+        let (tx, rx) = std::sync::mpsc::sync_channel(1);
+        *self.shared.answer.lock().unwrap_or_else(|e| e.into_inner()) = Some(tx);
+        if let Some(cur) = self.shared.lock().current.as_mut() {
+            cur.prompt = Some(message.clone());
+        }
+        self.shared
+            .hub
+            .publish("prompt", &json!({"run": self.run, "message": message}));
+        let answer = loop {
+            match rx.recv_timeout(OPERATOR_POLL) {
+                Ok(()) => break Ok(Answer::Here),
+                Err(RecvTimeoutError::Disconnected) => {
+                    break Err("the operator's channel closed".to_owned())
+                }
+                Err(RecvTimeoutError::Timeout) => {
+                    if self.shared.stop.load(Ordering::SeqCst) {
+                        break Err(
+                            "the run was stopped from the web page while it waited for the operator"
+                                .to_owned(),
+                        );
+                    }
+                    match panel() {
+                        Ok(true) => break Ok(Answer::Panel),
+                        Ok(false) => {}
+                        Err(e) => break Err(e),
+                    }
+                }
+            }
+        };
+        *self.shared.answer.lock().unwrap_or_else(|e| e.into_inner()) = None;
+        if let Some(cur) = self.shared.lock().current.as_mut() {
+            cur.prompt = None;
+        }
+        self.shared
+            .hub
+            .publish("answered", &json!({"run": self.run, "ok": answer.is_ok()}));
+        let answer = answer?;
+        (self.hands)(a)?;
+        Ok(answer)
+    }
+}
+
+/// Publishes the run as it goes, and keeps the bench's view of it current.
+struct Live {
+    shared: Arc<Shared>,
+    run: String,
+}
+
+impl Live {
+    fn update(&self, f: impl FnOnce(&mut Current)) {
+        if let Some(cur) = self.shared.lock().current.as_mut() {
+            f(cur);
+        }
+    }
+}
+
+impl Observer for Live {
+    fn step_started(&mut self, n: usize, step: &PlanStep, lines: usize, t: f64) -> io::Result<()> {
+        let text = step.action.to_string();
+        self.update(|c| {
+            c.step = n;
+            c.step_text = text.clone();
+            c.line = 0;
+            c.lines = lines;
+            c.t = t;
+        });
+        self.shared.hub.publish(
+            "step",
+            &json!({"run": self.run, "n": n, "kind": step.action.kind(), "text": text, "line": step.line, "lines": lines, "added": step.is_added(), "t": t}),
+        );
+        Ok(())
+    }
+
+    fn acked(&mut self, part: Part, line: &str, _reply: &str, t: f64) -> io::Result<()> {
+        let step = matches!(part, Part::Step(_));
+        self.update(|c| {
+            if step {
+                c.line += 1;
+            }
+            c.t = t;
+        });
+        self.shared
+            .hub
+            .publish("line", &json!({"run": self.run, "line": line, "t": t}));
+        Ok(())
+    }
+
+    fn detection(
+        &mut self,
+        _part: Part,
+        _capture: usize,
+        _frame: &opencv::core::Mat,
+        d: Option<&crate::vision::Detection>,
+        verdict: Result<f64, &str>,
+        t: f64,
+    ) -> io::Result<()> {
+        let mut n = 0;
+        self.update(|c| {
+            n = c.frames;
+            c.frames += 1;
+        });
+        self.shared.hub.publish(
+            "frame",
+            &json!({"run": self.run, "frame": n, "buckets": d.map(|d| d.buckets.len()), "rotor_deg": verdict.as_ref().ok(), "why": verdict.err(), "t": t}),
+        );
+        Ok(())
+    }
+
+    fn step_finished(&mut self, n: usize, t: f64, ledger: &Ledger) -> io::Result<()> {
+        self.shared.hub.publish(
+            "done",
+            &json!({"run": self.run, "n": n, "t": t, "ledger": ledger_json(ledger)}),
+        );
+        Ok(())
+    }
+
+    fn stopped(&mut self, e: &ExecError, t: f64, ledger: &Ledger) -> io::Result<()> {
+        self.shared.hub.publish(
+            "stopped",
+            &json!({"run": self.run, "why": e.to_string(), "t": t, "ledger": ledger_json(ledger)}),
+        );
+        Ok(())
+    }
+
+    fn finished(&mut self, report: &RunReport, ledger: &Ledger) -> io::Result<()> {
+        self.shared.hub.publish(
+            "finished",
+            &json!({"run": self.run, "machine_s": report.machine_time_s, "ledger": ledger_json(ledger)}),
+        );
+        Ok(())
+    }
+}

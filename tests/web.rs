@@ -1,0 +1,418 @@
+//! `labrun serve` through its HTTP API, as a browser uses it: runs queued and watched over
+//! Server-Sent Events, the operator answered, a safe stop, the token, path traversal, and
+//! the whole hostile corpus posted as protocols.
+#![cfg(feature = "sim-server")]
+
+mod common;
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::path::Path;
+use std::time::Duration;
+
+use labrun::web::{WebOptions, WebServer};
+use serde_json::{json, Value};
+
+fn start(runs: &Path, token: Option<&str>) -> WebServer {
+    WebServer::start(WebOptions {
+        listen: "127.0.0.1:0".into(),
+        token: token.map(str::to_owned),
+        runs: runs.to_path_buf(),
+        protocols: common::root().join("protocols"),
+        machine: "benchtop".into(),
+        seed: 5,
+        realtime: false,
+    })
+    .expect("the server starts")
+}
+
+/// One HTTP request on a fresh connection: the status and the body.
+fn request(
+    s: &WebServer,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: &[u8],
+) -> (u16, Vec<u8>) {
+    let addr = s.url().trim_start_matches("http://").to_owned();
+    let mut c = TcpStream::connect(&addr).unwrap();
+    c.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    let mut head = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n",
+        body.len()
+    );
+    for (k, v) in headers {
+        head.push_str(&format!("{k}: {v}\r\n"));
+    }
+    head.push_str("\r\n");
+    c.write_all(head.as_bytes()).unwrap();
+    c.write_all(body).unwrap();
+    let mut all = Vec::new();
+    c.read_to_end(&mut all).unwrap();
+    let split = all
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("a response head");
+    let head = String::from_utf8_lossy(&all[..split]).into_owned();
+    let status: u16 = head.split(' ').nth(1).unwrap().parse().unwrap();
+    let mut body = all[split + 4..].to_vec();
+    if head
+        .to_ascii_lowercase()
+        .contains("transfer-encoding: chunked")
+    {
+        body = unchunk(&body);
+    }
+    (status, body)
+}
+
+fn unchunk(mut b: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    loop {
+        let Some(eol) = b.windows(2).position(|w| w == b"\r\n") else {
+            return out;
+        };
+        let n = usize::from_str_radix(String::from_utf8_lossy(&b[..eol]).trim(), 16).unwrap_or(0);
+        if n == 0 {
+            return out;
+        }
+        out.extend_from_slice(&b[eol + 2..eol + 2 + n]);
+        b = &b[eol + 2 + n + 2..];
+    }
+}
+
+fn get(s: &WebServer, path: &str) -> (u16, Value) {
+    let (status, body) = request(s, "GET", path, &[], b"");
+    (status, serde_json::from_slice(&body).unwrap_or(Value::Null))
+}
+
+fn post(s: &WebServer, path: &str, body: &Value) -> (u16, Value) {
+    let auth = s.token().map(|t| format!("Bearer {t}"));
+    let mut headers = vec![("Content-Type", "application/json")];
+    if let Some(a) = &auth {
+        headers.push(("Authorization", a.as_str()));
+    }
+    let (status, body) = request(s, "POST", path, &headers, body.to_string().as_bytes());
+    (status, serde_json::from_slice(&body).unwrap_or(Value::Null))
+}
+
+/// A browser's EventSource, read by hand: each event's name and data.
+struct Watcher(BufReader<TcpStream>);
+
+impl Watcher {
+    fn open(s: &WebServer) -> Watcher {
+        let addr = s.url().trim_start_matches("http://").to_owned();
+        let mut c = TcpStream::connect(&addr).unwrap();
+        c.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
+        write!(
+            c,
+            "GET /api/events HTTP/1.1\r\nHost: {addr}\r\nAccept: text/event-stream\r\n\r\n"
+        )
+        .unwrap();
+        let mut r = BufReader::new(c);
+        let mut line = String::new();
+        loop {
+            line.clear();
+            r.read_line(&mut line).unwrap();
+            if line == "\r\n" {
+                break;
+            }
+        }
+        let mut w = Watcher(r);
+        assert_eq!(w.next().0, "hello");
+        w
+    }
+
+    fn next(&mut self) -> (String, Value) {
+        let (mut name, mut data) = (String::new(), String::new());
+        loop {
+            let mut line = String::new();
+            let n = self.0.read_line(&mut line).expect("an event in time");
+            assert!(n > 0, "the event stream ended");
+            let line = line.trim_end_matches(['\r', '\n']);
+            if line.is_empty() {
+                if !name.is_empty() {
+                    return (name, serde_json::from_str(&data).unwrap());
+                }
+                continue;
+            }
+            if let Some(v) = line.strip_prefix("event: ") {
+                name = v.to_owned();
+            } else if let Some(v) = line.strip_prefix("data: ") {
+                data = v.to_owned();
+            }
+        }
+    }
+
+    /// Events until (and with) the first named `last`.
+    fn until(&mut self, last: &str) -> Vec<(String, Value)> {
+        let mut out = Vec::new();
+        loop {
+            let e = self.next();
+            let done = e.0 == last;
+            out.push(e);
+            if done {
+                return out;
+            }
+        }
+    }
+}
+
+#[test]
+fn a_queued_run_is_watched_step_by_step_and_ends_where_the_protocol_says() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = start(tmp.path(), None);
+    let mut watchers: Vec<Watcher> = (0..10).map(|_| Watcher::open(&s)).collect();
+    let mut quitter = Watcher::open(&s);
+    let (status, queued) = post(&s, "/api/runs", &json!({"protocol": "minimal.proto"}));
+    assert_eq!(status, 202, "{queued}");
+    // A browser closing mid-run changes nothing.
+    quitter.until("step");
+    drop(quitter);
+    let mut seen: Vec<Vec<(String, Value)>> = Vec::new();
+    for w in &mut watchers {
+        seen.push(w.until("ended"));
+    }
+    // Ten browsers, the same events in the same order.
+    for other in &seen[1..] {
+        assert_eq!(other, &seen[0]);
+    }
+    let events = &seen[0];
+    let started = &events.iter().find(|e| e.0 == "started").unwrap().1;
+    let id = started["run"].as_str().unwrap().to_owned();
+    let c = labrun::driver::compile_file(&common::root().join("protocols/minimal.proto"), None)
+        .unwrap();
+    // Every step in order, each once.
+    let steps: Vec<u64> = events
+        .iter()
+        .filter(|e| e.0 == "step")
+        .map(|e| e.1["n"].as_u64().unwrap())
+        .collect();
+    assert_eq!(steps, (1..=c.plan.steps.len() as u64).collect::<Vec<_>>());
+    let ended = &events.last().unwrap().1;
+    assert_eq!(ended["how"], "finished", "{ended}");
+    // Every tube where the protocol puts it.
+    let at: Vec<(String, String)> = ended["ledger"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| {
+            (
+                t["tube"].as_str().unwrap().into(),
+                t["at"].as_str().unwrap().into(),
+            )
+        })
+        .collect();
+    let want: Vec<(String, String)> = c
+        .plan
+        .final_locations
+        .iter()
+        .map(|(t, p)| (t.clone(), p.to_string()))
+        .collect();
+    assert_eq!(at, want);
+    // The run folder is a run folder as `labrun FILE` writes it, and the API shows it.
+    let journal = labrun::exec::journal::read(&tmp.path().join(&id).join("journal.jsonl"))
+        .unwrap()
+        .values();
+    assert_eq!(journal.last().unwrap()["ev"], "end");
+    let (status, runs) = get(&s, "/api/runs");
+    assert_eq!(status, 200);
+    assert_eq!(runs["runs"][0]["id"], id.as_str());
+    assert_eq!(runs["runs"][0]["state"], "finished");
+    let (status, detail) = get(&s, &format!("/api/runs/{id}"));
+    assert_eq!(status, 200);
+    assert_eq!(detail["records"].as_array().unwrap().len(), journal.len());
+    let frames = events.iter().filter(|e| e.0 == "frame").count();
+    assert!(frames >= 3, "{frames}");
+    assert_eq!(detail["frames"], frames);
+    let (status, jpeg) = request(&s, "GET", &format!("/api/runs/{id}/frames/0"), &[], b"");
+    assert_eq!(status, 200);
+    assert_eq!(&jpeg[..2], &[0xFF, 0xD8], "a JPEG");
+    let (status, _) = get(&s, &format!("/api/runs/{id}/frames/{frames}"));
+    assert_eq!(status, 404);
+    // The page itself.
+    let (status, page) = request(&s, "GET", "/", &[], b"");
+    assert_eq!(status, 200);
+    assert!(String::from_utf8_lossy(&page).contains("EventSource(\"/api/events\")"));
+    s.shutdown();
+}
+
+#[test]
+fn the_operator_answers_from_the_page_and_stop_is_a_safe_stop() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = start(tmp.path(), None);
+    let mut w = Watcher::open(&s);
+    assert_eq!(
+        post(&s, "/api/runs/none/operator", &json!({})).0,
+        409,
+        "no request waits"
+    );
+    assert_eq!(
+        post(&s, "/api/runs", &json!({"protocol": "balance_demo.proto"})).0,
+        202
+    );
+    let before = w.until("prompt");
+    let id = before.iter().find(|e| e.0 == "started").unwrap().1["run"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let message = before.last().unwrap().1["message"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let (_, bench) = get(&s, "/api/bench");
+    assert_eq!(bench["current"]["prompt"], message.as_str());
+    assert_eq!(
+        post(&s, &format!("/api/runs/{id}/operator"), &json!({})).0,
+        202
+    );
+    let (name, data) = w.next();
+    assert_eq!(
+        (name.as_str(), data["ok"].as_bool()),
+        ("answered", Some(true))
+    );
+    // The journal says who answered.
+    let after = w.until("step");
+    assert!(after.iter().all(|e| e.0 != "ended"), "{after:?}");
+    let journal = std::fs::read_to_string(tmp.path().join(&id).join("journal.jsonl")).unwrap();
+    assert!(journal.contains("\"by\":\"web\""), "{journal}");
+    // Stop: the run stops safely at its next line, and can be resumed.
+    assert_eq!(post(&s, &format!("/api/runs/{id}/stop"), &json!({})).0, 202);
+    let rest = w.until("ended");
+    let ended = &rest.last().unwrap().1;
+    assert_eq!(ended["how"], "stopped safely", "{ended}");
+    assert!(rest.iter().any(|e| e.0 == "stopped"));
+    assert_eq!(post(&s, &format!("/api/runs/{id}/stop"), &json!({})).0, 409);
+    let out = common::labrun(&["status", tmp.path().join(&id).to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    s.shutdown();
+}
+
+#[test]
+fn changes_need_the_token_and_a_json_body_and_no_path_leaves_the_runs_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    let token = "0123456789abcdef0123";
+    let s = start(tmp.path(), Some(token));
+    let body = json!({"protocol": "minimal.proto"}).to_string();
+    let json_type = ("Content-Type", "application/json");
+    let (status, _) = request(&s, "POST", "/api/runs", &[json_type], body.as_bytes());
+    assert_eq!(status, 401, "no token");
+    let wrong = ("Authorization", "Bearer 0123456789abcdef0124");
+    let (status, _) = request(
+        &s,
+        "POST",
+        "/api/runs",
+        &[json_type, wrong],
+        body.as_bytes(),
+    );
+    assert_eq!(status, 401, "a wrong token");
+    let right = format!("Bearer {token}");
+    let auth = ("Authorization", right.as_str());
+    // A form post (what another site's page can send without asking) is refused.
+    let form = ("Content-Type", "text/plain");
+    let (status, _) = request(&s, "POST", "/api/runs", &[form, auth], body.as_bytes());
+    assert_eq!(status, 415);
+    let (status, reply) = request(&s, "POST", "/api/runs", &[json_type, auth], b"{not json");
+    assert_eq!(status, 400);
+    assert!(String::from_utf8_lossy(&reply).contains("labrun::web::json"));
+    // Reading needs no token.
+    assert_eq!(get(&s, "/api/bench").0, 200);
+    // Ids and frame numbers are looked up, never joined into a path.
+    std::fs::write(tmp.path().join("secret.txt"), "x").unwrap();
+    for path in [
+        "/api/runs/..",
+        "/api/runs/..%2F..%2Fetc",
+        "/api/runs/../frames/0",
+        "/api/runs/%2e%2e/frames/0",
+        "/api/runs/secret.txt",
+        "/api/runs/x/frames/..%2F..%2Fsecret.txt",
+    ] {
+        let (status, _) = get(&s, path);
+        assert!(status == 404 || status == 400, "{path}: {status}");
+    }
+    assert_eq!(get(&s, "/api/nothing").0, 404);
+    let (status, reply) = post(&s, "/api/runs", &json!({"protocol": "../Cargo.toml"}));
+    assert_eq!(status, 404, "{reply}");
+    assert_eq!(reply["error"]["code"], "labrun::web::no_protocol");
+    s.shutdown();
+}
+
+#[test]
+fn every_hostile_protocol_posted_is_refused_with_its_code_and_the_server_goes_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = start(tmp.path(), None);
+    let files = common::protocols_in("protocols/hostile");
+    assert!(files.len() >= 50);
+    for f in &files {
+        let bytes = std::fs::read(f).unwrap();
+        let want = common::expected_code(&bytes).unwrap();
+        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+        let (status, reply) = request(
+            &s,
+            "POST",
+            &format!("/api/runs?name={name}"),
+            &[("Content-Type", "application/octet-stream")],
+            &bytes,
+        );
+        let reply: Value = serde_json::from_slice(&reply).unwrap();
+        assert_eq!(status, 422, "{name}: {reply}");
+        let codes: Vec<&str> = reply["error"]["codes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(Value::as_str)
+            .collect();
+        assert!(
+            codes.contains(&want.as_str()),
+            "{name}: {codes:?}, not {want}"
+        );
+    }
+    // Nothing was queued, and the server still answers.
+    let (status, bench) = get(&s, "/api/bench");
+    assert_eq!(status, 200);
+    assert_eq!(bench["queued"], json!([]));
+    assert!(bench["current"].is_null());
+    s.shutdown();
+}
+
+#[test]
+fn every_path_of_the_openapi_file_is_served() {
+    let text = std::fs::read_to_string(common::root().join("docs/openapi.yaml")).unwrap();
+    let doc: serde_yaml::Value = serde_yaml::from_str(&text).expect("the OpenAPI file parses");
+    assert_eq!(doc["openapi"].as_str().map(|v| &v[..2]), Some("3."));
+    let tmp = tempfile::tempdir().unwrap();
+    let s = start(tmp.path(), None);
+    let paths = doc["paths"].as_mapping().expect("paths");
+    assert!(paths.len() >= 7);
+    for (path, ops) in paths {
+        let path = path.as_str().unwrap();
+        let concrete = path.replace("{id}", "no-such-run").replace("{n}", "0");
+        for (method, _) in ops.as_mapping().unwrap() {
+            let method = method.as_str().unwrap().to_ascii_uppercase();
+            if concrete == "/api/events" {
+                drop(Watcher::open(&s));
+                continue;
+            }
+            let (status, body) = match method.as_str() {
+                "GET" => request(&s, "GET", &concrete, &[], b""),
+                "POST" => request(
+                    &s,
+                    "POST",
+                    &concrete,
+                    &[("Content-Type", "application/json")],
+                    b"{}",
+                ),
+                m => panic!("{path}: method {m} is not served"),
+            };
+            let body = String::from_utf8_lossy(&body);
+            assert!(
+                status != 405 && !body.contains("labrun::web::not_found"),
+                "{method} {path}: {status} {body}"
+            );
+        }
+    }
+    s.shutdown();
+}
