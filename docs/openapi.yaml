@@ -149,6 +149,49 @@ paths:
         "413": { description: larger than a protocol may be, content: { application/json: { schema: { $ref: "#/components/schemas/Error" } } } }
         "415": { description: not a JSON or octet-stream body, content: { application/json: { schema: { $ref: "#/components/schemas/Error" } } } }
         "422": { description: the protocol has errors, content: { application/json: { schema: { $ref: "#/components/schemas/Error" } } } }
+  /api/check:
+    post:
+      summary: What a protocol will do, without running it
+      description: |
+        The same bodies as POST /api/runs. Answers what `labrun check`, `plan` and `gcode`
+        say: the plan with its added steps marked, the estimate, the G-code preview, and the
+        timeline and toolpath pictures as SVG; or the diagnostics, as a 422.
+      security: [{ token: [] }, {}]
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { type: object }
+          application/octet-stream:
+            schema: { type: string, format: binary }
+      responses:
+        "200":
+          description: the protocol checked
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  protocol: { type: string }
+                  warnings: { type: array, items: { type: string } }
+                  diagnostics: { type: string }
+                  plan: { type: string }
+                  steps: { type: integer }
+                  added: { type: integer }
+                  estimate_s: { type: number, nullable: true }
+                  gcode: { type: string }
+                  timeline_svg: { type: string, nullable: true }
+                  toolpath_svg: { type: string, nullable: true }
+        "422": { description: the protocol has errors, content: { application/json: { schema: { $ref: "#/components/schemas/Error" } } } }
+  /api/deck.svg:
+    get:
+      summary: The deck as the run under way (or the last) believes it to be
+      responses:
+        "200":
+          description: the deck view
+          content:
+            image/svg+xml:
+              schema: { type: string }
   /api/runs/{id}:
     get:
       summary: A run's journal, record by record

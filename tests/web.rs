@@ -214,6 +214,28 @@ fn a_queued_run_is_watched_step_by_step_and_ends_where_the_protocol_says() {
         .unwrap()
         .values();
     assert_eq!(journal.last().unwrap()["ev"], "end");
+    // The same run as `labrun FILE` with the server's seed: the same machine time, to the
+    // millisecond (the first run of a server has its seed).
+    let cli_runs = tempfile::tempdir().unwrap();
+    let out = common::labrun(&[
+        "protocols/minimal.proto",
+        "--seed",
+        "5",
+        "--runs",
+        cli_runs.path().to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cli_dir = common::run_dir(cli_runs.path()).expect("the CLI's run folder");
+    let cli = labrun::exec::journal::read(&cli_dir.join("journal.jsonl"))
+        .unwrap()
+        .values();
+    assert_eq!(cli.last().unwrap()["ev"], "end");
+    assert_eq!(cli.last().unwrap()["t"], journal.last().unwrap()["t"]);
+    assert_eq!(cli.len(), journal.len(), "as many records");
     let (status, runs) = get(&s, "/api/runs");
     assert_eq!(status, 200);
     assert_eq!(runs["runs"][0]["id"], id.as_str());
@@ -414,5 +436,49 @@ fn every_path_of_the_openapi_file_is_served() {
             );
         }
     }
+    s.shutdown();
+}
+
+#[test]
+fn a_protocol_is_checked_without_running_it_as_the_command_line_checks_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = start(tmp.path(), None);
+    let text = std::fs::read_to_string(common::root().join("protocols/minimal.proto")).unwrap();
+    let (status, reply) = post(
+        &s,
+        "/api/check",
+        &json!({"text": text, "format": "proto", "name": "minimal"}),
+    );
+    assert_eq!(status, 200, "{reply}");
+    let c = labrun::driver::compile_file(&common::root().join("protocols/minimal.proto"), None)
+        .unwrap();
+    let program = labrun::driver::gcode(&c, labrun::codegen::Options::default()).unwrap();
+    assert_eq!(reply["gcode"], program.render().as_str());
+    assert_eq!(reply["plan"], c.plan.render_text(&c.machine).as_str());
+    assert_eq!(
+        reply["added"],
+        c.plan.steps.iter().filter(|s| s.is_added()).count()
+    );
+    for picture in ["timeline_svg", "toolpath_svg"] {
+        let svg = reply[picture].as_str().expect(picture);
+        roxmltree::Document::parse(svg).unwrap_or_else(|e| panic!("{picture}: {e}"));
+    }
+    // Nothing ran, nothing was queued, no run folder was made.
+    let (_, bench) = get(&s, "/api/bench");
+    assert_eq!(bench["queued"], json!([]));
+    assert!(bench["done"].as_array().unwrap().is_empty());
+    assert!(!tmp.path().join("uploads").exists());
+    // An invalid one: its diagnostics, with the label, as `labrun check` prints them.
+    let (status, reply) = post(
+        &s,
+        "/api/check",
+        &json!({"text": "protocol \"x\" {\n  tube a 1 mL at rack.Z9\n}\n"}),
+    );
+    assert_eq!(status, 422);
+    assert_eq!(reply["error"]["code"], "labrun::plan::unknown_location");
+    assert!(reply["error"]["diagnostics"]
+        .as_str()
+        .unwrap()
+        .contains("no such slot"));
     s.shutdown();
 }

@@ -30,7 +30,7 @@ pub(crate) struct ServeArgs {
     /// The protocols a client may start by name.
     #[arg(long, value_name = "DIR", default_value = "protocols")]
     protocols: PathBuf,
-    /// Seed of the simulated bench; each run adds its ticket number.
+    /// Seed of the simulated bench for the first run; each run after it adds one.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Run on the wall clock (spins take as long as they say) instead of fast-forward.

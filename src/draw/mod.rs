@@ -1,5 +1,5 @@
-//! Pictures of a plan, as self-contained SVG text: the [`timeline`] of its steps against the
-//! estimate (`labrun plan FILE --svg OUT`) and the [`toolpath`] of its dry run over a top
+//! Pictures of a plan, as self-contained SVG text: the [`timeline()`] of its steps against the
+//! estimate (`labrun plan FILE --svg OUT`) and the [`toolpath()`] of its dry run over a top
 //! view of the deck (`labrun gcode FILE --svg OUT`); and the [`bars`] that set labrun's
 //! trials beside the paper's (`labrun trials --html OUT`).
 //!
@@ -8,9 +8,11 @@
 //! escaped ([`esc`]), so a tube named `<script>` is drawn as text and never read as markup.
 
 pub mod bars;
+pub mod deck;
 pub mod timeline;
 pub mod toolpath;
 
+pub use deck::{deck, DeckState};
 pub use timeline::{timeline, StepTime};
 pub use toolpath::{toolpath, Segment, Toolpath};
 

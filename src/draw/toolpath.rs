@@ -10,6 +10,7 @@
 
 use std::fmt::Write as _;
 
+use super::deck::{base, View};
 use super::{esc, num, open, step_colour, text};
 use crate::codegen::Program;
 use crate::guard::{Guard, GuardError};
@@ -109,13 +110,9 @@ pub fn toolpath(
     rotor_deg: f64,
 ) -> Result<String, GuardError> {
     let path = Toolpath::trace(m, program)?;
-    let ax = &m.gantry.axes;
-    let (x0, x1, y0, y1) = (ax.x.min, ax.x.max, ax.y.min, ax.y.max);
-    let k = DECK_W / (x1 - x0).max(1.0);
-    let deck_h = (y1 - y0).max(1.0) * k;
-    // Gantry X to the right, Y up, as seen from above.
-    let px = |x: f64| MARGIN + (x - x0) * k;
-    let py = |y: f64| HEADER + MARGIN + (y1 - y) * k;
+    let v = View::new(m, MARGIN, HEADER + MARGIN, DECK_W);
+    let deck_h = v.h;
+    let (px, py) = (|x: f64| v.px(x), |y: f64| v.py(y));
 
     let mut steps: Vec<usize> = path.segments.iter().filter_map(|s| s.step).collect();
     steps.dedup();
@@ -139,133 +136,7 @@ pub fn toolpath(
         ),
     );
 
-    // The travel area.
-    let _ = writeln!(
-        out,
-        r##"<rect class="deck" x="{}" y="{}" width="{}" height="{}" fill="#fbfbf8" stroke="#888888"/>"##,
-        num(px(x0)),
-        num(py(y1)),
-        num(DECK_W),
-        num(deck_h)
-    );
-    text(
-        &mut out,
-        px(x0),
-        py(y0) + 16.0,
-        "start",
-        r##" fill="#666666" font-size="10""##,
-        &format!(
-            "X {}..{} mm, Y {}..{} mm",
-            num(x0),
-            num(x1),
-            num(y0),
-            num(y1)
-        ),
-    );
-
-    // Racks.
-    for r in &m.racks {
-        let slot_r = 0.36 * r.pitch[0].abs().min(r.pitch[1].abs()).max(2.0) * k;
-        for row in 0..r.rows {
-            for col in 0..r.columns {
-                let p = r.slot_xy(row, col);
-                let name = format!(
-                    "{}.{}{}",
-                    r.name,
-                    char::from_u32('A' as u32 + row).unwrap_or('?'),
-                    col + 1
-                );
-                let _ = writeln!(
-                    out,
-                    r##"<circle class="slot" cx="{}" cy="{}" r="{}" fill="#ffffff" stroke="#aaaaaa"><title>{}</title></circle>"##,
-                    num(px(p.x)),
-                    num(py(p.y)),
-                    num(slot_r),
-                    esc(&name)
-                );
-            }
-        }
-        let a1 = r.slot_xy(0, 0);
-        text(
-            &mut out,
-            px(a1.x) - slot_r,
-            py(a1.y) + slot_r + 13.0,
-            "start",
-            r##" fill="#555555""##,
-            &format!("{} (A1 here)", r.name),
-        );
-    }
-
-    // The rotor, its buckets and the keep-out.
-    let c = &m.centrifuge;
-    let (cx, cy) = (px(c.center[0]), py(c.center[1]));
-    let _ = writeln!(
-        out,
-        r##"<circle class="keep-out" cx="{}" cy="{}" r="{}" fill="#d55e00" fill-opacity="0.06" stroke="#d55e00" stroke-dasharray="6 4"><title>keep-out while the rotor turns: {} mm about the axis</title></circle>"##,
-        num(cx),
-        num(cy),
-        num(m.keep_out_radius() * k),
-        num(m.keep_out_radius())
-    );
-    let _ = writeln!(
-        out,
-        r##"<circle class="rotor" cx="{}" cy="{}" r="{}" fill="#eeeeee" stroke="#666666"/>"##,
-        num(cx),
-        num(cy),
-        num((c.bucket_radius + c.hole_radius * 1.7) * k)
-    );
-    for i in 0..c.buckets as usize {
-        let b = m.bucket_xy(i, rotor_deg);
-        let _ = writeln!(
-            out,
-            r##"<circle class="bucket" cx="{}" cy="{}" r="{}" fill="#ffffff" stroke="#333333"><title>bucket {}</title></circle>"##,
-            num(px(b.x)),
-            num(py(b.y)),
-            num(c.hole_radius * k),
-            i + 1
-        );
-        text(
-            &mut out,
-            px(b.x),
-            py(b.y) + 4.0,
-            "middle",
-            r#" font-size="10""#,
-            &(i + 1).to_string(),
-        );
-    }
-    text(
-        &mut out,
-        cx,
-        cy + m.keep_out_radius() * k + 14.0,
-        "middle",
-        r##" fill="#d55e00""##,
-        "keep-out while the rotor turns",
-    );
-
-    // The tool dock and the park.
-    let d = m.tool.dock;
-    let _ = writeln!(
-        out,
-        r##"<rect class="dock" x="{}" y="{}" width="12" height="12" fill="#cc79a7" fill-opacity="0.4" stroke="#cc79a7"><title>tool dock</title></rect>"##,
-        num(px(d[0]) - 6.0),
-        num(py(d[1]) - 6.0)
-    );
-    text(
-        &mut out,
-        px(d[0]) + 10.0,
-        py(d[1]) + 4.0,
-        "start",
-        "",
-        "dock",
-    );
-    let p = m.gantry.park;
-    let _ = writeln!(
-        out,
-        r##"<path class="park" d="M{x} {y} m-6 -6 l12 12 m0 -12 l-12 12" stroke="#333333" stroke-width="2"><title>park</title></path>"##,
-        x = num(px(p[0])),
-        y = num(py(p[1]))
-    );
-    text(&mut out, px(p[0]) - 10.0, py(p[1]) - 8.0, "end", "", "park");
+    base(&mut out, m, &v, rotor_deg, None);
 
     // The moves, one group per run of segments in the same step.
     let mut i = 0;

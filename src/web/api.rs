@@ -64,24 +64,27 @@ pub(super) fn handle(mut req: Request, shared: &Arc<Shared>) {
                 "default-src 'self'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; img-src 'self' data:; connect-src 'self'",
             )),
         (Method::Get, ["api", "bench"]) => json_reply(200, &bench(shared)),
+        (Method::Get, ["api", "deck.svg"]) => deck(shared),
         (Method::Get, ["api", "events"]) => {
             events(req, shared);
             return;
         }
         (Method::Get, ["api", "runs"]) => json_reply(200, &runs(shared)),
-        (Method::Post, ["api", "runs"]) => {
+        (Method::Post, ["api", action @ ("runs" | "check")]) => {
             let raw = req.headers().iter().any(|h| {
                 h.field.equiv("Content-Type")
                     && h.value.as_str().starts_with("application/octet-stream")
             });
+            type Handler = fn(&Shared, &Value, Option<Vec<u8>>) -> Reply;
+            let go: Handler = if *action == "runs" { submit } else { check };
             match body(&mut req) {
-                Ok(b) if raw => submit(
+                Ok(b) if raw => go(
                     shared,
                     &json!({"name": query(&url, "name").unwrap_or("protocol.proto")}),
                     Some(b),
                 ),
                 Ok(b) => match json_body(&b) {
-                    Ok(v) => submit(shared, &v, None),
+                    Ok(v) => go(shared, &v, None),
                     Err(reply) => reply,
                 },
                 Err(reply) => reply,
@@ -228,6 +231,27 @@ fn bench(shared: &Shared) -> Value {
         "protocols": protocols,
         "interrupted": interrupted,
     })
+}
+
+/// The deck view: the bench as the run under way (or the last) believes it to be.
+fn deck(shared: &Shared) -> Reply {
+    let svg = match &shared.lock().deck {
+        Some((plan, st)) => crate::draw::deck(&shared.machine, plan, st),
+        None => {
+            let plan = crate::plan::Plan {
+                protocol: String::new(),
+                machine: shared.machine.name.clone(),
+                tubes: Vec::new(),
+                blocks: Vec::new(),
+                steps: Vec::new(),
+                final_locations: Vec::new(),
+            };
+            crate::draw::deck(&shared.machine, &plan, &Default::default())
+        }
+    };
+    Response::from_string(svg)
+        .with_header(header("Content-Type", "image/svg+xml"))
+        .with_header(header("Cache-Control", "no-store"))
 }
 
 /// The protocol files a client may name: `protocols/*.proto`, `*.yaml`, `*.yml`.
@@ -379,13 +403,16 @@ fn frame(shared: &Shared, id: &str, n: &str) -> Reply {
     }
 }
 
-/// `POST /api/runs`: `{"protocol": NAME}` for a file in `protocols/`, or `{"text": TEXT,
-/// "format": "proto"|"yaml", "name": NAME}` for a protocol's text, or a file's own bytes
-/// (`application/octet-stream`, `?name=NAME.proto`). The text is checked as a file is,
-/// planned for the server's machine, saved under `runs/uploads/` (so that `status` and
-/// `resume` find it as they find any run's file) and queued.
-fn submit(shared: &Shared, body: &Value, raw: Option<Vec<u8>>) -> Reply {
-    let (name, file, text) = if let Some(bytes) = raw {
+/// A protocol as a request gives it: `{"protocol": NAME}` for a file in `protocols/`, or
+/// `{"text": TEXT, "format": "proto"|"yaml", "name": NAME}` for a protocol's text, or a
+/// file's own bytes (`application/octet-stream`, `?name=NAME.proto`). Its name (which gives
+/// the format), its file if it is one of `protocols/`, and its bytes.
+fn incoming(
+    shared: &Shared,
+    body: &Value,
+    raw: Option<Vec<u8>>,
+) -> Result<(String, PathBuf, Vec<u8>), Reply> {
+    if let Some(bytes) = raw {
         let name = body["name"].as_str().unwrap_or("protocol.proto");
         let (stem, ext) = name.rsplit_once('.').unwrap_or((name, "proto"));
         let format = if matches!(ext, "yaml" | "yml") {
@@ -393,84 +420,142 @@ fn submit(shared: &Shared, body: &Value, raw: Option<Vec<u8>>) -> Reply {
         } else {
             "proto"
         };
-        (
+        return Ok((
             format!("{}.{format}", file_stem(stem)),
             PathBuf::new(),
             bytes,
-        )
-    } else if let Some(p) = body["protocol"].as_str() {
-        match protocol_names(&shared.opts.protocols)
+        ));
+    }
+    if let Some(p) = body["protocol"].as_str() {
+        let Some(n) = protocol_names(&shared.opts.protocols)
             .into_iter()
             .find(|n| n == p)
-        {
-            Some(n) => {
-                let file = shared.opts.protocols.join(&n);
-                match std::fs::read(&file) {
-                    Ok(bytes) => (n, file, bytes),
-                    Err(e) => {
-                        return error(
-                            500,
-                            "labrun::web::read",
-                            &format!("cannot read the protocol: {e}"),
-                        )
-                    }
-                }
-            }
-            None => {
-                return error(
-                    404,
-                    "labrun::web::no_protocol",
-                    &format!("no protocol `{}` in the protocols folder", p.escape_debug()),
-                )
-            }
-        }
-    } else if let Some(t) = body["text"].as_str() {
-        let format = match body["format"].as_str().unwrap_or("proto") {
-            "proto" => "proto",
-            "yaml" | "yml" => "yaml",
-            other => {
-                return error(
-                    400,
-                    "labrun::web::format",
-                    &format!("`{}` is not a format: proto or yaml", other.escape_debug()),
-                )
-            }
+        else {
+            return Err(error(
+                404,
+                "labrun::web::no_protocol",
+                &format!("no protocol `{}` in the protocols folder", p.escape_debug()),
+            ));
         };
-        (
-            format!(
-                "{}.{format}",
-                file_stem(body["name"].as_str().unwrap_or("protocol"))
-            ),
-            PathBuf::new(),
-            t.as_bytes().to_vec(),
-        )
-    } else {
-        return error(
+        let file = shared.opts.protocols.join(&n);
+        return match std::fs::read(&file) {
+            Ok(bytes) => Ok((n, file, bytes)),
+            Err(e) => Err(error(
+                500,
+                "labrun::web::read",
+                &format!("cannot read the protocol: {e}"),
+            )),
+        };
+    }
+    let Some(t) = body["text"].as_str() else {
+        return Err(error(
             400,
             "labrun::web::json",
             "give {\"protocol\": NAME} or {\"text\": TEXT, \"format\": \"proto\"|\"yaml\"}",
-        );
+        ));
     };
-    let format = Format::from_path(&name);
-    let compiled = match crate::driver::compile_for_bench(
-        &name,
-        &text,
-        format,
+    let format = match body["format"].as_str().unwrap_or("proto") {
+        "proto" => "proto",
+        "yaml" | "yml" => "yaml",
+        other => {
+            return Err(error(
+                400,
+                "labrun::web::format",
+                &format!("`{}` is not a format: proto or yaml", other.escape_debug()),
+            ))
+        }
+    };
+    Ok((
+        format!(
+            "{}.{format}",
+            file_stem(body["name"].as_str().unwrap_or("protocol"))
+        ),
+        PathBuf::new(),
+        t.as_bytes().to_vec(),
+    ))
+}
+
+/// The protocol checked as a file is and planned for the server's machine, or its
+/// diagnostics as a 422.
+fn checked(shared: &Shared, name: &str, text: &[u8]) -> Result<crate::driver::Compiled, Reply> {
+    crate::driver::compile_for_bench(
+        name,
+        text,
+        Format::from_path(name),
         &shared.machine,
         &shared.opts.machine,
-    ) {
+    )
+    .map_err(|d| {
+        json_reply(
+            422,
+            &json!({"error": {
+                "code": d.codes().first().cloned().unwrap_or_else(|| "labrun::syntax".into()),
+                "message": "the protocol has errors",
+                "codes": d.codes(),
+                "diagnostics": d.render(Style::Plain { width: 100 }),
+            }}),
+        )
+    })
+}
+
+/// `POST /api/check`: what `labrun check`, `plan` and `gcode` say of a protocol, without
+/// running it: the plan (added steps marked), the estimate, the G-code preview, and the
+/// timeline and toolpath pictures.
+fn check(shared: &Shared, body: &Value, raw: Option<Vec<u8>>) -> Reply {
+    let (name, _, text) = match incoming(shared, body, raw) {
+        Ok(p) => p,
+        Err(reply) => return reply,
+    };
+    let c = match checked(shared, &name, &text) {
         Ok(c) => c,
-        Err(d) => {
-            return json_reply(
+        Err(reply) => return reply,
+    };
+    let program = match crate::codegen::generate(&c.plan, &c.machine, Default::default()) {
+        Ok(p) => p,
+        Err(e) => {
+            return error(
                 422,
-                &json!({"error": {
-                    "code": d.codes().first().cloned().unwrap_or_else(|| "labrun::syntax".into()),
-                    "message": "the protocol has errors",
-                    "codes": d.codes(),
-                    "diagnostics": d.render(Style::Plain { width: 100 }),
-                }}),
+                "labrun::codegen",
+                &e.iter()
+                    .map(|e| e.to_string())
+                    .collect::<Vec<_>>()
+                    .join("; "),
             )
         }
+    };
+    let estimate = crate::sim::estimate::estimate(&c.plan, &c.machine);
+    let timeline = estimate
+        .as_ref()
+        .map(|e| crate::draw::timeline(&c.plan, &e.steps, e.total_s));
+    let toolpath = crate::draw::toolpath(&c.plan, &c.machine, &program, 0.0).ok();
+    json_reply(
+        200,
+        &json!({
+            "protocol": c.plan.protocol,
+            "warnings": c.warnings.codes(),
+            "diagnostics": c.warnings.render(Style::Plain { width: 100 }),
+            "plan": c.plan.render_text(&c.machine),
+            "steps": c.plan.steps.len(),
+            "added": c.plan.steps.iter().filter(|s| s.is_added()).count(),
+            "estimate_s": estimate.as_ref().map(|e| e.total_s),
+            "gcode": program.render(),
+            "timeline_svg": timeline,
+            "toolpath_svg": toolpath,
+        }),
+    )
+}
+
+/// `POST /api/runs`: a protocol (`incoming`) checked as a file is, planned for the
+/// server's machine, saved under `runs/uploads/` if it came as text (so that `status` and
+/// `resume` find it as they find any run's file), and queued.
+fn submit(shared: &Shared, body: &Value, raw: Option<Vec<u8>>) -> Reply {
+    let (name, file, text) = match incoming(shared, body, raw) {
+        Ok(p) => p,
+        Err(reply) => return reply,
+    };
+    let compiled = match checked(shared, &name, &text) {
+        Ok(c) => c,
+        Err(reply) => return reply,
     };
     // A protocol's text is kept beside the runs, as a file is.
     let file = if file.as_os_str().is_empty() {

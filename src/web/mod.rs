@@ -4,7 +4,7 @@
 //!
 //! Threads: one accepts connections and hands each request to a thread of its own (at most
 //! [`MAX_CLIENTS`] at once, so a flood of slow clients is refused, never queued); one, the
-//! runner, owns the bench and runs the queue. They share [`Shared`] under one mutex, held
+//! runner, owns the bench and runs the queue. They share `Shared` under one mutex, held
 //! only to read or change a few fields, never across I/O. Live events go to each browser
 //! through a bounded channel: a client that does not keep up is dropped, so no client can
 //! stall a run.
@@ -114,6 +114,8 @@ pub(crate) struct State {
     pub next_ticket: u64,
     /// Runs finished by this server: ticket and run id, with how each ended.
     pub done: Vec<(u64, String, String)>,
+    /// The bench as the last run left it, for the deck view: its plan and state.
+    pub deck: Option<(crate::plan::Plan, crate::draw::DeckState)>,
     pub shutting_down: bool,
 }
 
@@ -156,8 +158,20 @@ impl Hub {
     }
 
     /// Sends an event (`kind`, with its JSON `data`) to every watcher; one that has gone or
-    /// fallen behind is dropped.
+    /// fallen behind is dropped. Each event carries `wall_ms`, the wall clock (ms since the
+    /// Unix epoch) when it was published, right after the journal wrote its record: a
+    /// watcher can tell how long it took to reach it.
     pub(crate) fn publish(&self, kind: &str, data: &serde_json::Value) {
+        let mut data = data.clone();
+        if let Some(o) = data.as_object_mut() {
+            let now = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64() * 1000.0);
+            o.insert(
+                "wall_ms".into(),
+                serde_json::json!((now * 1000.0).round() / 1000.0),
+            );
+        }
         let text = format!("event: {kind}\ndata: {data}\n\n");
         let mut clients = self.clients.lock().unwrap_or_else(|e| e.into_inner());
         clients.retain(|c| match c.try_send(text.clone()) {
@@ -324,7 +338,11 @@ mod tests {
         let data = serde_json::json!({"n": 1});
         for _ in 0..EVENT_BACKLOG {
             hub.publish("x", &data);
-            assert_eq!(fast.recv().unwrap(), "event: x\ndata: {\"n\":1}\n\n");
+            let got = fast.recv().unwrap();
+            assert!(
+                got.starts_with("event: x\ndata: {\"n\":1,\"wall_ms\":"),
+                "{got}"
+            );
         }
         assert_eq!(hub.watchers(), 2);
         // The slow one's channel is full: the next event drops it, not the run.

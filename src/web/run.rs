@@ -62,7 +62,8 @@ fn run_one(shared: &Arc<Shared>, job: Queued) {
         name,
         compiled: c,
     } = job;
-    let seed = shared.opts.seed + ticket;
+    // The first run has the server's seed, as `labrun FILE --seed N` would.
+    let seed = shared.opts.seed + ticket - 1;
     let backend = Backend::Sim {
         seed,
         conditions: "hard".into(),
@@ -97,6 +98,25 @@ fn run_one(shared: &Arc<Shared>, job: Queued) {
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let estimate_s = crate::sim::estimate::estimate(&c.plan, &c.machine).map_or(0.0, |e| e.total_s);
+    let start: Vec<(String, Option<crate::plan::Place>)> = c
+        .plan
+        .tubes
+        .iter()
+        .map(|t| {
+            let at = t
+                .start
+                .clone()
+                .map_or(crate::plan::Place::OffBench, crate::plan::Place::Slot);
+            (t.name.clone(), Some(at))
+        })
+        .collect();
+    shared.lock().deck = Some((
+        c.plan.clone(),
+        crate::draw::DeckState {
+            tubes: start,
+            ..Default::default()
+        },
+    ));
     shared.lock().current = Some(Current {
         ticket,
         id: id.clone(),
@@ -131,6 +151,7 @@ fn run_one(shared: &Arc<Shared>, job: Queued) {
     let live = Live {
         shared: shared.clone(),
         run: id.clone(),
+        guard: crate::guard::Guard::new(&c.machine),
     };
     let mut ex = Executor::new(&c.plan, &c.machine, gantry, bench.clone(), operator)
         .answered_by(Answerer::Web)
@@ -218,10 +239,13 @@ impl<H: FnMut(&StepAction) -> Result<(), String>> Operator for WebOperator<H> {
     }
 }
 
-/// Publishes the run as it goes, and keeps the bench's view of it current.
+/// Publishes the run as it goes, and keeps the bench's view of it current: the step, the
+/// deck (where the guard's model puts the tool, and whether the keep-out holds, from the
+/// lines the board acknowledged).
 struct Live {
     shared: Arc<Shared>,
     run: String,
+    guard: crate::guard::Guard,
 }
 
 impl Live {
@@ -230,6 +254,26 @@ impl Live {
             f(cur);
         }
     }
+
+    fn deck(&self, f: impl FnOnce(&mut crate::draw::DeckState)) {
+        if let Some((_, d)) = self.shared.lock().deck.as_mut() {
+            f(d);
+        }
+    }
+}
+
+/// Where the ledger has each tube, as the deck view draws it (`None`: in the gripper).
+fn ledger_places(l: &Ledger) -> Vec<(String, Option<crate::plan::Place>)> {
+    l.entries()
+        .iter()
+        .map(|e| {
+            let at = match &e.at {
+                crate::exec::Where::Place(p) => Some(p.clone()),
+                crate::exec::Where::Gripper { .. } => None,
+            };
+            (e.tube.clone(), at)
+        })
+        .collect()
 }
 
 impl Observer for Live {
@@ -250,6 +294,16 @@ impl Observer for Live {
     }
 
     fn acked(&mut self, part: Part, line: &str, _reply: &str, t: f64) -> io::Result<()> {
+        // The executor's own guard passed the line before it went; this one only follows.
+        if self.guard.check(line).is_ok() {
+            let p = self.guard.position();
+            let tool = p[0].zip(p[1]).map(|(x, y)| [x, y]);
+            let turning = self.guard.keep_out_in_force();
+            self.deck(|d| {
+                d.tool = tool;
+                d.turning = turning;
+            });
+        }
         let step = matches!(part, Part::Step(_));
         self.update(|c| {
             if step {
@@ -277,6 +331,9 @@ impl Observer for Live {
             n = c.frames;
             c.frames += 1;
         });
+        if let Ok(deg) = verdict {
+            self.deck(|d| d.rotor_deg = deg);
+        }
         self.shared.hub.publish(
             "frame",
             &json!({"run": self.run, "frame": n, "buckets": d.map(|d| d.buckets.len()), "rotor_deg": verdict.as_ref().ok(), "why": verdict.err(), "t": t}),
@@ -285,6 +342,8 @@ impl Observer for Live {
     }
 
     fn step_finished(&mut self, n: usize, t: f64, ledger: &Ledger) -> io::Result<()> {
+        let places = ledger_places(ledger);
+        self.deck(|d| d.tubes = places);
         self.shared.hub.publish(
             "done",
             &json!({"run": self.run, "n": n, "t": t, "ledger": ledger_json(ledger)}),
@@ -293,6 +352,8 @@ impl Observer for Live {
     }
 
     fn stopped(&mut self, e: &ExecError, t: f64, ledger: &Ledger) -> io::Result<()> {
+        let places = ledger_places(ledger);
+        self.deck(|d| d.tubes = places);
         self.shared.hub.publish(
             "stopped",
             &json!({"run": self.run, "why": e.to_string(), "t": t, "ledger": ledger_json(ledger)}),
