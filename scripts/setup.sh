@@ -10,19 +10,36 @@ if [ "${CI:-}" = "true" ]; then export CARGO_INCREMENTAL=0; fi
 
 # System packages: a C toolchain and pkg-config for the crates that build C, OpenCV (the
 # `opencv` crate binds the system's libopencv-dev, 4.6 on Debian 12) and libclang, which the
-# `opencv` crate uses to generate its bindings.
-packages=(build-essential pkg-config libopencv-dev clang libclang-dev)
+# `opencv` crate uses to generate its bindings; Chromium and its WebDriver, for the tests
+# of `labrun serve`'s page in a real browser (tests/browser.rs).
+packages=(build-essential pkg-config libopencv-dev clang libclang-dev chromium chromium-driver)
 
 if command -v dpkg-query >/dev/null 2>&1; then
   missing=()
   for p in "${packages[@]}"; do
+    # Ubuntu ships Chromium and its driver under other names: either will do.
+    case "$p" in
+      chromium) command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 && continue ;;
+      chromium-driver) command -v chromedriver >/dev/null 2>&1 && continue ;;
+    esac
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
   done
   if [ ${#missing[@]} -gt 0 ]; then
     sudo=""
     if [ "$(id -u)" -ne 0 ]; then sudo="sudo"; fi
-    echo "setup: installing ${missing[*]}"
     $sudo apt-get update -qq
+    if ! apt-cache show chromium >/dev/null 2>&1; then
+      renamed=()
+      for p in "${missing[@]}"; do
+        case "$p" in
+          chromium) renamed+=(chromium-browser) ;;
+          chromium-driver) renamed+=(chromium-chromedriver) ;;
+          *) renamed+=("$p") ;;
+        esac
+      done
+      missing=("${renamed[@]}")
+    fi
+    echo "setup: installing ${missing[*]}"
     DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
   fi
 else
