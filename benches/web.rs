@@ -59,8 +59,9 @@ fn http(addr: &str, method: &str, path: &str, body: &str) -> (u16, String) {
     (status, body)
 }
 
-/// A watcher: every event's latency (ms) and the `ended` event's data.
-fn watch(addr: String) -> std::thread::JoinHandle<(Vec<f64>, String)> {
+/// A watcher: every event's latency (ms) and the `ended` event's data. The operator among
+/// them (`answers`) presses Continue at each request, as a person at the page would.
+fn watch(addr: String, answers: bool) -> std::thread::JoinHandle<(Vec<f64>, String)> {
     let mut c = TcpStream::connect(&addr).unwrap();
     c.set_read_timeout(Some(Duration::from_secs(600))).unwrap();
     write!(c, "GET /api/events HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
@@ -81,6 +82,12 @@ fn watch(addr: String) -> std::thread::JoinHandle<(Vec<f64>, String)> {
                 }
                 if event == "ended" {
                     return (lat, d.to_owned());
+                }
+                if answers && event == "prompt" {
+                    let run = v["run"].as_str().unwrap_or_default();
+                    let (status, _) =
+                        http(&addr, "POST", &format!("/api/runs/{run}/operator"), "{}");
+                    assert_eq!(status, 202, "the operator's answer");
                 }
             }
         }
@@ -166,7 +173,7 @@ fn main() {
         );
         std::thread::sleep(Duration::from_millis(20));
     };
-    let watchers: Vec<_> = (0..WATCHERS).map(|_| watch(addr.clone())).collect();
+    let watchers: Vec<_> = (0..WATCHERS).map(|k| watch(addr.clone(), k == 0)).collect();
     std::thread::sleep(Duration::from_millis(200));
     let serve_before = cpu_s(&pid).0;
     let (status, _) = http(
