@@ -106,7 +106,7 @@ fn vision_tells_bucket_1_by_the_rotors_mark_on_both_rotors_and_both_families() {
     // between the buckets is not always on anything: the varied family's bar and spoked
     // rotors have no face there, and a dark mark over the dark well cannot be seen. Vision
     // must then say it is unsure, never guess.
-    for (name, text, seed, needed) in [
+    let cases = [
         ("benchtop", benchtop_marked(), 5, 0.9),
         ("six_bucket", six_marked(), 6, 0.9),
         (
@@ -115,10 +115,22 @@ fn vision_tells_bucket_1_by_the_rotors_mark_on_both_rotors_and_both_families() {
             7,
             0.6,
         ),
-    ] {
-        let m = load_machine(&text).unwrap();
-        let reads = read_frames(&m, seed, 32);
-        for (family, r) in ["labrun", "varied"].iter().zip(&reads) {
+    ];
+    // The machines' frames are drawn and read at once, a thread each: each has its own
+    // seed, so the reads are the same as one after another.
+    let reads: Vec<[Reads; 2]> = std::thread::scope(|s| {
+        let runs: Vec<_> = cases
+            .iter()
+            .map(|(_, text, seed, _)| {
+                s.spawn(move || read_frames(&load_machine(text).unwrap(), *seed, 32))
+            })
+            .collect();
+        runs.into_iter()
+            .map(|r| r.join().expect("frames read"))
+            .collect()
+    });
+    for ((name, _, _, needed), reads) in cases.iter().zip(&reads) {
+        for (family, r) in ["labrun", "varied"].iter().zip(reads) {
             let placed = r.right + r.wrong + r.unsure;
             eprintln!("{name}, {family}: {r:?}");
             assert!(

@@ -92,19 +92,33 @@ fn the_hostile_corpus_has_at_least_50_protocols() {
 #[test]
 #[cfg(feature = "sim-server")]
 fn the_command_line_refuses_every_hostile_protocol() {
-    for path in common::protocols_in("protocols/hostile") {
-        let rel = rel(&path);
-        let file = rel.to_string_lossy().into_owned();
-        let code = expected_code(&std::fs::read(&path).unwrap()).unwrap();
-        for cmd in ["check", "gcode"] {
-            let o = common::labrun(&[cmd, &file]);
-            let err = String::from_utf8_lossy(&o.stderr);
-            assert_eq!(o.status.code(), Some(1), "{cmd} {file}:\n{err}");
-            assert!(err.contains(&code), "{cmd} {file}: no {code} in\n{err}");
-            assert!(!err.contains("panicked"), "{cmd} {file}:\n{err}");
-            if cmd == "gcode" {
-                assert!(o.stdout.is_empty(), "{file}: G-code was written");
-            }
+    // Two at a time: each is a process of its own, and most of its time is start-up.
+    let files = common::protocols_in("protocols/hostile");
+    let (even, odd): (Vec<_>, Vec<_>) = files.iter().enumerate().partition(|(i, _)| i % 2 == 0);
+    std::thread::scope(|s| {
+        for half in [even, odd] {
+            s.spawn(move || {
+                for (_, path) in half {
+                    refused_by_the_command_line(path);
+                }
+            });
+        }
+    });
+}
+
+#[cfg(feature = "sim-server")]
+fn refused_by_the_command_line(path: &std::path::Path) {
+    let rel = rel(path);
+    let file = rel.to_string_lossy().into_owned();
+    let code = expected_code(&std::fs::read(path).unwrap()).unwrap();
+    for cmd in ["check", "gcode"] {
+        let o = common::labrun(&[cmd, &file]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{cmd} {file}:\n{err}");
+        assert!(err.contains(&code), "{cmd} {file}: no {code} in\n{err}");
+        assert!(!err.contains("panicked"), "{cmd} {file}:\n{err}");
+        if cmd == "gcode" {
+            assert!(o.stdout.is_empty(), "{file}: G-code was written");
         }
     }
 }
