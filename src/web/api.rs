@@ -475,53 +475,50 @@ fn incoming(
     ))
 }
 
-/// The protocol checked as a file is and planned for the server's machine, or its
-/// diagnostics as a 422.
-fn checked(shared: &Shared, name: &str, text: &[u8]) -> Result<crate::driver::Compiled, Reply> {
-    crate::driver::compile_for_bench(
-        name,
-        text,
-        Format::from_path(name),
+/// Diagnostics as the 422 a refused protocol gets.
+fn refused(d: &crate::diag::Diagnostics) -> Reply {
+    json_reply(
+        422,
+        &json!({"error": {
+            "code": d.codes().first().cloned().unwrap_or_else(|| "labrun::syntax".into()),
+            "message": "the protocol has errors",
+            "codes": d.codes(),
+            "diagnostics": d.render(Style::Plain { width: 100 }),
+        }}),
+    )
+}
+
+/// The request's protocol ([`incoming`]'s name, file and bytes) checked as a file is and planned
+/// for the server's machine, or its diagnostics as a 422.
+fn checked(
+    shared: &Shared,
+    body: &Value,
+    raw: Option<Vec<u8>>,
+) -> Result<(String, PathBuf, Vec<u8>, crate::driver::Compiled), Reply> {
+    let (name, file, text) = incoming(shared, body, raw)?;
+    let c = crate::driver::compile_for_bench(
+        &name,
+        &text,
+        Format::from_path(&name),
         &shared.machine,
         &shared.opts.machine,
     )
-    .map_err(|d| {
-        json_reply(
-            422,
-            &json!({"error": {
-                "code": d.codes().first().cloned().unwrap_or_else(|| "labrun::syntax".into()),
-                "message": "the protocol has errors",
-                "codes": d.codes(),
-                "diagnostics": d.render(Style::Plain { width: 100 }),
-            }}),
-        )
-    })
+    .map_err(|d| refused(&d))?;
+    Ok((name, file, text, c))
 }
 
 /// `POST /api/check`: what `labrun check`, `plan` and `gcode` say of a protocol, without
 /// running it: the plan (added steps marked), the estimate, the G-code preview, and the
 /// timeline and toolpath pictures.
 fn check(shared: &Shared, body: &Value, raw: Option<Vec<u8>>) -> Reply {
-    let (name, _, text) = match incoming(shared, body, raw) {
-        Ok(p) => p,
+    let c = match checked(shared, body, raw) {
+        Ok((_, _, _, c)) => c,
         Err(reply) => return reply,
     };
-    let c = match checked(shared, &name, &text) {
-        Ok(c) => c,
-        Err(reply) => return reply,
-    };
-    let program = match crate::codegen::generate(&c.plan, &c.machine, Default::default()) {
+    // The G-code as `labrun gcode` makes it, diagnostics and all.
+    let program = match crate::driver::gcode(&c, Default::default()) {
         Ok(p) => p,
-        Err(e) => {
-            return error(
-                422,
-                "labrun::codegen",
-                &e.iter()
-                    .map(|e| e.to_string())
-                    .collect::<Vec<_>>()
-                    .join("; "),
-            )
-        }
+        Err(d) => return refused(&d),
     };
     let estimate = crate::sim::estimate::estimate(&c.plan, &c.machine);
     let timeline = estimate
@@ -549,11 +546,7 @@ fn check(shared: &Shared, body: &Value, raw: Option<Vec<u8>>) -> Reply {
 /// server's machine, saved under `runs/uploads/` if it came as text (so that `status` and
 /// `resume` find it as they find any run's file), and queued.
 fn submit(shared: &Shared, body: &Value, raw: Option<Vec<u8>>) -> Reply {
-    let (name, file, text) = match incoming(shared, body, raw) {
-        Ok(p) => p,
-        Err(reply) => return reply,
-    };
-    let compiled = match checked(shared, &name, &text) {
+    let (name, file, text, compiled) = match checked(shared, body, raw) {
         Ok(c) => c,
         Err(reply) => return reply,
     };
