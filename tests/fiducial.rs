@@ -102,17 +102,20 @@ fn read_frames(m: &Machine, seed: u64, n: usize) -> [Reads; 2] {
 
 #[test]
 fn vision_tells_bucket_1_by_the_rotors_mark_on_both_rotors_and_both_families() {
-    // (machine, seed, share of the placed frames the mark must be read on). A dark mark
-    // between the buckets is not always on anything: the varied family's bar and spoked
-    // rotors have no face there, and a dark mark over the dark well cannot be seen. Vision
-    // must then say it is unsure, never guess.
+    // (machine, seed, frames, share of the placed frames the mark must be read on). A dark
+    // mark between the buckets is not always on anything: the varied family's bar and
+    // spoked rotors have no face there, and a dark mark over the dark well cannot be seen.
+    // Vision must then say it is unsure, never guess. Glare whitens a red cap towards pink,
+    // and then its colour is unsure and its frame is not placed: the dark mark's case, read
+    // on fewer frames, gets more of them.
     let cases = [
-        ("benchtop", benchtop_marked(), 5, 0.9),
-        ("six_bucket", six_marked(), 6, 0.9),
+        ("benchtop", benchtop_marked(), 5, 32, 0.9),
+        ("six_bucket", six_marked(), 6, 32, 0.9),
         (
             "benchtop, a dark mark between the buckets",
             marked_text(builtin("benchtop").unwrap(), DARK),
             7,
+            40,
             0.6,
         ),
     ];
@@ -121,15 +124,15 @@ fn vision_tells_bucket_1_by_the_rotors_mark_on_both_rotors_and_both_families() {
     let reads: Vec<[Reads; 2]> = std::thread::scope(|s| {
         let runs: Vec<_> = cases
             .iter()
-            .map(|(_, text, seed, _)| {
-                s.spawn(move || read_frames(&load_machine(text).unwrap(), *seed, 32))
+            .map(|(_, text, seed, frames, _)| {
+                s.spawn(move || read_frames(&load_machine(text).unwrap(), *seed, *frames))
             })
             .collect();
         runs.into_iter()
             .map(|r| r.join().expect("frames read"))
             .collect()
     });
-    for ((name, _, _, needed), reads) in cases.iter().zip(&reads) {
+    for ((name, _, _, _, needed), reads) in cases.iter().zip(&reads) {
         for (family, r) in ["labrun", "varied"].iter().zip(reads) {
             let placed = r.right + r.wrong + r.unsure;
             eprintln!("{name}, {family}: {r:?}");

@@ -703,7 +703,13 @@ impl<'m> Detector<'m> {
         let mut chosen: Option<(f64, f64, RotorModel)> = None;
         let mut settled = false;
         let mut consider = |support: f64, h: RotorModel| {
-            if tried.iter().any(|t| same(t, &h)) {
+            // Tried already only where every bucket lies within a quick refinement's reach
+            // of the tried one's: a rotor through a hole the search found 8 px from a tried
+            // rotor's guess is a new one, which that quick refinement missed.
+            if tried
+                .iter()
+                .any(|t| (0..n).all(|i| gap(t, i, &h) <= 0.12 * rh))
+            {
                 return false;
             }
             tried.push(h);
@@ -728,12 +734,10 @@ impl<'m> Detector<'m> {
         // busiest (a white spoked rotor, a square body), gets too few votes to be a
         // candidate, even among the edges near it; the rays of [`holes::refine`] still find
         // its rim.
-        let search = |a: Point2<f64>| -> Vec<RotorModel> {
+        // The rotors through `a` and the holes found for it, and the holes themselves.
+        let search = |a: Point2<f64>| -> (Vec<RotorModel>, Vec<Point2<f64>>) {
             let mut found: Vec<RotorModel> = Vec::new();
-            // A quarter of the hole's radius apart, and at most `SEARCH_STEPS` each way: a
-            // machine file's tiny hole must not make the grid huge.
-            let step = (0.25 * rh).max(tol / SEARCH_STEPS as f64);
-            let k = ((tol / step).ceil() as i32).clamp(0, SEARCH_STEPS);
+            let mut holes_found: Vec<Point2<f64>> = Vec::new();
             let axis = about_axis(a);
             for i in 1..n {
                 let p = axis.position(i, n);
@@ -741,7 +745,16 @@ impl<'m> Detector<'m> {
                     continue;
                 }
                 let turn = Rotation2::new(TAU * i as f64 / n as f64);
-                let mut starts: Vec<Point2<f64>> = Vec::new();
+                // Every axis the priors allow, on a grid fine enough that the partner hole
+                // it implies moves `SEARCH_PITCH` hole radii from one to the next (the
+                // partner moves 2 sin(π i / n) times as far as the axis), and at most
+                // `SEARCH_STEPS` each way: a machine file's tiny hole must not make the
+                // grid huge. Each partner is scored by its rim's coherence alone, which is
+                // cheap; only the best few are refined.
+                let gain = 2.0 * (std::f64::consts::PI * i as f64 / n as f64).sin();
+                let step = (SEARCH_PITCH * rh / gain.max(1e-3)).max(tol / SEARCH_STEPS as f64);
+                let k = ((tol / step).ceil() as i32).clamp(0, SEARCH_STEPS);
+                let mut rims: Vec<(f64, Point2<f64>)> = Vec::new();
                 for gy in -k..=k {
                     for gx in -k..=k {
                         let c = nominal + Vector2::new(gx as f64, gy as f64) * step;
@@ -750,12 +763,25 @@ impl<'m> Detector<'m> {
                             continue;
                         }
                         let b = c + turn * (a - c);
-                        if !starts.iter().any(|s| (s - b).norm() < 0.5 * step) {
-                            starts.push(b);
-                        }
+                        let seen = rh * r / rb;
+                        let score = [0.9, 1.0, 1.1]
+                            .iter()
+                            .filter_map(|f| holes::ring_coherence(&g, b, f * seen))
+                            .fold(0.0, f64::max);
+                        rims.push((score, b));
                     }
                 }
-                let mut fits: Vec<holes::Refined> = starts
+                rims.sort_by(|x, y| y.0.total_cmp(&x.0));
+                let mut peaks: Vec<Point2<f64>> = Vec::with_capacity(SEARCH_PEAKS);
+                for (_, b) in rims {
+                    if peaks.len() == SEARCH_PEAKS {
+                        break;
+                    }
+                    if peaks.iter().all(|q| (q - b).norm() >= 0.5 * rh) {
+                        peaks.push(b);
+                    }
+                }
+                let mut fits: Vec<holes::Refined> = peaks
                     .iter()
                     .filter_map(|s| holes::refine(&g, *s, radius, Some(rh)))
                     .filter(|f| fit_score(f) >= SEARCH_FIT)
@@ -768,17 +794,42 @@ impl<'m> Detector<'m> {
                         through_pair(a, f.center, &mut found);
                     }
                 }
+                holes_found.extend(kept);
             }
-            found
+            (found, holes_found)
         };
         if !settled {
             // Searched one hole at a time: a settled rotor ends the search.
-            let looked = cands.iter().take(2).flat_map(|(a, _)| {
-                std::iter::once(about_axis(*a)).chain(std::iter::once_with(|| search(*a)).flatten())
-            });
-            for h in looked {
-                if consider(support(&h), h) {
+            let mut partners: Vec<Point2<f64>> = Vec::new();
+            'pivots: for (a, _) in cands.iter().take(2) {
+                let about = about_axis(*a);
+                if consider(support(&about), about) {
+                    settled = true;
                     break;
+                }
+                let (rotors, found) = search(*a);
+                for h in rotors {
+                    if consider(support(&h), h) {
+                        settled = true;
+                        break 'pivots;
+                    }
+                }
+                partners.extend(found);
+            }
+            // A most-voted candidate may be no hole at all (a screw, a body's corner) and
+            // still lead the search to a real one; two such holes, found from different
+            // pivots, make a rotor of their own.
+            if !settled {
+                let mut pairs: Vec<RotorModel> = Vec::new();
+                for (i, p) in partners.iter().enumerate() {
+                    for q in &partners[i + 1..] {
+                        through_pair(*p, *q, &mut pairs);
+                    }
+                }
+                for h in pairs {
+                    if consider(support(&h), h) {
+                        break;
+                    }
                 }
             }
         }
@@ -930,7 +981,10 @@ const SWITCH: f64 = 0.3;
 /// hole's edge found by searching for it.
 const SEARCH_FIT: f64 = 0.7;
 /// The most grid steps each way from the expected axis that the partner search tries.
-const SEARCH_STEPS: i32 = 12;
+const SEARCH_STEPS: i32 = 32;
+/// The partner search's pitch, in hole radii, and how many of its best rims it refines.
+const SEARCH_PITCH: f64 = 0.1;
+const SEARCH_PEAKS: usize = 6;
 
 /// How far from the rotor axis, in bucket-circle radii, the scene's light surfaces are
 /// looked for (the light level occupancy and colour are read against): out past the rotor to
@@ -1018,22 +1072,31 @@ pub(crate) const MARK_CONTRAST: f64 = 24.0;
 
 /// How much darker a round mark of radius `size` px centred at `c` is than its surround: the
 /// mean gray of a ring from 1.6 to 2.4 mark radii less that of the disc within 0.6 (negative
-/// for a light mark). `None` where part of it is off the frame.
+/// for a light mark), less half the spread of gray within each (their standard deviations).
+/// A mark is a plain disc on a plain face; print on a label is as dark on average but spread
+/// from black to white, and must not pass for it (half: a plain face's own texture and glare
+/// must not hide a real mark). `None` where part of it is off the frame.
 pub(crate) fn mark_contrast(g: &Plane<'_>, c: Point2<f64>, size: f64) -> Option<f64> {
-    let mean = |r0: f64, r1: f64| -> Option<f64> {
-        let mut sum = 0.0;
-        let mut count = 0.0;
+    // The mean and standard deviation of gray between `r0` and `r1` mark radii.
+    let spread = |r0: f64, r1: f64| -> Option<(f64, f64)> {
+        let (mut sum, mut sq, mut count) = (0.0, 0.0, 0.0);
         for j in 0..3 {
             let r = size * (r0 + (r1 - r0) * (j as f64 + 0.5) / 3.0);
             for k in 0..16 {
                 let a = TAU * k as f64 / 16.0;
-                sum += g.at(c + Vector2::new(a.cos(), a.sin()) * r, 0)?;
+                let v = g.at(c + Vector2::new(a.cos(), a.sin()) * r, 0)?;
+                sum += v;
+                sq += v * v;
                 count += 1.0;
             }
         }
-        Some(sum / count)
+        let mean = sum / count;
+        Some((mean, (sq / count - mean * mean).max(0.0).sqrt()))
     };
-    Some(mean(1.6, 2.4)? - mean(0.0, 0.6)?)
+    let (ring, ring_sd) = spread(1.6, 2.4)?;
+    let (disc, disc_sd) = spread(0.0, 0.6)?;
+    let contrast = ring - disc;
+    Some(contrast - contrast.signum() * 0.5 * (ring_sd + disc_sd))
 }
 
 /// Which turn of the rotor (of n ≥ 1 buckets) by a multiple of 360/n degrees puts its fiducial `f` where the
@@ -1149,7 +1212,7 @@ fn bright_level(g: &Plane<'_>, c: Point2<f64>, reach: f64) -> f64 {
     if v.is_empty() {
         return 128.0;
     }
-    let k = v.len() * 9 / 10;
+    let k = v.len() * 19 / 20;
     let (_, x, _) = v.select_nth_unstable_by(k, f64::total_cmp);
     x.max(16.0)
 }
@@ -1216,11 +1279,17 @@ const HUE_MARGIN: f64 = 8.0;
 /// at which the reading is sure. Glare whitens a red cap too, so a pale cap in red's range
 /// that shows a highlight stays red, and is not read with confidence.
 const PINK_SATURATION: f64 = 0.625;
-const PINK_BAND: f64 = 0.1;
+const PINK_BAND: f64 = 0.12;
 
 /// A coloured reading whose centre is this unsaturated took its colour from the hole's
 /// wall or the bucket around it, not from a cap: an empty hole in a green bucket.
 const CAP_SATURATION: f64 = 0.12;
+
+/// The least share of a cap's chroma (its hole's most chromatic third's) that its centre,
+/// inside 0.6 of the hole's radius, shows. On the labrun and varied families coloured caps
+/// show 0.70–0.96 of it at their centre (5th percentile to median); empty holes in coloured
+/// bodies mostly below 0.45.
+const CENTRE_CHROMA: f64 = 0.7;
 
 /// Share of a hole's centre brighter than its surround (a highlight), and the texture,
 /// either of which a clear cap must show to be read with confidence unless even its darkest
@@ -1252,6 +1321,9 @@ fn occupancy(
     let mut at: Vec<(f64, f64)> = Vec::with_capacity(160);
     let mut saturation = Vec::with_capacity(160);
     let mut chroma_hue: Vec<(f64, f64, f64)> = Vec::with_capacity(240);
+    let mut inner_chroma: Vec<f64> = Vec::with_capacity(160);
+    // The same, of the samples with a clipped channel.
+    let (mut clipped_hue, mut clipped_centre) = (Vec::new(), Vec::new());
     let step = (rh / 8.0).max(1.0);
     let (inner, reach) = (rh * 0.6, rh * 0.9);
     let mut y = -reach;
@@ -1267,29 +1339,42 @@ fn occupancy(
                         grays.push(0.114 * b + 0.587 * gr + 0.299 * r);
                         at.push((x, y));
                     }
-                    if !clipped {
-                        let max = b.max(gr).max(r);
-                        let min = b.min(gr).min(r);
-                        let chroma = max - min;
-                        if d2 <= inner * inner && max > 20.0 {
-                            saturation.push(chroma / max);
-                        }
-                        let hue = if chroma < 1e-9 {
-                            0.0
-                        } else if max == r {
-                            60.0 * (((gr - b) / chroma).rem_euclid(6.0))
-                        } else if max == gr {
-                            60.0 * ((b - r) / chroma + 2.0)
-                        } else {
-                            60.0 * ((r - gr) / chroma + 4.0)
-                        };
-                        chroma_hue.push((chroma, hue, if max > 0.0 { chroma / max } else { 0.0 }));
+                    let max = b.max(gr).max(r);
+                    let min = b.min(gr).min(r);
+                    let chroma = max - min;
+                    if !clipped && d2 <= inner * inner && max > 20.0 {
+                        saturation.push(chroma / max);
+                    }
+                    let hue = if chroma < 1e-9 {
+                        0.0
+                    } else if max == r {
+                        60.0 * (((gr - b) / chroma).rem_euclid(6.0))
+                    } else if max == gr {
+                        60.0 * ((b - r) / chroma + 2.0)
+                    } else {
+                        60.0 * ((r - gr) / chroma + 4.0)
+                    };
+                    let sample = (chroma, hue, if max > 0.0 { chroma / max } else { 0.0 });
+                    let (all, centre) = if clipped {
+                        (&mut clipped_hue, &mut clipped_centre)
+                    } else {
+                        (&mut chroma_hue, &mut inner_chroma)
+                    };
+                    all.push(sample);
+                    if d2 <= inner * inner {
+                        centre.push(chroma);
                     }
                 }
             }
             x += step;
         }
         y += step;
+    }
+    // A bright yellow or orange cap can clip a channel all over: its colour is then read
+    // from the clipped samples, which understate its chroma rather than invent any.
+    if chroma_hue.len() < 10 {
+        chroma_hue.append(&mut clipped_hue);
+        inner_chroma.append(&mut clipped_centre);
     }
     if grays.len() < 10 || chroma_hue.len() < 10 {
         return Cues {
@@ -1323,6 +1408,15 @@ fn occupancy(
     chroma_hue.sort_by(|a, b| b.0.total_cmp(&a.0));
     let top = &chroma_hue[..chroma_hue.len().div_ceil(3)];
     let chroma = top.iter().map(|(c, _, _)| c).sum::<f64>() / top.len() as f64 * 200.0 / white;
+    // A cap's colour shows at its centre: there its chroma is most of its most chromatic
+    // third's. Colour only round the rim is the hole's wall or the bucket's collar showing
+    // (an empty hole in a green body). Where glare clips the centre, it cannot tell.
+    let chroma = if inner_chroma.len() >= 20 {
+        let centre = inner_chroma.iter().sum::<f64>() / inner_chroma.len() as f64 * 200.0 / white;
+        chroma.min(centre / CENTRE_CHROMA)
+    } else {
+        chroma
+    };
     // An empty hole is a recess: its floor lies in shadow, well below the scene's light
     // surfaces, and the hole is darker than its surround. A cap, clear or coloured, sits at
     // the top in the light, often with a highlight. Colour counts only where the hole is
@@ -1370,7 +1464,7 @@ fn occupancy(
                 let (name, edge) = palette.nearest(hue);
                 (name, edge / 6.0)
             }
-            None => name_hue(hue, top_sat, specular > 0.3),
+            None => name_hue(hue, top_sat, specular > CLEAR_HIGHLIGHT),
         };
         // Near a boundary between two colours, be less sure.
         confidence = confidence.min(sure.clamp(0.0, 1.0));
@@ -1659,17 +1753,25 @@ mod tests {
     #[test]
     fn colour_on_a_holes_wall_around_a_grey_centre_is_not_a_cap() {
         let green = [40.0, 170.0, 60.0];
-        // A green wall (an empty hole in a green bucket) around a grey, lit centre.
+        // A green wall (an empty hole in a green bucket) around a grey floor in shadow: an
+        // empty hole, and never a green cap.
         let wall = read(110.0, |img| {
             disc(img, 28, green);
-            disc(img, 18, [120.0; 3]);
+            disc(img, 18, [45.0; 3]);
         });
         assert!(
-            wall.confidence < LOW_CONFIDENCE,
+            !wall.occupied || wall.confidence < LOW_CONFIDENCE,
             "{:?} {}",
             wall.color,
             wall.confidence
         );
+        // Lit like the scene's light surfaces, the grey centre is what a clear cap looks
+        // like; the green round it is still the wall's, not the cap's.
+        let lit = read(110.0, |img| {
+            disc(img, 28, green);
+            disc(img, 18, [120.0; 3]);
+        });
+        assert_ne!(lit.color, Some("green"), "{}", lit.confidence);
         // A green cap, colour to its centre.
         let cap = read(110.0, |img| disc(img, 28, green));
         assert_eq!(cap.color, Some("green"));

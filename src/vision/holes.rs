@@ -474,6 +474,30 @@ fn votes_with(
     })
 }
 
+/// Angles at which [`ring_coherence`] reads a circle's edge.
+const RING_ANGLES: usize = 32;
+
+/// How much a circle of radius `r` about `c` looks like an edge of one polarity: the sum of
+/// the gray's radial steps across it (2 px wide, at [`RING_ANGLES`] angles) over the sum of
+/// their sizes plus a noise allowance, so 0..1. A hole's rim, however faint against its
+/// surround, keeps one sign all the way round and scores high; texture, noise and a
+/// straight edge that grazes the circle cancel or cover a part of it only. It needs no
+/// threshold on how strong an edge is, which is what a faint hole beside bright spokes
+/// lacks. `None` where the circle leaves the image.
+pub(crate) fn ring_coherence(g: &Plane<'_>, c: Point2<f64>, r: f64) -> Option<f64> {
+    // Gray units: a step this small is as likely noise as edge.
+    const NOISE: f64 = 3.0;
+    let (mut sum, mut size) = (0.0, 0.0);
+    for k in 0..RING_ANGLES {
+        let a = TAU * (k as f64 + 0.5) / RING_ANGLES as f64;
+        let u = Vector2::new(a.cos(), a.sin());
+        let step = g.at(c + u * (r + 1.0), 0)? - g.at(c + u * (r - 1.0), 0)?;
+        sum += step;
+        size += step.abs();
+    }
+    Some(sum.abs() / (size + NOISE * RING_ANGLES as f64))
+}
+
 /// A refined circle with what the refinement saw.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Refined {
