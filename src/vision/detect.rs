@@ -480,12 +480,30 @@ impl<'m> Detector<'m> {
     // ---- labrun's pipeline -----------------------------------------------------------
 
     fn default(&self, img: &Mat) -> Result<Reading, VisionError> {
-        let none = |a: Answer| (a, Vec::new(), None);
         let mut gray = Mat::default();
         imgproc::cvt_color(img, &mut gray, imgproc::COLOR_BGR2GRAY, 0)
             .during("converting to gray")?;
-        let g = Plane::new(&gray)?;
+        if let Some(reading) = self.located(img, &gray, &gray)? {
+            return Ok(reading);
+        }
+        // No rotor with enough votes in gray: a cap may have its surface's gray (a yellow cap
+        // on a light grey rotor). Looked for again where any colour darkens, before the
+        // paper's hole finding answers.
+        let outline = edge_gray(img, &gray)?;
+        match self.located(img, &gray, &outline)? {
+            Some(reading) => Ok(reading),
+            None => self.fallback(img).map(|a| (a, Vec::new(), None)),
+        }
+    }
+
+    /// The default preset on a frame, its gray, and the image its holes' edges are looked
+    /// for in (`edges`: the gray, or [`edge_gray`]'s); `None` where it finds no rotor it can
+    /// trust.
+    fn located(&self, img: &Mat, gray: &Mat, edges: &Mat) -> Result<Option<Reading>, VisionError> {
+        let none = |a: Answer| (a, Vec::new(), None);
+        let g = Plane::new(gray)?;
         let bgr = Plane::new(img)?;
+        let e = Plane::new(edges)?;
         let n = self.m.centrifuge.buckets as usize;
         let pri = &self.priors;
         let rh = pri.rh;
@@ -495,7 +513,7 @@ impl<'m> Detector<'m> {
             self.m.centrifuge.center[1],
         )) + pri.shift;
         if n == 0 {
-            return Ok(none((Some(nominal), Vec::new(), Method::Holes)));
+            return Ok(Some(none((Some(nominal), Vec::new(), Method::Holes))));
         }
         // What the priors leave open: where the camera really was (the rotor centre within
         // `tol`), its height (the scale), and the look of everything.
@@ -512,7 +530,7 @@ impl<'m> Detector<'m> {
         );
         // 1. Centre votes from the edges near the bucket circle only.
         let edge_band = band + 1.3 * radius[1];
-        let votes = holes::votes(&gray, region, radius, |x, y| {
+        let votes = holes::votes(edges, region, radius, |x, y| {
             let d = ((x - nominal.x).powi(2) + (y - nominal.y).powi(2)).sqrt();
             (d - rb).abs() <= edge_band
         })?;
@@ -587,10 +605,10 @@ impl<'m> Detector<'m> {
             hyps.into_iter().map(|h| (support(&h), h)).collect();
         scored.sort_by(|a, b| b.0.total_cmp(&a.0));
         let Some(&(top_support, _)) = scored.first() else {
-            return self.fallback(img).map(none);
+            return Ok(None);
         };
         if top_support < MIN_VOTES {
-            return self.fallback(img).map(none);
+            return Ok(None);
         }
 
         // 3. Each hole to sub-pixel precision from its edge, then the rotor refitted.
@@ -619,7 +637,7 @@ impl<'m> Detector<'m> {
                                 tried.push(*s);
                                 new
                             })
-                            .filter_map(|start| holes::refine(&g, start, radius, Some(rh)))
+                            .filter_map(|start| holes::refine(&e, start, radius, Some(rh)))
                             .filter(|f| f.quality >= 0.4 && (f.center - want).norm() <= 0.35 * rh)
                             .max_by(|a, b| fit_score(a).total_cmp(&fit_score(b)))
                     };
@@ -766,7 +784,7 @@ impl<'m> Detector<'m> {
                         let seen = rh * r / rb;
                         let score = [0.9, 1.0, 1.1]
                             .iter()
-                            .filter_map(|f| holes::ring_coherence(&g, b, f * seen))
+                            .filter_map(|f| holes::ring_coherence(&e, b, f * seen))
                             .fold(0.0, f64::max);
                         rims.push((score, b));
                     }
@@ -783,7 +801,7 @@ impl<'m> Detector<'m> {
                 }
                 let mut fits: Vec<holes::Refined> = peaks
                     .iter()
-                    .filter_map(|s| holes::refine(&g, *s, radius, Some(rh)))
+                    .filter_map(|s| holes::refine(&e, *s, radius, Some(rh)))
                     .filter(|f| fit_score(f) >= SEARCH_FIT)
                     .collect();
                 fits.sort_by(|x, y| fit_score(y).total_cmp(&fit_score(x)));
@@ -834,7 +852,7 @@ impl<'m> Detector<'m> {
             }
         }
         let Some((chosen_sure, best_support, proposed)) = chosen else {
-            return self.fallback(img).map(none);
+            return Ok(None);
         };
         let (_, mut model, mut fits) = verify(&proposed, true);
         // The best rival: a rotor that puts every one of its buckets elsewhere. One that
@@ -858,7 +876,7 @@ impl<'m> Detector<'m> {
         // A rotor is seen only where its holes are: at least half of them located by their
         // own edges.
         if 2 * fits.iter().flatten().count() < n {
-            return self.fallback(img).map(none);
+            return Ok(None);
         }
         // The rotor's fiducial, where it has one, says which hole is bucket 1.
         let fiducial = self.m.centrifuge.fiducial.map(|f| {
@@ -932,11 +950,11 @@ impl<'m> Detector<'m> {
         // sure of the holes that placed the model.
         let placed = buckets.iter().map(|b| b.confidence).fold(1.0, f64::min);
         let fiducial = fiducial.map(|s| s.min(placed));
-        Ok((
+        Ok(Some((
             (Some(model.center), buckets, Method::Holes),
             measured,
             fiducial,
-        ))
+        )))
     }
 
     /// The prototype's hole finding, for a frame where the default model found no rotor it
@@ -1194,6 +1212,29 @@ fn fit_rotor(
         return *prior;
     }
     model
+}
+
+/// Gray less half the chroma (the brightest channel less the darkest), saturated to 8 bits:
+/// an image in which any coloured cap stands out from a grey or white surface, and grey
+/// things look as in gray.
+fn edge_gray(bgr: &Mat, gray: &Mat) -> Result<Mat, VisionError> {
+    let mut ch = core::Vector::<Mat>::new();
+    core::split(bgr, &mut ch).during("splitting the channels")?;
+    let (b, gr, r) = (
+        ch.get(0).during("splitting the channels")?,
+        ch.get(1).during("splitting the channels")?,
+        ch.get(2).during("splitting the channels")?,
+    );
+    let (mut hi, mut lo, mut t) = (Mat::default(), Mat::default(), Mat::default());
+    core::max(&b, &gr, &mut t).during("the chroma")?;
+    core::max(&t, &r, &mut hi).during("the chroma")?;
+    core::min(&b, &gr, &mut t).during("the chroma")?;
+    core::min(&t, &r, &mut lo).during("the chroma")?;
+    let mut chroma = Mat::default();
+    core::subtract(&hi, &lo, &mut chroma, &core::no_array(), -1).during("the chroma")?;
+    let mut out = Mat::default();
+    core::add_weighted(gray, 1.0, &chroma, -0.5, 0.0, &mut out, -1).during("the outline image")?;
+    Ok(out)
 }
 
 /// A bright reference level of the scene around the rotor: the 90th percentile of gray on
@@ -1776,6 +1817,92 @@ mod tests {
         let cap = read(110.0, |img| disc(img, 28, green));
         assert_eq!(cap.color, Some("green"));
         assert!(cap.confidence >= LOW_CONFIDENCE, "{}", cap.confidence);
+    }
+
+    #[test]
+    fn a_faint_rim_is_coherent_and_noise_and_a_straight_edge_are_not() {
+        let mut rng = 7u64;
+        let mut noise = || {
+            rng = rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((rng >> 33) % 9) as f64 - 4.0
+        };
+        let mut img =
+            Mat::new_rows_cols_with_default(200, 200, core::CV_8UC1, Scalar::all(90.0)).unwrap();
+        // A hole only 8 gray levels darker than its body, on noise of ±4, beside a bright
+        // edge (a spoke) running down the frame.
+        imgproc::circle(
+            &mut img,
+            Point::new(100, 100),
+            31,
+            Scalar::all(82.0),
+            -1,
+            imgproc::LINE_AA,
+            0,
+        )
+        .unwrap();
+        imgproc::rectangle(
+            &mut img,
+            core::Rect::new(150, 0, 50, 200),
+            Scalar::all(230.0),
+            -1,
+            imgproc::LINE_8,
+            0,
+        )
+        .unwrap();
+        for y in 0..200 {
+            for x in 0..200 {
+                let v = img.at_2d_mut::<u8>(y, x).unwrap();
+                *v = (*v as f64 + noise()).clamp(0.0, 255.0) as u8;
+            }
+        }
+        let g = Plane::new(&img).unwrap();
+        let at = |x: f64, y: f64| holes::ring_coherence(&g, Point2::new(x, y), 31.0).unwrap();
+        let rim = at(100.0, 100.0);
+        assert!(rim > 0.5, "{rim}");
+        // A circle that only grazes the spoke's edge, and one on plain noise.
+        assert!(
+            at(150.0 - 31.0 * 0.7, 40.0) < 0.3,
+            "{}",
+            at(150.0 - 31.0 * 0.7, 40.0)
+        );
+        assert!(at(45.0, 160.0) < 0.3, "{}", at(45.0, 160.0));
+        // Off the frame: nothing to say.
+        assert!(holes::ring_coherence(&g, Point2::new(10.0, 10.0), 31.0).is_none());
+    }
+
+    #[test]
+    fn a_yellow_cap_of_its_surfaces_gray_stands_out_where_colour_darkens() {
+        // Yellow (BGR 30, 200, 230) has the gray of a light grey surface near 190.
+        let mut img =
+            Mat::new_rows_cols_with_default(200, 200, core::CV_8UC3, Scalar::all(190.0)).unwrap();
+        disc(&mut img, 31, [30.0, 200.0, 230.0]);
+        let mut gray = Mat::default();
+        imgproc::cvt_color(&img, &mut gray, imgproc::COLOR_BGR2GRAY, 0).unwrap();
+        let out = edge_gray(&img, &gray).unwrap();
+        let (inside, outside) = (
+            *out.at_2d::<u8>(100, 100).unwrap() as f64,
+            *out.at_2d::<u8>(100, 160).unwrap() as f64,
+        );
+        let plain = (*gray.at_2d::<u8>(100, 100).unwrap() as f64 - 190.0).abs();
+        assert!(
+            plain < 5.0,
+            "in gray the cap is {plain} levels off its surface"
+        );
+        assert!(outside == 190.0, "grey keeps its gray: {outside}");
+        assert!(
+            outside - inside > 80.0,
+            "{inside} inside, {outside} outside"
+        );
+    }
+
+    #[test]
+    fn a_cap_clipped_in_a_channel_all_over_is_still_a_coloured_cap() {
+        // A bright yellow cap whose red channel is clipped everywhere on it.
+        let cap = read(150.0, |img| disc(img, 31, [40.0, 235.0, 255.0]));
+        assert!(cap.occupied, "{:?}", cap.color);
+        assert_eq!(cap.color, Some("yellow"));
     }
 
     #[test]
