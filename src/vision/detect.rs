@@ -924,6 +924,7 @@ impl<'m> Detector<'m> {
                 }
                 None => (want, 0.2),
             };
+            let white = white.max(local_light(&g, at, rh));
             let cues = occupancy(&bgr, &g, at, rh, white, pri);
             let confidence = geo_conf.min(cues.confidence).min(margin);
             let at = match fit {
@@ -1256,6 +1257,28 @@ fn bright_level(g: &Plane<'_>, c: Point2<f64>, reach: f64) -> f64 {
     let k = v.len() * 19 / 20;
     let (_, x, _) = v.select_nth_unstable_by(k, f64::total_cmp);
     x.max(16.0)
+}
+
+/// The light level beside a hole: the 90th percentile of gray on rings from 1.2 to 2.5
+/// hole radii round it. A dark scene's few light surfaces (a white bucket frame round the
+/// hole) are too few to reach the scene's level, but where they are beside a hole they say
+/// how bright that hole's lit parts would be.
+fn local_light(g: &Plane<'_>, c: Point2<f64>, rh: f64) -> f64 {
+    let mut v = Vec::with_capacity(6 * 48);
+    for ring in 0..6 {
+        let r = rh * (1.2 + 1.3 * ring as f64 / 5.0);
+        for k in 0..48 {
+            let a = TAU * (k as f64 + 0.5 * ring as f64) / 48.0;
+            if let Some(x) = g.at(c + Vector2::new(a.cos(), a.sin()) * r, 0) {
+                v.push(x);
+            }
+        }
+    }
+    if v.len() < 48 {
+        return 0.0;
+    }
+    let k = v.len() * 9 / 10;
+    *v.select_nth_unstable_by(k, f64::total_cmp).1
 }
 
 /// Median gray on a circle of radius `r` around `c` (32 samples); `None` if off the image.
@@ -1903,6 +1926,33 @@ mod tests {
         let cap = read(150.0, |img| disc(img, 31, [40.0, 235.0, 255.0]));
         assert!(cap.occupied, "{:?}", cap.color);
         assert_eq!(cap.color, Some("yellow"));
+    }
+
+    #[test]
+    fn a_white_frame_round_a_hole_sets_the_light_in_a_dark_scene() {
+        // A black scene; round the hole (r 31) a white square frame 8 px wide, from 1.3 to
+        // 1.55 hole radii out: a small share of the scene, a large one of the hole's side.
+        let mut img =
+            Mat::new_rows_cols_with_default(200, 200, core::CV_8UC1, Scalar::all(25.0)).unwrap();
+        for (half, gray) in [(48, 230.0), (40, 25.0)] {
+            let r = core::Rect::new(100 - half, 100 - half, 2 * half, 2 * half);
+            imgproc::rectangle(&mut img, r, Scalar::all(gray), -1, imgproc::LINE_8, 0).unwrap();
+        }
+        imgproc::circle(
+            &mut img,
+            Point::new(100, 100),
+            31,
+            Scalar::all(60.0),
+            -1,
+            imgproc::LINE_8,
+            0,
+        )
+        .unwrap();
+        let g = Plane::new(&img).unwrap();
+        let light = local_light(&g, Point2::new(100.0, 100.0), 31.0);
+        assert!(light > 200.0, "{light}");
+        // Beside a hole with nothing light round it, the level stays the scene's.
+        assert!(local_light(&g, Point2::new(30.0, 170.0), 8.0) < 30.0);
     }
 
     #[test]
