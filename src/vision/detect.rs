@@ -758,8 +758,18 @@ impl<'m> Detector<'m> {
             let mut holes_found: Vec<Point2<f64>> = Vec::new();
             let axis = about_axis(a);
             for i in 1..n {
+                // Where a candidate lies near the partner's place and its own edge is a
+                // hole's, that hole is the partner: no search. A candidate there whose edge
+                // is no hole's (a screw beside it, a body's corner) does not end it.
                 let p = axis.position(i, n);
-                if cands.iter().any(|(c, _)| (c - p).norm() <= 0.35 * rh) {
+                let near = cands
+                    .iter()
+                    .filter(|(c, _)| (c - p).norm() <= 0.35 * rh)
+                    .filter_map(|(c, _)| holes::refine(&e, *c, radius, Some(rh)))
+                    .find(|f| fit_score(f) >= SEARCH_FIT);
+                if let Some(f) = near {
+                    through_pair(a, f.center, &mut found);
+                    holes_found.push(f.center);
                     continue;
                 }
                 let turn = Rotation2::new(TAU * i as f64 / n as f64);
@@ -1003,7 +1013,7 @@ const SEARCH_FIT: f64 = 0.7;
 const SEARCH_STEPS: i32 = 32;
 /// The partner search's pitch, in hole radii, and how many of its best rims it refines.
 const SEARCH_PITCH: f64 = 0.1;
-const SEARCH_PEAKS: usize = 6;
+const SEARCH_PEAKS: usize = 3;
 
 /// How far from the rotor axis, in bucket-circle radii, the scene's light surfaces are
 /// looked for (the light level occupancy and colour are read against): out past the rotor to

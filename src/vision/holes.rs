@@ -487,10 +487,15 @@ const RING_ANGLES: usize = 32;
 pub(crate) fn ring_coherence(g: &Plane<'_>, c: Point2<f64>, r: f64) -> Option<f64> {
     // Gray units: a step this small is as likely noise as edge.
     const NOISE: f64 = 3.0;
+    static DIRS: OnceLock<[Vector2<f64>; RING_ANGLES]> = OnceLock::new();
+    let dirs = DIRS.get_or_init(|| {
+        std::array::from_fn(|k| {
+            let a = TAU * (k as f64 + 0.5) / RING_ANGLES as f64;
+            Vector2::new(a.cos(), a.sin())
+        })
+    });
     let (mut sum, mut size) = (0.0, 0.0);
-    for k in 0..RING_ANGLES {
-        let a = TAU * (k as f64 + 0.5) / RING_ANGLES as f64;
-        let u = Vector2::new(a.cos(), a.sin());
+    for u in dirs {
         let step = g.at(c + u * (r + 1.0), 0)? - g.at(c + u * (r - 1.0), 0)?;
         sum += step;
         size += step.abs();
