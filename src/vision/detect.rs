@@ -1264,7 +1264,7 @@ fn bright_level(g: &Plane<'_>, c: Point2<f64>, reach: f64) -> f64 {
     if v.is_empty() {
         return 128.0;
     }
-    let k = v.len() * 19 / 20;
+    let k = v.len() * 9 / 10;
     let (_, x, _) = v.select_nth_unstable_by(k, f64::total_cmp);
     x.max(16.0)
 }
