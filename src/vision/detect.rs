@@ -500,7 +500,6 @@ impl<'m> Detector<'m> {
     /// for in (`edges`: the gray, or [`edge_gray`]'s); `None` where it finds no rotor it can
     /// trust.
     fn located(&self, img: &Mat, gray: &Mat, edges: &Mat) -> Result<Option<Reading>, VisionError> {
-        let none = |a: Answer| (a, Vec::new(), None);
         let g = Plane::new(gray)?;
         let bgr = Plane::new(img)?;
         let e = Plane::new(edges)?;
@@ -513,7 +512,11 @@ impl<'m> Detector<'m> {
             self.m.centrifuge.center[1],
         )) + pri.shift;
         if n == 0 {
-            return Ok(Some(none((Some(nominal), Vec::new(), Method::Holes))));
+            return Ok(Some((
+                (Some(nominal), Vec::new(), Method::Holes),
+                Vec::new(),
+                None,
+            )));
         }
         // What the priors leave open: where the camera really was (the rotor centre within
         // `tol`), its height (the scale), and the look of everything.
@@ -673,7 +676,9 @@ impl<'m> Detector<'m> {
                 .map(|k| (a.position(i, n) - b.position(k, n)).norm())
                 .fold(f64::INFINITY, f64::min)
         };
-        let same = |a: &RotorModel, b: &RotorModel| (0..n).all(|i| gap(a, i, b) <= 0.35 * rh);
+        let within =
+            |a: &RotorModel, b: &RotorModel, reach: f64| (0..n).all(|i| gap(a, i, b) <= reach);
+        let same = |a: &RotorModel, b: &RotorModel| within(a, b, 0.35 * rh);
         // A rotor refined to its holes' own edges, and how well each hole's edge fits a
         // hole of the expected size where the rotor puts it.
         let verify = |h: &RotorModel, thorough: bool| {
@@ -724,10 +729,7 @@ impl<'m> Detector<'m> {
             // Tried already only where every bucket lies within a quick refinement's reach
             // of the tried one's: a rotor through a hole the search found 8 px from a tried
             // rotor's guess is a new one, which that quick refinement missed.
-            if tried
-                .iter()
-                .any(|t| (0..n).all(|i| gap(t, i, &h) <= 0.12 * rh))
-            {
+            if tried.iter().any(|t| within(t, &h, 0.12 * rh)) {
                 return false;
             }
             tried.push(h);
@@ -1251,22 +1253,34 @@ fn edge_gray(bgr: &Mat, gray: &Mat) -> Result<Mat, VisionError> {
 /// A bright reference level of the scene around the rotor: the 90th percentile of gray on
 /// rings inside `reach` of `c` (the bench's lightest surfaces under this frame's light).
 fn bright_level(g: &Plane<'_>, c: Point2<f64>, reach: f64) -> f64 {
-    let mut v = Vec::with_capacity(512);
-    for ring in 1..=8 {
-        let r = reach * ring as f64 / 8.0;
-        for k in 0..64 {
-            let a = TAU * (k as f64 + 0.5 * ring as f64) / 64.0;
+    let rings = (1..=8).map(|ring| (ring, reach * ring as f64 / 8.0));
+    ring_percentile(g, c, rings, 64, 1).map_or(128.0, |x| x.max(16.0))
+}
+
+/// The 90th percentile of gray on circles round `c`: `rings` gives each circle's index and
+/// radius, and each is sampled at `per_ring` angles, odd-indexed ones half a step round;
+/// `None` where fewer than `least` samples fall on the image.
+fn ring_percentile(
+    g: &Plane<'_>,
+    c: Point2<f64>,
+    rings: impl Iterator<Item = (usize, f64)>,
+    per_ring: usize,
+    least: usize,
+) -> Option<f64> {
+    let mut v = Vec::with_capacity(8 * per_ring);
+    for (ring, r) in rings {
+        for k in 0..per_ring {
+            let a = TAU * (k as f64 + 0.5 * ring as f64) / per_ring as f64;
             if let Some(x) = g.at(c + Vector2::new(a.cos(), a.sin()) * r, 0) {
                 v.push(x);
             }
         }
     }
-    if v.is_empty() {
-        return 128.0;
+    if v.len() < least.max(1) {
+        return None;
     }
     let k = v.len() * 9 / 10;
-    let (_, x, _) = v.select_nth_unstable_by(k, f64::total_cmp);
-    x.max(16.0)
+    Some(*v.select_nth_unstable_by(k, f64::total_cmp).1)
 }
 
 /// The light level beside a hole: the 90th percentile of gray on rings from 1.2 to 2.5
@@ -1274,21 +1288,8 @@ fn bright_level(g: &Plane<'_>, c: Point2<f64>, reach: f64) -> f64 {
 /// hole) are too few to reach the scene's level, but where they are beside a hole they say
 /// how bright that hole's lit parts would be.
 fn local_light(g: &Plane<'_>, c: Point2<f64>, rh: f64) -> f64 {
-    let mut v = Vec::with_capacity(6 * 48);
-    for ring in 0..6 {
-        let r = rh * (1.2 + 1.3 * ring as f64 / 5.0);
-        for k in 0..48 {
-            let a = TAU * (k as f64 + 0.5 * ring as f64) / 48.0;
-            if let Some(x) = g.at(c + Vector2::new(a.cos(), a.sin()) * r, 0) {
-                v.push(x);
-            }
-        }
-    }
-    if v.len() < 48 {
-        return 0.0;
-    }
-    let k = v.len() * 9 / 10;
-    *v.select_nth_unstable_by(k, f64::total_cmp).1
+    let rings = (0..6).map(|ring| (ring, rh * (1.2 + 1.3 * ring as f64 / 5.0)));
+    ring_percentile(g, c, rings, 48, 48).unwrap_or(0.0)
 }
 
 /// Median gray on a circle of radius `r` around `c` (32 samples); `None` if off the image.
@@ -1865,16 +1866,7 @@ mod tests {
             Mat::new_rows_cols_with_default(200, 200, core::CV_8UC1, Scalar::all(90.0)).unwrap();
         // A hole only 8 gray levels darker than its body, on noise of ±4, beside a bright
         // edge (a spoke) running down the frame.
-        imgproc::circle(
-            &mut img,
-            Point::new(100, 100),
-            31,
-            Scalar::all(82.0),
-            -1,
-            imgproc::LINE_AA,
-            0,
-        )
-        .unwrap();
+        disc(&mut img, 31, [82.0; 3]);
         imgproc::rectangle(
             &mut img,
             core::Rect::new(150, 0, 50, 200),
@@ -1948,16 +1940,7 @@ mod tests {
             let r = core::Rect::new(100 - half, 100 - half, 2 * half, 2 * half);
             imgproc::rectangle(&mut img, r, Scalar::all(gray), -1, imgproc::LINE_8, 0).unwrap();
         }
-        imgproc::circle(
-            &mut img,
-            Point::new(100, 100),
-            31,
-            Scalar::all(60.0),
-            -1,
-            imgproc::LINE_8,
-            0,
-        )
-        .unwrap();
+        disc(&mut img, 31, [60.0; 3]);
         let g = Plane::new(&img).unwrap();
         let light = local_light(&g, Point2::new(100.0, 100.0), 31.0);
         assert!(light > 200.0, "{light}");
