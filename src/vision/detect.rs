@@ -687,8 +687,15 @@ impl<'m> Detector<'m> {
                 ..*h
             };
             let mut fits = locate(&model, thorough);
-            model = fit_rotor(&fits, n, &model, tol, scale_tol + 0.02);
-            if thorough {
+            let refit = fit_rotor(&fits, n, &model, tol, scale_tol + 0.02);
+            // Thorough: the holes located again where the refitted rotor puts them, unless
+            // it puts every one within `SETTLED_MOVE` of where they were looked for, from
+            // where the same starts find the same edges.
+            let moved = (0..n)
+                .map(|i| (refit.position(i, n) - model.position(i, n)).norm())
+                .fold(0.0, f64::max);
+            model = refit;
+            if thorough && moved > SETTLED_MOVE * rh {
                 fits = locate(&model, true);
                 model = fit_rotor(&fits, n, &model, tol, scale_tol + 0.02);
             }
@@ -1016,6 +1023,9 @@ const SEARCH_STEPS: i32 = 32;
 /// The partner search's pitch, in hole radii, and how many of its best rims it refines.
 const SEARCH_PITCH: f64 = 0.1;
 const SEARCH_PEAKS: usize = 3;
+/// How far (hole radii) a thorough refit may move every hole's place and still count as
+/// where the holes were looked for.
+const SETTLED_MOVE: f64 = 0.1;
 
 /// How far from the rotor axis, in bucket-circle radii, the scene's light surfaces are
 /// looked for (the light level occupancy and colour are read against): out past the rotor to
