@@ -791,21 +791,59 @@ impl<'m> Detector<'m> {
                 let gain = 2.0 * (std::f64::consts::PI * i as f64 / n as f64).sin();
                 let step = (SEARCH_PITCH * rh / gain.max(1e-3)).max(tol / SEARCH_STEPS as f64);
                 let k = ((tol / step).ceil() as i32).clamp(0, SEARCH_STEPS);
-                let mut rims: Vec<(f64, Point2<f64>)> = Vec::new();
-                for gy in -k..=k {
-                    for gx in -k..=k {
-                        let c = nominal + Vector2::new(gx as f64, gy as f64) * step;
-                        let r = (a - c).norm();
-                        if (c - nominal).norm() > tol || (r / rb - 1.0).abs() > scale_tol {
+                // The partner that the axis at grid cell (gx, gy) implies, scored by its
+                // rim; `None` for an axis or a scale the priors do not allow.
+                let rim = |gx: i32, gy: i32| -> Option<(f64, Point2<f64>)> {
+                    let c = nominal + Vector2::new(gx as f64, gy as f64) * step;
+                    let r = (a - c).norm();
+                    if (c - nominal).norm() > tol || (r / rb - 1.0).abs() > scale_tol {
+                        return None;
+                    }
+                    let b = c + turn * (a - c);
+                    let seen = rh * r / rb;
+                    let score = [0.9, 1.0, 1.1]
+                        .iter()
+                        .filter_map(|f| holes::ring_coherence(&e, b, f * seen))
+                        .fold(0.0, f64::max);
+                    Some((score, b))
+                };
+                // Coarse to fine: every other cell first, then every cell next to the best
+                // `SEARCH_COARSE` of them (partners half a hole radius apart), so most of
+                // the grid is never scored. Every partner lies within one fine step each
+                // way of a coarse cell's (0.14 hole radii, about 2 px), near enough for its
+                // rim to score among the best there.
+                let mut coarse: Vec<(f64, Point2<f64>, [i32; 2])> = Vec::new();
+                for gy in (-k..=k).step_by(2) {
+                    for gx in (-k..=k).step_by(2) {
+                        if let Some((score, b)) = rim(gx, gy) {
+                            coarse.push((score, b, [gx, gy]));
+                        }
+                    }
+                }
+                coarse.sort_by(|x, y| y.0.total_cmp(&x.0));
+                let mut rims: Vec<(f64, Point2<f64>)> =
+                    coarse.iter().map(|&(score, b, _)| (score, b)).collect();
+                let mut best: Vec<(Point2<f64>, [i32; 2])> = Vec::with_capacity(SEARCH_COARSE);
+                for &(_, b, cell) in &coarse {
+                    if best.len() == SEARCH_COARSE {
+                        break;
+                    }
+                    if best.iter().all(|(q, _)| (q - b).norm() >= 0.5 * rh) {
+                        best.push((b, cell));
+                    }
+                }
+                let mut scored: Vec<[i32; 2]> = Vec::new();
+                for (_, [cx, cy]) in best {
+                    for (dx, dy) in (-1..=1).flat_map(|dy| (-1..=1).map(move |dx| (dx, dy))) {
+                        let cell = [cx + dx, cy + dy];
+                        if (dx, dy) == (0, 0)
+                            || cell.iter().any(|v| v.abs() > k)
+                            || scored.contains(&cell)
+                        {
                             continue;
                         }
-                        let b = c + turn * (a - c);
-                        let seen = rh * r / rb;
-                        let score = [0.9, 1.0, 1.1]
-                            .iter()
-                            .filter_map(|f| holes::ring_coherence(&e, b, f * seen))
-                            .fold(0.0, f64::max);
-                        rims.push((score, b));
+                        scored.push(cell);
+                        rims.extend(rim(cell[0], cell[1]));
                     }
                 }
                 rims.sort_by(|x, y| y.0.total_cmp(&x.0));
@@ -1023,6 +1061,8 @@ const SEARCH_STEPS: i32 = 32;
 /// The partner search's pitch, in hole radii, and how many of its best rims it refines.
 const SEARCH_PITCH: f64 = 0.1;
 const SEARCH_PEAKS: usize = 3;
+/// How many of the coarse grid's best partners the search looks about at full pitch.
+const SEARCH_COARSE: usize = 12;
 /// How far (hole radii) a thorough refit may move every hole's place and still count as
 /// where the holes were looked for.
 const SETTLED_MOVE: f64 = 0.1;
