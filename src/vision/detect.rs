@@ -1425,6 +1425,10 @@ const CENTRE_CHROMA: f64 = 0.7;
 const CLEAR_HIGHLIGHT: f64 = 0.03;
 const CLEAR_TEXTURE: f64 = 0.1;
 const CLEAR_LIT: f64 = 0.65;
+/// How far above its median (a share of the scene's light level) the surface just outside
+/// a hole may shine before a highlight in the hole may be glare: a diffuse surface's light
+/// varies far less than that over a ring, a lamp's reflection far more.
+const GLARE_BESIDE: f64 = 0.25;
 
 /// Reads a hole found at `c`. A hole is a recess: darker than whatever surrounds it and
 /// than the scene's light surfaces, grey and flat. A tube's cap, coloured or clear, lifts
@@ -1495,6 +1499,9 @@ fn occupancy(
         }
         y += step;
     }
+    // Most of the centre clipped: glare or a light too bright for the camera, where how
+    // pale the cap is cannot be told.
+    let centre_clipped = 2 * clipped_centre.len() > clipped_centre.len() + inner_chroma.len();
     // A bright yellow or orange cap can clip a channel all over: its colour is then read
     // from the clipped samples, which understate its chroma rather than invent any.
     if chroma_hue.len() < 10 {
@@ -1572,11 +1579,22 @@ fn occupancy(
     let top_sat = top.iter().map(|t| t.2).sum::<f64>() / top.len() as f64;
     let occupied = evidence > 0.0;
     let mut confidence = evidence.abs().clamp(0.0, 1.0);
+    // Glare beside the hole: the surface just outside it shines far above its own median
+    // there. It may lie across the hole too, whitening a cap (or lighting an empty hole)
+    // as its surround, so that no part of the hole stands out as a highlight.
+    let glare = {
+        let rings = (0..3).map(|ring| (ring, rh * (1.3 + 0.15 * ring as f64)));
+        ring_percentile(g, c, rings, 48, 48)
+            .is_some_and(|p90| p90 - around > GLARE_BESIDE * around.max(0.25 * white))
+    };
     let color = occupied.then(|| {
         // Near the line between clear and coloured, be less sure.
         confidence = confidence.min(colored.abs().clamp(0.0, 1.0));
         if colourful < pri.clear_chroma {
-            if specular < CLEAR_HIGHLIGHT && texture < CLEAR_TEXTURE && floor < CLEAR_LIT {
+            let plain = specular < CLEAR_HIGHLIGHT && texture < CLEAR_TEXTURE && floor < CLEAR_LIT;
+            // A highlight in the hole where glare lies beside it is as likely that glare
+            // across an empty hole as a clear cap's gloss.
+            if plain || (specular >= CLEAR_HIGHLIGHT && glare) {
                 confidence = confidence.min(UNSURE);
             }
             return "clear";
@@ -1589,7 +1607,12 @@ fn occupancy(
                 let (name, edge) = palette.nearest(hue);
                 (name, edge / 6.0)
             }
-            None => name_hue(hue, top_sat, specular > CLEAR_HIGHLIGHT),
+            None => name_hue(
+                hue,
+                top_sat,
+                specular > CLEAR_HIGHLIGHT,
+                glare || centre_clipped,
+            ),
         };
         // Near a boundary between two colours, be less sure.
         confidence = confidence.min(sure.clamp(0.0, 1.0));
@@ -1627,7 +1650,7 @@ fn planar_residual(at: &[(f64, f64)], v: &[f64]) -> f64 {
 /// Names a cap's hue (degrees) where no palette was learned, from [`HUES`]; in red's range,
 /// a saturation below [`PINK_SATURATION`] makes it pink. Also returns how sure the name
 /// is: 1 from [`HUE_MARGIN`] inside its range and [`PINK_BAND`] from the pink line.
-fn name_hue(hue: f64, saturation: f64, highlight: bool) -> (&'static str, f64) {
+fn name_hue(hue: f64, saturation: f64, highlight: bool, washed: bool) -> (&'static str, f64) {
     let h = if hue >= 340.0 { hue - 360.0 } else { hue };
     let (name, lo, hi) = HUES
         .iter()
@@ -1641,6 +1664,9 @@ fn name_hue(hue: f64, saturation: f64, highlight: bool) -> (&'static str, f64) {
     let pale = (PINK_SATURATION - saturation) / PINK_BAND;
     match (pale > 0.0, highlight) {
         (false, _) => ("red", sure.min(-pale)),
+        // Pale where glare beside the hole or a clipped centre may have washed a red cap
+        // out as pale: pink as read, but unsure.
+        (true, false) if washed => ("pink", pale.min(UNSURE)),
         (true, false) => ("pink", pale),
         // Pale, but with a highlight that whitens a red cap as much: unsure either way.
         (true, true) => ("red", sure.min(UNSURE)),
@@ -1771,6 +1797,16 @@ mod tests {
         occupancy(&bgr, &g, Point2::new(100.0, 100.0), 31.0, 200.0, &priors())
     }
 
+    /// Fails unless `cues` read an empty hole, or a cap too unsure for a run to act on.
+    fn assert_no_sure_cap(cues: &Cues, what: &str) {
+        assert!(
+            !cues.occupied || cues.confidence < LOW_CONFIDENCE,
+            "{what} read as a sure {:?} cap at {}",
+            cues.color,
+            cues.confidence
+        );
+    }
+
     fn disc(img: &mut Mat, r: i32, bgr: [f64; 3]) {
         let c = Scalar::new(bgr[0], bgr[1], bgr[2], 0.0);
         imgproc::circle(img, Point::new(100, 100), r, c, -1, imgproc::LINE_8, 0).unwrap();
@@ -1884,12 +1920,7 @@ mod tests {
             disc(img, 28, green);
             disc(img, 18, [45.0; 3]);
         });
-        assert!(
-            !wall.occupied || wall.confidence < LOW_CONFIDENCE,
-            "{:?} {}",
-            wall.color,
-            wall.confidence
-        );
+        assert_no_sure_cap(&wall, "a green wall round a shadowed floor");
         // Lit like the scene's light surfaces, the grey centre is what a clear cap looks
         // like; the green round it is still the wall's, not the cap's.
         let lit = read(110.0, |img| {
@@ -2025,26 +2056,64 @@ mod tests {
     }
 
     #[test]
+    fn glare_beside_a_hole_or_a_clipped_centre_leaves_its_reading_unsure() {
+        // A lamp's reflection lying across an empty hole and out over the surface beside it.
+        let glare = |img: &mut Mat| {
+            let white = Scalar::all(255.0);
+            imgproc::circle(img, Point::new(115, 100), 36, white, -1, imgproc::LINE_8, 0).unwrap();
+        };
+        let empty = read(120.0, |img| {
+            disc(img, 31, [25.0; 3]);
+            glare(img);
+        });
+        assert_no_sure_cap(&empty, "glare across an empty hole");
+        // A clear cap's own gloss, the surface beside it plain: a sure clear cap.
+        let gloss = read(120.0, |img| {
+            disc(img, 31, [170.0; 3]);
+            let white = Scalar::all(255.0);
+            imgproc::circle(img, Point::new(108, 96), 8, white, -1, imgproc::LINE_8, 0).unwrap();
+        });
+        assert_eq!(gloss.color, Some("clear"));
+        assert!(gloss.confidence >= LOW_CONFIDENCE, "{}", gloss.confidence);
+        // A pale cap clipped in red all over its centre: a red one washed out is as pale.
+        let washed = read(235.0, |img| disc(img, 31, [200.0, 200.0, 255.0]));
+        assert_eq!(washed.color, Some("pink"));
+        assert!(washed.confidence < LOW_CONFIDENCE, "{}", washed.confidence);
+    }
+
+    #[test]
     fn pink_is_told_from_red_by_paleness_and_a_highlight_leaves_it_unsure() {
         // Saturated, well inside red's hues: red, sure.
-        let (name, sure) = name_hue(2.0, 0.85, false);
+        let (name, sure) = name_hue(2.0, 0.85, false, false);
         assert_eq!(name, "red");
         assert!(sure >= 1.0);
         // The same hue, pale: pink, sure (a renderer's tone curve turns pink's hue to red's).
-        let (name, sure) = name_hue(2.0, 0.4, false);
+        let (name, sure) = name_hue(2.0, 0.4, false, false);
         assert_eq!(name, "pink");
         assert!(sure >= 1.0);
         // Pale with a highlight: glare whitens red as much; unsure.
-        let (name, sure) = name_hue(2.0, 0.4, true);
+        let (name, sure) = name_hue(2.0, 0.4, true, false);
         assert_eq!(name, "red");
         assert!(sure < LOW_CONFIDENCE);
+        // Pale where it may be washed out (glare beside it, a clipped centre), with no
+        // highlight: pink as read, unsure; saturated red stays sure, as washing out never
+        // saturates.
+        let (name, sure) = name_hue(2.0, 0.4, false, true);
+        assert_eq!(name, "pink");
+        assert!(sure < LOW_CONFIDENCE);
+        let (name, sure) = name_hue(2.0, 0.85, false, true);
+        assert_eq!(name, "red");
+        assert!(sure >= 1.0);
         // Near the line between the two, unsure.
-        assert!(name_hue(2.0, 0.6, false).1 < LOW_CONFIDENCE);
+        assert!(name_hue(2.0, 0.6, false, false).1 < LOW_CONFIDENCE);
         // Pink's own hues are pink however saturated.
-        assert_eq!(name_hue(330.0, 0.9, false).0, "pink");
+        assert_eq!(name_hue(330.0, 0.9, false, false).0, "pink");
         // Purple's edge with pink lies at 305 degrees, unsure close to it.
-        assert_eq!(name_hue(290.0, 0.6, false), ("purple", 15.0 / HUE_MARGIN));
-        let (name, sure) = name_hue(307.0, 0.6, false);
+        assert_eq!(
+            name_hue(290.0, 0.6, false, false),
+            ("purple", 15.0 / HUE_MARGIN)
+        );
+        let (name, sure) = name_hue(307.0, 0.6, false, false);
         assert_eq!(name, "pink");
         assert!(sure < LOW_CONFIDENCE);
     }
