@@ -823,15 +823,11 @@ impl<'m> Detector<'m> {
                 coarse.sort_by(|x, y| y.0.total_cmp(&x.0));
                 let mut rims: Vec<(f64, Point2<f64>)> =
                     coarse.iter().map(|&(score, b, _)| (score, b)).collect();
-                let mut best: Vec<(Point2<f64>, [i32; 2])> = Vec::with_capacity(SEARCH_COARSE);
-                for &(_, b, cell) in &coarse {
-                    if best.len() == SEARCH_COARSE {
-                        break;
-                    }
-                    if best.iter().all(|(q, _)| (q - b).norm() >= 0.5 * rh) {
-                        best.push((b, cell));
-                    }
-                }
+                let best = spread(
+                    coarse.iter().map(|&(_, b, cell)| (b, cell)),
+                    SEARCH_COARSE,
+                    0.5 * rh,
+                );
                 let mut scored: Vec<[i32; 2]> = Vec::new();
                 for (_, [cx, cy]) in best {
                     for (dx, dy) in (-1..=1).flat_map(|dy| (-1..=1).map(move |dx| (dx, dy))) {
@@ -847,29 +843,21 @@ impl<'m> Detector<'m> {
                     }
                 }
                 rims.sort_by(|x, y| y.0.total_cmp(&x.0));
-                let mut peaks: Vec<Point2<f64>> = Vec::with_capacity(SEARCH_PEAKS);
-                for (_, b) in rims {
-                    if peaks.len() == SEARCH_PEAKS {
-                        break;
-                    }
-                    if peaks.iter().all(|q| (q - b).norm() >= 0.5 * rh) {
-                        peaks.push(b);
-                    }
-                }
+                let peaks = spread(
+                    rims.into_iter().map(|(_, b)| (b, ())),
+                    SEARCH_PEAKS,
+                    0.5 * rh,
+                );
                 let mut fits: Vec<holes::Refined> = peaks
                     .iter()
-                    .filter_map(|s| holes::refine(&e, *s, radius, Some(rh)))
+                    .filter_map(|(s, _)| holes::refine(&e, *s, radius, Some(rh)))
                     .filter(|f| fit_score(f) >= SEARCH_FIT)
                     .collect();
                 fits.sort_by(|x, y| fit_score(y).total_cmp(&fit_score(x)));
-                let mut kept: Vec<Point2<f64>> = Vec::new();
-                for f in fits {
-                    if kept.len() < 3 && !kept.iter().any(|q| (q - f.center).norm() < 0.35 * rh) {
-                        kept.push(f.center);
-                        through_pair(a, f.center, &mut found);
-                    }
+                for (c, _) in spread(fits.iter().map(|f| (f.center, ())), 3, 0.35 * rh) {
+                    through_pair(a, c, &mut found);
+                    holes_found.push(c);
                 }
-                holes_found.extend(kept);
             }
             (found, holes_found)
         };
@@ -1211,6 +1199,25 @@ fn read_mark(
         .fold(0.0f64, f64::max);
     let sure = ((contrast[best] - rival) / MARK_CONTRAST).clamp(0.0, 1.0);
     (best, (sure * 1000.0).round() / 1000.0)
+}
+
+/// From `ranked` (best first), up to `k` whose points lie at least `apart` px from every
+/// one taken before them.
+fn spread<T>(
+    ranked: impl IntoIterator<Item = (Point2<f64>, T)>,
+    k: usize,
+    apart: f64,
+) -> Vec<(Point2<f64>, T)> {
+    let mut kept: Vec<(Point2<f64>, T)> = Vec::with_capacity(k);
+    for (p, t) in ranked {
+        if kept.len() == k {
+            break;
+        }
+        if kept.iter().all(|(q, _)| (q - p).norm() >= apart) {
+            kept.push((p, t));
+        }
+    }
+    kept
 }
 
 /// Fits centre, radius and angle to the located holes (a similarity between the ideal
