@@ -1588,8 +1588,9 @@ fn occupancy(
     let mut confidence = evidence.abs().clamp(0.0, 1.0);
     // Glare beside the hole: the surface just outside it shines far above its own median
     // there. It may lie across the hole too, whitening a cap (or lighting an empty hole)
-    // as its surround, so that no part of the hole stands out as a highlight.
-    let glare = {
+    // as its surround, so that no part of the hole stands out as a highlight. Only a cap's
+    // reading uses it.
+    let glare = occupied && {
         let rings = (0..3).map(|ring| (ring, rh * (1.3 + 0.15 * ring as f64)));
         ring_percentile(g, c, rings, 48, 48)
             .is_some_and(|p90| p90 - around > GLARE_BESIDE * around.max(0.25 * white))
