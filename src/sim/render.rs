@@ -601,19 +601,63 @@ fn hash(seed: u64, x: i64, y: i64) -> f32 {
     (h >> 40) as f32 / (1u64 << 23) as f32 - 1.0
 }
 
-/// Smooth value noise in [-1, 1], one lattice cell per unit.
-fn vnoise(seed: u64, x: f64, y: f64) -> f32 {
-    let (xi, yi) = (ifloor(x), ifloor(y));
-    let (xf, yf) = (xi as f64, yi as f64);
-    let (tx, ty) = ((x - xf) as f32, (y - yf) as f32);
-    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
-    let a = hash(seed, xi, yi);
-    let b = hash(seed, xi + 1, yi);
-    let c = hash(seed, xi, yi + 1);
-    let d = hash(seed, xi + 1, yi + 1);
-    let top = a + (b - a) * sx;
-    let bottom = c + (d - c) * sx;
-    top + (bottom - top) * sy
+/// One texture's lattice, hashed a cell at a time: the renderer visits a frame's pixels row
+/// by row, and neighbouring pixels mostly fall in the cell (or on the point) the last one
+/// did, so a lattice keeps the hashes of the last cell and the last point it met. The values
+/// are exactly [`hash`]'s.
+struct Lattice {
+    seed: u64,
+    /// The last cell and its corners' hashes: (x, y), (x+1, y), (x, y+1), (x+1, y+1).
+    cell: Option<((i64, i64), [f32; 4])>,
+    /// The last point asked for by [`Lattice::at`], and its hash.
+    point: Option<((i64, i64), f32)>,
+}
+
+impl Lattice {
+    fn new(seed: u64) -> Self {
+        Lattice {
+            seed,
+            cell: None,
+            point: None,
+        }
+    }
+
+    /// [`hash`]`(seed, xi, yi)`.
+    fn at(&mut self, xi: i64, yi: i64) -> f32 {
+        match self.point {
+            Some((p, h)) if p == (xi, yi) => h,
+            _ => {
+                let h = hash(self.seed, xi, yi);
+                self.point = Some(((xi, yi), h));
+                h
+            }
+        }
+    }
+
+    /// Smooth value noise in [-1, 1], one lattice cell per unit.
+    fn noise(&mut self, x: f64, y: f64) -> f32 {
+        let (xi, yi) = (ifloor(x), ifloor(y));
+        let (xf, yf) = (xi as f64, yi as f64);
+        let (tx, ty) = ((x - xf) as f32, (y - yf) as f32);
+        let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
+        let [a, b, c, d] = match self.cell {
+            Some((cell, k)) if cell == (xi, yi) => k,
+            _ => {
+                let s = self.seed;
+                let k = [
+                    hash(s, xi, yi),
+                    hash(s, xi + 1, yi),
+                    hash(s, xi, yi + 1),
+                    hash(s, xi + 1, yi + 1),
+                ];
+                self.cell = Some(((xi, yi), k));
+                k
+            }
+        };
+        let top = a + (b - a) * sx;
+        let bottom = c + (d - c) * sx;
+        top + (bottom - top) * sy
+    }
 }
 
 /// `x.floor() as i64`, exactly, without a call into libm: the target has no rounding
@@ -789,14 +833,25 @@ fn draw_base(
     let nut = 0.36 * p.hub;
     let axle = 0.1 * p.hub;
     let shadow = 3.5;
+    let (mut grain, mut coarse, mut fine) = (
+        Lattice::new(seed ^ 7),
+        Lattice::new(seed ^ 1),
+        Lattice::new(seed ^ 2),
+    );
+    let (mut body_tex, mut rings, mut spots, mut hub_rings) = (
+        Lattice::new(seed ^ 3),
+        Lattice::new(seed ^ 4),
+        Lattice::new(seed ^ 5),
+        Lattice::new(seed ^ 6),
+    );
     cv.apply(center, None, |q, out| {
         let d = q.norm();
         let (wx, wy) = (center.x + q.x, center.y + q.y);
-        let grain = hash(seed ^ 7, ifloor(wx * 5.0), ifloor(wy * 5.0));
+        let grain = grain.at(ifloor(wx * 5.0), ifloor(wy * 5.0));
         let mut v = layered(s, d, &radii, |k| match k {
             0 => {
-                let tex = 7.0 * vnoise(seed ^ 1, wx / 9.0, wy / 9.0)
-                    + 3.0 * vnoise(seed ^ 2, wx / 2.0, wy / 2.0)
+                let tex = 7.0 * coarse.noise(wx / 9.0, wy / 9.0)
+                    + 3.0 * fine.noise(wx / 2.0, wy / 2.0)
                     + 3.0 * grain;
                 let sh = 1.0 - 0.45 * (1.0 - smoothstep(p.body, p.body + shadow, d)) as f32;
                 px(bench, sh, tex * sh, 0.3)
@@ -805,7 +860,7 @@ fn draw_base(
                 let t = ((d - (p.body - 1.6)) / 1.6).clamp(0.0, 1.0);
                 let facing = facing(q, d, light);
                 let k = 1.0 - 0.42 * t * t + 0.12 * t * facing;
-                let tex = 2.5 * vnoise(seed ^ 3, wx / 6.0, wy / 6.0) + 1.2 * grain;
+                let tex = 2.5 * body_tex.noise(wx / 6.0, wy / 6.0) + 1.2 * grain;
                 px(body, k as f32, tex, 0.7)
             }
             2 => {
@@ -816,8 +871,8 @@ fn draw_base(
             4 => {
                 // Rotor frame: brushing is concentric and turns with the rotor.
                 let (rx, ry) = (cr * q.x + sr * q.y, -sr * q.x + cr * q.y);
-                let ring = hash(seed ^ 4, ifloor(d * 4.0), 0);
-                let spot = vnoise(seed ^ 5, rx / 7.0, ry / 7.0);
+                let ring = rings.at(ifloor(d * 4.0), 0);
+                let spot = spots.noise(rx / 7.0, ry / 7.0);
                 let phi = q.y.atan2(q.x);
                 let sheen = 5.0 * (2.0 * (phi - light_angle)).cos() as f32;
                 let bevel = smoothstep(p.rotor - 0.7, p.rotor, d) as f32;
@@ -831,7 +886,7 @@ fn draw_base(
                 )
             }
             _ => {
-                let ring = hash(seed ^ 6, ifloor(d * 6.0), 1);
+                let ring = hub_rings.at(ifloor(d * 6.0), 1);
                 let groove = (0.2 - (d - 0.78 * p.hub).abs()).max(-1.0);
                 let g = 1.0 - 0.5 * cover(groove, s);
                 let edge = 1.0 - 0.3 * smoothstep(p.hub - 0.4, p.hub, d) as f32;
@@ -1212,16 +1267,33 @@ pub fn render(m: &Machine, scene: &Scene) -> Result<(Mat, Truth), VisionError> {
     let (mu, mv) = (w as f64 / 2.0, h as f64 / 2.0);
     let corner2 = mu * mu + mv * mv;
     let wb = scene.white_balance.map(|x| x as f32);
+    // The terms of the light that depend on the column alone, computed once a frame (the
+    // same operations in the same order: the same bits).
+    let columns: Vec<(f64, f64)> = (0..w)
+        .map(|u| {
+            let du = u as f64 - mu;
+            (scene.gradient[0] * du / 1000.0, du * du)
+        })
+        .collect();
     for v in 0..h {
         let dv = v as f64 - mv;
-        for u in 0..w {
-            let du = u as f64 - mu;
+        let (row_gradient, dv2) = (scene.gradient[1] * dv / 1000.0, dv * dv);
+        // The glare spots that reach this row (`e < 30` somewhere on it).
+        let spots: Vec<&Glare> = scene
+            .glare
+            .iter()
+            .filter(|g| {
+                let gy = v as f64 - g.center_px[1];
+                gy * gy / (2.0 * g.radius_px * g.radius_px).max(1e-6) < 30.0
+            })
+            .collect();
+        for (u, &(col_gradient, du2)) in columns.iter().enumerate() {
             let light = scene.gain
-                * (1.0 + scene.gradient[0] * du / 1000.0 + scene.gradient[1] * dv / 1000.0)
-                * (1.0 - 0.16 * (du * du + dv * dv) / corner2);
+                * (1.0 + col_gradient + row_gradient)
+                * (1.0 - 0.16 * (du2 + dv2) / corner2);
             let light = light.max(0.02) as f32;
             let mut glare = 0.0;
-            for g in &scene.glare {
+            for g in &spots {
                 let (gx, gy) = (u as f64 - g.center_px[0], v as f64 - g.center_px[1]);
                 let e = (gx * gx + gy * gy) / (2.0 * g.radius_px * g.radius_px).max(1e-6);
                 if e < 30.0 {
