@@ -8,8 +8,8 @@
 //! over the pty and over the Duet HTTP API alike; the tests at the end cut in-process runs,
 //! whose board loses power with them.
 //!
-//! The served benches' cameras draw clean frames: what is tested here is the kill and the
-//! resume. Vision under hard light is measured on its own (`labrun eval`, `labrun trials`);
+//! The served benches' cameras draw clean frames, in the camera's 640×360 mode
+//! ([`quarter_camera`]): what is tested here is the kill and the resume. Vision under hard light is measured on its own (`labrun eval`, `labrun trials`);
 //! on a hard bench a glare-pulled fit, read at 0.58, once sent a gripper 1.6 mm wide of a
 //! tube, which a crash test would then report as a resume that lost it.
 #![cfg(feature = "sim-server")] // needs the whole runtime: the default features
@@ -47,22 +47,61 @@ const KINDS: [&str; 11] = [
 /// How many evenly spread points the run is killed at, beside the aimed ones.
 const POINTS: usize = 24;
 
-/// The protocol compiled, and its dry-run program: the lines a run sends at least (a detect
-/// that looks again sends more).
-fn dna() -> (Compiled, Program) {
-    let c = labrun::driver::compile_file(&common::root().join(PROTOCOL), None).unwrap();
+/// The protocol's machine with its camera in its 640×360 mode (the C270 has one), written
+/// as a machine file in `dir`: the bench as it is, with a quarter of the pixels to draw and
+/// to read. These tests run about a hundred whole protocols, each of about twenty detects,
+/// and drawing the simulated frames is most of their time; vision at the full resolution
+/// is measured by `labrun eval` and `labrun trials`.
+fn quarter_camera(protocol: &str, dir: &Path) -> PathBuf {
+    let c = labrun::driver::compile_file(&common::root().join(protocol), None).unwrap();
+    let mut m = c.machine;
+    m.name = format!("{}-640x360", m.name);
+    let cam = &mut m.camera;
+    let k = 640.0 / f64::from(cam.resolution[0]);
+    cam.resolution = [640, (f64::from(cam.resolution[1]) * k).round() as u32];
+    (cam.fx, cam.fy, cam.cx, cam.cy) = (k * cam.fx, k * cam.fy, k * cam.cx, k * cam.cy);
+    let path = dir.join("machine-640x360.yaml");
+    std::fs::write(&path, serde_yaml::to_string(&m).unwrap()).unwrap();
+    path
+}
+
+/// The protocol compiled on the machine in `machine`, and its dry-run program: the lines a
+/// run sends at least (a detect that looks again sends more).
+fn dna(machine: &Path) -> (Compiled, Program) {
+    let c = labrun::driver::compile_file(
+        &common::root().join(PROTOCOL),
+        Some(machine.to_str().unwrap()),
+    )
+    .unwrap();
     let program = codegen::generate(&c.plan, &c.machine, Options::default()).unwrap();
     (c, program)
 }
 
 /// Whether the run has reached the point to kill it at: its journal shows `at` lines sent
-/// and a line that contains every part of `marker` (parts joined by ` && `).
-fn reached(journal: &Path, at: usize, marker: &str) -> bool {
-    std::fs::read_to_string(journal).is_ok_and(|t| {
-        t.matches("\"ev\":\"sent\"").count() >= at
-            && t.lines()
-                .any(|l| marker.split(" && ").all(|m| l.contains(m)))
-    })
+/// and a line that contains every part of `marker` (parts joined by ` && `). The journal is
+/// read as it grows, each call reading only what was appended since the last: a run is
+/// polled every millisecond, and its journal grows to hundreds of kilobytes.
+fn reached(at: usize, marker: &str) -> impl FnMut(&Path) -> bool + '_ {
+    use std::io::{Read, Seek, SeekFrom};
+    let (mut offset, mut pending, mut sent, mut marked) = (0u64, Vec::new(), 0, false);
+    move |journal| {
+        let Ok(mut f) = std::fs::File::open(journal) else {
+            return false;
+        };
+        let mut fresh = Vec::new();
+        if f.seek(SeekFrom::Start(offset)).is_err() || f.read_to_end(&mut fresh).is_err() {
+            return false;
+        }
+        offset += fresh.len() as u64;
+        pending.extend_from_slice(&fresh);
+        while let Some(end) = pending.iter().position(|&b| b == b'\n') {
+            let line: Vec<u8> = pending.drain(..=end).collect();
+            let line = String::from_utf8_lossy(&line);
+            sent += line.matches("\"ev\":\"sent\"").count();
+            marked |= marker.split(" && ").all(|m| line.contains(m));
+        }
+        sent >= at && marked
+    }
 }
 
 /// Runs `labrun ARGS --runs RUNS` and kills it with SIGKILL as soon as `ready` says so of
@@ -84,15 +123,19 @@ fn kill_when(
         .spawn()
         .unwrap();
     let start = Instant::now();
+    let mut dir = None;
     loop {
         if let Some(status) = child.try_wait().unwrap() {
             return Err(format!("the run ended ({status}) before {what}"));
         }
-        if let Some(d) = common::run_dir(runs) {
+        if dir.is_none() {
+            dir = common::run_dir(runs);
+        }
+        if let Some(d) = &dir {
             if ready(&d.join("journal.jsonl")) {
                 child.kill().unwrap(); // SIGKILL
                 child.wait().unwrap();
-                return Ok(d);
+                return Ok(d.clone());
             }
         }
         if start.elapsed() > Duration::from_secs(600) {
@@ -201,9 +244,10 @@ fn kill_and_resume(k: usize, point: &Point, board: Board) -> Result<Ended, Strin
     let tmp = tempfile::tempdir().unwrap();
     let link = std::env::temp_dir().join(format!("labrun-crash-{}-{k}", std::process::id()));
     let seed = 100 + k as u64;
+    let machine = quarter_camera(PROTOCOL, tmp.path());
     // The board: the pty simulator, or the same kind of bench served by the Duet HTTP API
     // (fast-forward).
-    let (c, bench) = common::bench_in(PROTOCOL, seed, Conditions::Clean);
+    let (c, bench) = common::bench_on(PROTOCOL, Some(&machine), seed, Conditions::Clean);
     let (pty, http) = match board {
         Board::Pty => {
             let server =
@@ -231,11 +275,15 @@ fn kill_and_resume(k: usize, point: &Point, board: Board) -> Result<Ended, Strin
         _ => unreachable!("one board serves the run"),
     };
     let runs = tmp.path().join("runs");
-    let args = [PROTOCOL, flag, &target];
+    let machine_arg = machine.to_str().unwrap();
+    let args = [PROTOCOL, "--machine", machine_arg, flag, &target];
     let killed = match point {
-        Point::Lines(at) => kill_when(&args, &runs, &format!("{at} lines were sent"), |j| {
-            reached(j, *at, "")
-        }),
+        Point::Lines(at) => kill_when(
+            &args,
+            &runs,
+            &format!("{at} lines were sent"),
+            reached(*at, ""),
+        ),
         Point::Break(..) | Point::Operator(..) => {
             let what = match point {
                 Point::Break(command, nth, _) => {
@@ -357,7 +405,8 @@ fn kill_everywhere(points: &[Point], board: Board, first: usize) -> Vec<Ended> {
 
 #[test]
 fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says() {
-    let (c, program) = dna();
+    let tmp = tempfile::tempdir().unwrap();
+    let (c, program) = dna(&quarter_camera(PROTOCOL, tmp.path()));
     let total = program.commands().count();
     let mut points: Vec<Point> = (0..POINTS)
         .map(|k| Point::Lines(1 + k * (total - 2) / (POINTS - 1)))
@@ -390,7 +439,8 @@ fn a_run_killed_at_any_point_resumes_and_every_tube_ends_where_the_protocol_says
 #[test]
 fn a_run_over_http_killed_and_resumed_ends_where_the_protocol_says() {
     const HTTP_POINTS: usize = 6;
-    let (c, program) = dna();
+    let tmp = tempfile::tempdir().unwrap();
+    let (c, program) = dna(&quarter_camera(PROTOCOL, tmp.path()));
     let total = program.commands().count();
     let mut points: Vec<Point> = (0..HTTP_POINTS)
         .map(|i| Point::Lines((2 * i + 1) * total / (2 * HTTP_POINTS)))
@@ -501,9 +551,12 @@ enum Aim {
 /// the kill is aimed at (a move under way, a tube in the gripper) lasts hundreds of
 /// milliseconds, not the few a fast-forward run takes: a late poll still finds it.
 fn killed_sim_run(protocol: &str, runs: &Path, at: usize, marker: &str) -> PathBuf {
-    kill_when(&[protocol, "--realtime"], runs, "it was killed", |j| {
-        reached(j, at, marker)
-    })
+    kill_when(
+        &[protocol, "--realtime"],
+        runs,
+        "it was killed",
+        reached(at, marker),
+    )
     .expect("the run is killed")
 }
 
@@ -610,7 +663,9 @@ fn a_finished_run_has_nothing_to_resume() {
 #[test]
 fn an_in_process_run_cut_off_anywhere_in_a_spin_resumes_on_a_board_that_lost_power() {
     let tmp = tempfile::tempdir().unwrap();
-    let clean = common::CleanRun::of("protocols/minimal.proto", &tmp.path().join("runs"));
+    let minimal = "protocols/minimal.proto";
+    let machine = quarter_camera(minimal, tmp.path());
+    let clean = common::CleanRun::on(minimal, Some(&machine), &tmp.path().join("runs"));
     let records = &clean.records;
     let end_ledger = clean.end_ledger();
     let on = "M42 P0 S1";
@@ -626,21 +681,19 @@ fn an_in_process_run_cut_off_anywhere_in_a_spin_resumes_on_a_board_that_lost_pow
         .map(|(i, _)| i)
         .collect();
     assert!(cuts.len() >= 8, "{cuts:?}");
-    let mut failures = Vec::new();
-    for (k, &cut) in cuts.iter().enumerate() {
+    let resume = |k: usize, cut: usize| -> Result<(), String> {
         let dir = clean.cut(&tmp.path().join(format!("cut{k}")), cut);
         let at = format!("{} {}", records[cut]["ev"], records[cut]["gcode"]);
         let (code, out, err) = common::labrun_in(&["resume".as_ref(), dir.as_os_str()]);
         if code != 0 {
-            failures.push(format!("cut after `{at}`: exit {code}\n{out}{err}"));
-            continue;
+            return Err(format!("cut after `{at}`: exit {code}\n{out}{err}"));
         }
         let after = labrun::exec::journal::read(&dir.join("journal.jsonl"))
             .unwrap()
             .values();
         let end = after.last().unwrap();
         if end["ev"] != "end" || end["ledger"] != end_ledger {
-            failures.push(format!("cut after `{at}`: ended with {end}"));
+            return Err(format!("cut after `{at}`: ended with {end}"));
         }
         // Once the on line has gone out, the resume must switch the centrifuge off, and a
         // board that lost power only after configuring its ports.
@@ -652,12 +705,38 @@ fn an_in_process_run_cut_off_anywhere_in_a_spin_resumes_on_a_board_that_lost_pow
         let first_off = sent.iter().position(|l| *l == "M42 P0 S0");
         let port = sent.iter().position(|l| l.starts_with("M950 P0"));
         if !matches!((port, first_off), (Some(p), Some(o)) if p < o) {
-            failures.push(format!(
+            return Err(format!(
                 "cut after `{at}`: the resume sent {sent:?} (the port must be configured before the off line)"
             ));
         }
-    }
+        Ok(())
+    };
+    let failures = two_at_a_time(&cuts, |k, &cut| resume(k, cut));
     assert!(failures.is_empty(), "{}", failures.join("\n\n"));
+}
+
+/// Calls `f(k, item)` on every item, two at a time (one a core), and gathers the errors in
+/// the items' order.
+fn two_at_a_time<T: Sync>(
+    items: &[T],
+    f: impl Fn(usize, &T) -> Result<(), String> + Sync,
+) -> Vec<String> {
+    let run = |parity: usize| {
+        items
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| k % 2 == parity)
+            .filter_map(|(k, item)| f(k, item).err().map(|e| (k, e)))
+            .collect::<Vec<_>>()
+    };
+    let mut failures: Vec<(usize, String)> = std::thread::scope(|s| {
+        let odd = s.spawn(|| run(1));
+        let mut even = run(0);
+        even.extend(odd.join().expect("a resume panicked"));
+        even
+    });
+    failures.sort_by_key(|(k, _)| *k);
+    failures.into_iter().map(|(_, e)| e).collect()
 }
 
 /// DNA extraction on the in-process simulator, cut off in the first step of every kind it
@@ -671,7 +750,8 @@ fn an_in_process_run_cut_off_anywhere_in_a_spin_resumes_on_a_board_that_lost_pow
 #[test]
 fn an_in_process_run_cut_off_in_every_kind_of_step_resumes_on_a_board_that_lost_power() {
     let tmp = tempfile::tempdir().unwrap();
-    let clean = common::CleanRun::of("protocols/dna_extraction.proto", &tmp.path().join("runs"));
+    let machine = quarter_camera(PROTOCOL, tmp.path());
+    let clean = common::CleanRun::on(PROTOCOL, Some(&machine), &tmp.path().join("runs"));
     let records = &clean.records;
     let end_ledger = clean.end_ledger();
     // The first step of each kind: its record's index, its `done`'s, and the record.
@@ -725,18 +805,7 @@ fn an_in_process_run_cut_off_in_every_kind_of_step_resumes_on_a_board_that_lost_
         }
         Ok(())
     };
-    // Two at a time, one a core.
-    let run = |part: Vec<(usize, &(usize, serde_json::Value))>| {
-        part.into_iter()
-            .filter_map(|(k, (cut, step))| resume(k, *cut, step).err())
-            .collect::<Vec<_>>()
-    };
-    let (even, odd): (Vec<_>, Vec<_>) = cuts.iter().enumerate().partition(|(k, _)| k % 2 == 0);
-    let failures: Vec<String> = std::thread::scope(|s| {
-        let a = s.spawn(|| run(even));
-        let b = run(odd);
-        a.join().unwrap().into_iter().chain(b).collect()
-    });
+    let failures = two_at_a_time(&cuts, |k, (cut, step)| resume(k, *cut, step));
     assert!(cuts.len() >= 30, "{} cuts", cuts.len());
     assert!(failures.is_empty(), "{}", failures.join("\n\n"));
 }

@@ -148,7 +148,17 @@ pub struct CleanRun {
 impl CleanRun {
     /// Runs `protocol` (a path from the crate root) with its run folder under `runs`.
     pub fn of(protocol: &str, runs: &Path) -> CleanRun {
-        let (code, _, err) = labrun_in(&[protocol.as_ref(), "--runs".as_ref(), runs.as_os_str()]);
+        Self::on(protocol, None, runs)
+    }
+
+    /// The same on the machine `machine` (a machine YAML file) rather than the protocol's.
+    pub fn on(protocol: &str, machine: Option<&Path>, runs: &Path) -> CleanRun {
+        let mut args: Vec<&std::ffi::OsStr> =
+            vec![protocol.as_ref(), "--runs".as_ref(), runs.as_os_str()];
+        if let Some(m) = machine {
+            args.extend(["--machine".as_ref(), m.as_os_str()]);
+        }
+        let (code, _, err) = labrun_in(&args);
         assert_eq!(code, 0, "{err}");
         let dir = run_dir(runs).expect("the run has a folder");
         let text = std::fs::read_to_string(dir.join("journal.jsonl")).unwrap();
@@ -216,7 +226,22 @@ pub fn bench_in(
     labrun::driver::Compiled,
     std::sync::Arc<std::sync::Mutex<labrun::sim::Bench>>,
 ) {
-    let c = labrun::driver::compile_file(&root().join(protocol), None).expect("it compiles");
+    bench_on(protocol, None, seed, conditions)
+}
+
+#[cfg(feature = "sim-server")]
+/// The same on the machine `machine` (a machine YAML file) rather than the protocol's.
+pub fn bench_on(
+    protocol: &str,
+    machine: Option<&Path>,
+    seed: u64,
+    conditions: labrun::sim::render::Conditions,
+) -> (
+    labrun::driver::Compiled,
+    std::sync::Arc<std::sync::Mutex<labrun::sim::Bench>>,
+) {
+    let machine = machine.map(|m| m.to_str().expect("a UTF-8 path"));
+    let c = labrun::driver::compile_file(&root().join(protocol), machine).expect("it compiles");
     let bench = std::sync::Arc::new(std::sync::Mutex::new(labrun::sim::Bench::for_plan(
         &c.machine, &c.plan, conditions, seed,
     )));
