@@ -52,6 +52,21 @@ fn start_from_page(s: &Session, protocol: &str) {
     s.find("#go").click();
 }
 
+/// Whether the Stop button is disabled, and whether it is drawn red.
+fn stop_look(s: &Session) -> (bool, bool) {
+    serde_json::from_value(s.eval(
+        "const b = document.getElementById('stop'); return [b.disabled, getComputedStyle(b).backgroundColor === 'rgb(192, 57, 43)']",
+    ))
+    .unwrap()
+}
+
+/// How much wider than the window the page is, in CSS pixels (0: no sideways scroll).
+fn overflow_x(s: &Session) -> i64 {
+    s.eval("return document.documentElement.scrollWidth - document.documentElement.clientWidth")
+        .as_i64()
+        .unwrap()
+}
+
 fn how_it_ended(s: &Session, secs: u64) -> String {
     s.wait_for(
         "the run to end",
@@ -81,6 +96,14 @@ fn the_bench_page_follows_a_run_step_by_step_and_shows_where_every_tube_ends() {
     screenshot(&s, "bench-idle");
     start_from_page(&s, "minimal.proto");
     assert_eq!(how_it_ended(&s, 120), "finished");
+    // A run that ended has no time left, and its Stop is greyed out, not a red button that
+    // does nothing.
+    assert_eq!(s.find("#left").text(), "", "time left after the end");
+    assert_eq!(
+        stop_look(&s),
+        (true, false),
+        "(disabled, red) after the end"
+    );
     let c = labrun::driver::compile_file(&common::root().join("protocols/minimal.proto"), None)
         .unwrap();
     let seen: Vec<u64> = serde_json::from_value(s.eval("return window.seen")).unwrap();
@@ -147,6 +170,12 @@ fn the_operator_answers_each_request_with_a_click_and_stop_is_a_safe_stop() {
         messages.push(s.find("#message").text());
         if k == 0 {
             screenshot(&s, "bench-operator");
+            // A narrow window, with the dialog up and the log's long lines: nothing may
+            // push the page sideways.
+            s.resize(700, 900);
+            assert_eq!(overflow_x(&s), 0, "the page scrolls sideways at 700 px");
+            screenshot(&s, "bench-operator-narrow");
+            s.resize(1280, 1100);
         }
         s.find("#continue").click();
     }
@@ -160,6 +189,7 @@ fn the_operator_answers_each_request_with_a_click_and_stop_is_a_safe_stop() {
         60,
         "return Number(document.getElementById('step').dataset.n || 0) >= 3",
     );
+    assert_eq!(stop_look(&s), (false, true), "(disabled, red) during a run");
     s.find("#stop").click();
     assert_eq!(how_it_ended(&s, 120), "stopped safely");
     let log = s.find("#log").text();
@@ -206,4 +236,12 @@ fn an_invalid_protocol_shows_its_diagnostic_with_the_label() {
     assert!(gcode.as_str().unwrap().starts_with("; labrun"), "{gcode}");
     s.eval("document.getElementById('checked').scrollIntoView(); return true");
     screenshot(&s, "protocol-checked");
+    // The G-code preview open, its long lines, the pictures: all inside a narrow window.
+    s.eval("document.querySelector('#checked details').open = true; return true");
+    s.resize(700, 900);
+    assert_eq!(
+        overflow_x(&s),
+        0,
+        "the checked protocol scrolls the page sideways at 700 px"
+    );
 }

@@ -167,6 +167,15 @@ impl Session {
         }
     }
 
+    /// Sets the browser window's outer size, in CSS pixels.
+    pub fn resize(&self, width: u32, height: u32) {
+        self.cmd(
+            "POST",
+            "/window/rect",
+            Some(json!({"width": width, "height": height})),
+        );
+    }
+
     /// A screenshot of the page, as PNG bytes.
     pub fn screenshot(&self) -> Vec<u8> {
         let v = self.cmd("GET", "/screenshot", None);
