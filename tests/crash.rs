@@ -9,9 +9,10 @@
 //! whose board loses power with them.
 //!
 //! The served benches' cameras draw clean frames, in the camera's 640×360 mode
-//! ([`quarter_camera`]): what is tested here is the kill and the resume. Vision under hard light is measured on its own (`labrun eval`, `labrun trials`);
-//! on a hard bench a glare-pulled fit, read at 0.58, once sent a gripper 1.6 mm wide of a
-//! tube, which a crash test would then report as a resume that lost it.
+//! ([`quarter_camera`]): what is tested here is the kill and the resume. Vision under hard
+//! light is measured on its own (`labrun eval`, `labrun trials`); on a hard bench a
+//! glare-pulled fit, read at 0.58, once sent a gripper 1.6 mm wide of a tube, which a crash
+//! test would then report as a resume that lost it.
 #![cfg(feature = "sim-server")] // needs the whole runtime: the default features
 
 mod common;
