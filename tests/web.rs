@@ -14,8 +14,13 @@ use labrun::web::{WebOptions, WebServer};
 use serde_json::{json, Value};
 
 fn start(runs: &Path, token: Option<&str>) -> WebServer {
+    start_on("127.0.0.1:0", runs, token)
+}
+
+/// The same, listening on `listen`.
+fn start_on(listen: &str, runs: &Path, token: Option<&str>) -> WebServer {
     WebServer::start(WebOptions {
-        listen: "127.0.0.1:0".into(),
+        listen: listen.into(),
         token: token.map(str::to_owned),
         runs: runs.to_path_buf(),
         protocols: common::root().join("protocols"),
@@ -240,6 +245,26 @@ fn a_queued_run_is_watched_step_by_step_and_ends_where_the_protocol_says() {
     assert_eq!(status, 200);
     assert_eq!(runs["runs"][0]["id"], id.as_str());
     assert_eq!(runs["runs"][0]["state"], "finished");
+    assert_eq!(runs["runs"][0]["records"], journal.len());
+    // The list follows the journal on the disk: cut off halfway (as a crash leaves it), the
+    // run is listed as cut off and offered for a resume; whole again, it is finished.
+    let path = tmp.path().join(&id).join("journal.jsonl");
+    let whole = std::fs::read_to_string(&path).unwrap();
+    let half: String = whole
+        .lines()
+        .take(journal.len() / 2)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&path, &half).unwrap();
+    let (_, runs) = get(&s, "/api/runs");
+    assert_eq!(runs["runs"][0]["state"], "cut off", "{}", runs["runs"][0]);
+    assert_eq!(runs["runs"][0]["records"], journal.len() / 2);
+    let (_, bench) = get(&s, "/api/bench");
+    assert_eq!(bench["interrupted"], json!([id.as_str()]));
+    std::fs::write(&path, &whole).unwrap();
+    let (_, runs) = get(&s, "/api/runs");
+    assert_eq!(runs["runs"][0]["state"], "finished");
+    assert_eq!(get(&s, "/api/bench").1["interrupted"], json!([]));
     let (status, detail) = get(&s, &format!("/api/runs/{id}"));
     assert_eq!(status, 200);
     assert_eq!(detail["records"].as_array().unwrap().len(), journal.len());
@@ -310,6 +335,41 @@ fn the_operator_answers_from_the_page_and_stop_is_a_safe_stop() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    s.shutdown();
+}
+
+/// Off loopback, a server given no token makes one (128 bits, as hex) and every change
+/// needs it; reading does not.
+#[test]
+fn a_server_off_loopback_makes_a_token_and_every_change_needs_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = start_on("0.0.0.0:0", tmp.path(), None);
+    let token = s.token().expect("a token, off loopback").to_owned();
+    assert!(
+        token.len() == 32 && token.bytes().all(|b| b.is_ascii_hexdigit()),
+        "{token}"
+    );
+    let other = start_on("0.0.0.0:0", tmp.path(), None);
+    assert_ne!(
+        other.token(),
+        Some(token.as_str()),
+        "each server its own token"
+    );
+    other.shutdown();
+    let body = json!({"protocol": "minimal.proto"}).to_string();
+    let json_type = ("Content-Type", "application/json");
+    let (status, _) = request(&s, "POST", "/api/runs", &[json_type], body.as_bytes());
+    assert_eq!(status, 401, "no token");
+    let bearer = format!("Bearer {token}");
+    let (status, reply) = request(
+        &s,
+        "POST",
+        "/api/runs",
+        &[json_type, ("Authorization", bearer.as_str())],
+        body.as_bytes(),
+    );
+    assert_eq!(status, 202, "{}", String::from_utf8_lossy(&reply));
+    assert_eq!(get(&s, "/api/bench").0, 200, "reading needs no token");
     s.shutdown();
 }
 

@@ -321,29 +321,77 @@ fn ending(records: &[Value]) -> &'static str {
     }
 }
 
+/// What the run list shows of a journal: its first record, how many records it holds and
+/// how it ends. Kept by run id with the journal's length and modification time, and read
+/// again only when either changes: a finished run's journal is read once, not at every
+/// request for the list or the page.
+#[derive(Debug, Clone)]
+pub(crate) struct Summary {
+    stamp: (u64, Option<std::time::SystemTime>),
+    first: Value,
+    records: usize,
+    ending: &'static str,
+}
+
+/// Run `id`'s summary, from the cache while its journal is unchanged.
+fn summary(shared: &Shared, id: &str) -> Summary {
+    let journal = shared.opts.runs.join(id).join("journal.jsonl");
+    let stamp = std::fs::metadata(&journal).map_or((0, None), |m| (m.len(), m.modified().ok()));
+    let cached = shared
+        .summaries
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .get(id)
+        .filter(|s| s.stamp == stamp && stamp.1.is_some())
+        .cloned();
+    if let Some(s) = cached {
+        return s;
+    }
+    // Read with no lock held.
+    let recs = records(&shared.opts.runs.join(id));
+    let s = Summary {
+        stamp,
+        first: recs.first().cloned().unwrap_or(Value::Null),
+        records: recs.len(),
+        ending: ending(&recs),
+    };
+    shared
+        .summaries
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .insert(id.to_owned(), s.clone());
+    s
+}
+
 fn runs(shared: &Shared) -> Value {
     let current = shared.lock().current.as_ref().map(|c| c.id.clone());
-    let list: Vec<Value> = run_ids(shared)
-        .into_iter()
+    let ids = run_ids(shared);
+    let list: Vec<Value> = ids
+        .iter()
         .take(200)
         .map(|id| {
-            let recs = records(&shared.opts.runs.join(&id));
-            let first = recs.first().cloned().unwrap_or(Value::Null);
+            let s = summary(shared, id);
             let state = if current.as_deref() == Some(id.as_str()) {
                 "running"
             } else {
-                ending(&recs)
+                s.ending
             };
             json!({
                 "id": id,
-                "protocol": first["protocol"],
-                "backend": first["backend"],
-                "steps": first["steps"],
-                "records": recs.len(),
+                "protocol": s.first["protocol"],
+                "backend": s.first["backend"],
+                "steps": s.first["steps"],
+                "records": s.records,
                 "state": state,
             })
         })
         .collect();
+    // Forget the runs whose folders are gone.
+    shared
+        .summaries
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .retain(|id, _| ids.contains(id));
     json!({ "runs": list })
 }
 
@@ -354,7 +402,7 @@ fn interrupted(shared: &Shared) -> Vec<String> {
         .into_iter()
         .take(50)
         .filter(|id| current.as_deref() != Some(id.as_str()))
-        .filter(|id| ending(&records(&shared.opts.runs.join(id))) == "cut off")
+        .filter(|id| summary(shared, id).ending == "cut off")
         .collect()
 }
 

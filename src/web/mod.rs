@@ -46,12 +46,6 @@ pub enum WebError {
         help("is another labrun serve (or another server) on that port? pick one with --listen HOST:PORT")
     )]
     Listen { addr: String, why: String },
-    #[error("{addr} is not a loopback address, and no token was given")]
-    #[diagnostic(
-        code(labrun::web::token),
-        help("on any address but loopback every change needs a token: give one with --token, or leave it out for one generated and printed at start")
-    )]
-    NoToken { addr: String },
     #[error("the machine `{spec}` cannot be loaded")]
     #[diagnostic(code(labrun::web::machine))]
     Machine { spec: String },
@@ -132,6 +126,8 @@ pub(crate) struct Shared {
     pub answer: Mutex<Option<SyncSender<()>>>,
     pub hub: Hub,
     pub clients: AtomicUsize,
+    /// What the run list shows of each journal, by run id (see `api::summary`).
+    pub summaries: Mutex<std::collections::HashMap<String, api::Summary>>,
 }
 
 impl Shared {
@@ -245,6 +241,7 @@ impl WebServer {
             answer: Mutex::new(None),
             hub: Hub::default(),
             clients: AtomicUsize::new(0),
+            summaries: Mutex::default(),
         });
         let server = Arc::new(server);
         let mut threads = Vec::new();
