@@ -218,6 +218,59 @@ fn render_then_eval_through_the_cli() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// A frame whose truth disagrees with what vision read is listed by `labrun eval`, with
+/// the bucket and both readings, and a confident one first of all.
+#[test]
+fn eval_lists_each_failed_frame_with_its_buckets() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path().display().to_string();
+    let o = labrun(&["render", "--seed", "5", "--n", "3", "--clean", &d]);
+    assert_eq!(o.status.code(), Some(0));
+    // Frame 1's truth says bucket 1 holds the opposite of what the frame shows.
+    let json = tmp.path().join("frame_0001.json");
+    let mut t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let b = &mut t["buckets"][0];
+    let want = if b["occupied"] == true {
+        let seen = format!(
+            "bucket 1: empty read as {} at ",
+            b["color"].as_str().unwrap()
+        );
+        b["occupied"] = false.into();
+        b["color"] = serde_json::Value::Null;
+        seen
+    } else {
+        b["occupied"] = true.into();
+        b["color"] = "red".into();
+        "bucket 1: red read as empty at ".to_owned()
+    };
+    std::fs::write(&json, t.to_string()).unwrap();
+    let o = labrun(&["eval", &d, "--preset", "default", "--json"]);
+    assert_eq!(o.status.code(), Some(0));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["all_right"], 2, "{r}");
+    let failures = r["failures"].as_array().unwrap();
+    assert_eq!(failures.len(), 1, "{r}");
+    let f = &failures[0];
+    assert!(
+        f["image"].as_str().unwrap().ends_with("frame_0001.png"),
+        "{f}"
+    );
+    let problem = f["problems"][0].as_str().unwrap();
+    assert!(problem.starts_with(&want), "{problem}, not {want}…");
+    // Clean frames: vision is sure of what it read, so the truth's tube is a confident error.
+    assert_eq!(f["confident"], true, "{f}");
+    assert_eq!(r["confidently_wrong"], 1, "{r}");
+    let text = labrun(&["eval", &d, "--preset", "default"]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains(&format!(
+            "frames a run would act on wrongly:\n    frame_0001.png: {want}"
+        )),
+        "{text}"
+    );
+}
+
 #[test]
 fn calibrate_writes_the_machine_file_it_was_given() {
     let dir = std::env::temp_dir().join(format!("labrun-cli-cal-{}", std::process::id()));

@@ -100,6 +100,8 @@ pub struct FrameResult {
     /// the nominal camera pose gives), and the calibrated plane homography.
     pub gantry_errors_mm: [Vec<f64>; 3],
     pub elapsed_ms: f64,
+    /// What went wrong, a line each, as [`FrameFailure::problems`] lists it.
+    pub problems: Vec<String>,
 }
 
 impl FrameResult {
@@ -181,8 +183,35 @@ pub struct Report {
     /// the plane homography calibrated at the nominal capture pose.
     pub gantry_error_mm: GantryErrors,
     pub elapsed_ms: Quantiles,
-    /// The frames that were not all right, for a look.
-    pub failures: Vec<String>,
+    /// The frames that were not all right, for a look: every one a run would have acted on
+    /// wrongly (a confident error), then the others, up to [`MAX_FAILURES`] in all.
+    pub failures: Vec<FrameFailure>,
+}
+
+/// How many failed frames a report lists.
+pub const MAX_FAILURES: usize = 50;
+
+/// A frame that was not all right.
+#[derive(Debug, Clone, Serialize)]
+pub struct FrameFailure {
+    pub image: String,
+    /// Whether a run would have acted on something wrong here: a wrong reading or an
+    /// invented bucket at a confidence of at least [`LOW_CONFIDENCE`], or a bucket reached
+    /// for more than the removal tolerance off.
+    pub confident: bool,
+    /// Each bucket that went wrong, numbered from 1 as the machine file numbers them
+    /// ("bucket 2: red read as empty at 0.91"), or "no rotor found".
+    pub problems: Vec<String>,
+}
+
+/// A bucket's contents as a failure line names them: its colour, "a tube" with none, or
+/// "empty".
+fn contents(occupied: bool, color: &Option<String>) -> String {
+    match (occupied, color) {
+        (false, _) => "empty".into(),
+        (true, Some(c)) => c.clone(),
+        (true, None) => "a tube".into(),
+    }
 }
 
 /// Compares a detection with its ground truth.
@@ -196,10 +225,11 @@ pub fn score(d: &Detection, t: &FrameTruth, hole_px: f64) -> FrameResult {
     if d.rotor_center_px.is_none() {
         r.no_rotor = true;
         r.missed = t.buckets.len();
+        r.problems.push("no rotor found".into());
         return r;
     }
     let matches = match_buckets(d, t, hole_px);
-    for (tb, m) in t.buckets.iter().zip(&matches) {
+    for (k, (tb, m)) in t.buckets.iter().zip(&matches).enumerate() {
         match *m {
             Some((i, dist)) => {
                 let b = &d.buckets[i];
@@ -228,8 +258,25 @@ pub fn score(d: &Detection, t: &FrameTruth, hole_px: f64) -> FrameResult {
                 } else if wrong {
                     r.confident_wrong += 1;
                 }
+                if wrong {
+                    r.problems.push(format!(
+                        "bucket {}: {} read as {} at {:.2}{}",
+                        k + 1,
+                        contents(tb.occupied, &tb.color),
+                        contents(b.occupied, &b.color),
+                        b.confidence,
+                        if b.confidence < LOW_CONFIDENCE {
+                            " (flagged)"
+                        } else {
+                            ""
+                        }
+                    ));
+                }
             }
-            _ => r.missed += 1,
+            _ => {
+                r.missed += 1;
+                r.problems.push(format!("bucket {}: missed", k + 1));
+            }
         }
     }
     r.spurious = d.buckets.len() - matches.iter().flatten().count();
@@ -240,6 +287,10 @@ pub fn score(d: &Detection, t: &FrameTruth, hole_px: f64) -> FrameResult {
             if b.confidence >= LOW_CONFIDENCE {
                 r.confident_wrong += 1;
             }
+            r.problems.push(format!(
+                "a bucket invented at ({:.0}, {:.0}) px at {:.2}",
+                b.center_px[0], b.center_px[1], b.confidence
+            ));
         }
     }
     r
@@ -314,7 +365,10 @@ pub fn evaluate(m: &Machine, preset: Preset, dir: &Path) -> Result<Report, Visio
         let img = load_image(&name, m)?;
         let d = detector.detect(&img, &name)?;
         let mut r = score(&d, &truth, hole_px);
-        (r.gantry_errors_mm, r.confident_misplaced) = gantry_errors(m, &d, &truth, &plane, hole_px);
+        let misplaced;
+        (r.gantry_errors_mm, misplaced) = gantry_errors(m, &d, &truth, &plane, hole_px);
+        r.confident_misplaced = misplaced.len();
+        r.problems.extend(misplaced);
         if family.is_none() {
             family = truth.family.clone();
         }
@@ -352,15 +406,17 @@ pub fn calibrated_plane(m: &Machine) -> Result<PlaneMap, VisionError> {
 /// Gantry errors of the matched buckets, by the three methods (see [`FrameResult`]), and
 /// how many of them a run would act on and reach for further off than the removal
 /// tolerance.
+/// Each found bucket's gantry error by the three methods, and a line for each bucket a run
+/// would reach for more than the removal tolerance off.
 fn gantry_errors(
     m: &Machine,
     d: &Detection,
     t: &FrameTruth,
     plane: &PlaneMap,
     hole_px: f64,
-) -> ([Vec<f64>; 3], usize) {
+) -> ([Vec<f64>; 3], Vec<String>) {
     let mut out: [Vec<f64>; 3] = Default::default();
-    let mut misplaced = 0;
+    let mut misplaced = Vec::new();
     let nominal = PlaneCamera::at_capture(m)
         .to_px(Point2::new(m.centrifuge.center[0], m.centrifuge.center[1]));
     let Some(rotor_deg) = t.rotor_deg() else {
@@ -374,7 +430,11 @@ fn gantry_errors(
         let err = |g: [f64; 2]| (Point2::new(g[0], g[1]) - truth).norm();
         let reported = err(b.gantry_mm);
         if b.confidence >= LOW_CONFIDENCE && reported > crate::machine::GRIP_TOLERANCE_MM {
-            misplaced += 1;
+            misplaced.push(format!(
+                "bucket {}: {reported:.2} mm off at {:.2}",
+                i + 1,
+                b.confidence
+            ));
         }
         out[0].push(reported);
         out[1].push(err(angle_radius_to_gantry(m, nominal, px)));
@@ -487,13 +547,25 @@ fn summarize(preset: Preset, family: String, results: Vec<FrameResult>) -> Repor
             ),
         },
         elapsed_ms: quantiles(results.iter().map(|r| r.elapsed_ms).collect()),
-        failures: results
-            .iter()
-            .filter(|r| !r.all_right())
-            .map(|r| r.image.clone())
-            .take(50)
-            .collect(),
+        failures: failures(&results),
     }
+}
+
+/// The frames to list: every confident error first, then the other failures, in the
+/// frames' order within each, up to [`MAX_FAILURES`].
+fn failures(results: &[FrameResult]) -> Vec<FrameFailure> {
+    let mut list: Vec<FrameFailure> = results
+        .iter()
+        .filter(|r| !r.all_right() || r.confident_misplaced > 0)
+        .map(|r| FrameFailure {
+            image: r.image.clone(),
+            confident: r.confident_wrong + r.confident_misplaced > 0,
+            problems: r.problems.clone(),
+        })
+        .collect();
+    list.sort_by_key(|f| !f.confident);
+    list.truncate(MAX_FAILURES);
+    list
 }
 
 impl Report {
@@ -571,6 +643,37 @@ impl Report {
             );
         }
         out.pop();
-        out + "\n"
+        out.push('\n');
+        // The frames themselves: every confident error, then a few of the rest.
+        const OTHERS: usize = 10;
+        let name = |f: &FrameFailure| {
+            Path::new(&f.image)
+                .file_name()
+                .map_or(f.image.clone(), |n| n.to_string_lossy().into_owned())
+        };
+        let (sure, unsure): (Vec<&FrameFailure>, Vec<&FrameFailure>) =
+            self.failures.iter().partition(|f| f.confident);
+        if !sure.is_empty() {
+            out += "  frames a run would act on wrongly:\n";
+        }
+        for f in &sure {
+            out += &format!("    {}: {}\n", name(f), f.problems.join("; "));
+        }
+        let failed = self.frames - self.all_right;
+        let shown = unsure.len().min(OTHERS);
+        if shown > 0 {
+            out += "  frames not all right, where vision said it was unsure or missed a bucket:\n";
+        }
+        for f in &unsure[..shown] {
+            out += &format!("    {}: {}\n", name(f), f.problems.join("; "));
+        }
+        let listed = sure.len() + shown;
+        if failed > listed {
+            out += &format!(
+                "    and {} more not all right (`--json` lists up to {MAX_FAILURES})\n",
+                failed.saturating_sub(listed)
+            );
+        }
+        out
     }
 }
