@@ -64,7 +64,7 @@ components:
 paths:
   /api/bench:
     get:
-      summary: The bench, the run under way, the queue, and runs that were cut off
+      summary: The bench, the run under way, the queue, and runs that ended early
       responses:
         "200":
           description: the bench
@@ -83,7 +83,11 @@ paths:
                   done: { type: array, items: { type: object } }
                   watchers: { type: integer }
                   protocols: { type: array, items: { type: string } }
-                  interrupted: { type: array, items: { type: string } }
+                  interrupted:
+                    type: array
+                    items: { type: string }
+                    description: the newest 50 runs' ids that were cut off or stopped early, not under way nor queued for a resume
+
   /api/runs:
     get:
       summary: The run folders under runs/, newest first (at most 200)
@@ -208,7 +212,51 @@ paths:
                   state: { type: string }
                   frames: { type: integer }
                   records: { type: array, items: { type: object } }
+                  resume:
+                    type: object
+                    nullable: true
+                    description: for a run that ended early and is not under way, what a resume would meet
+                    properties:
+                      moving:
+                        type: object
+                        nullable: true
+                        description: the tube being moved when the run ended, and the two places it may be settled at
+                        properties:
+                          tube: { type: string }
+                          from: { type: string }
+                          to: { type: string }
+                      refused:
+                        type: object
+                        nullable: true
+                        description: what refuses a resume with nothing settled (labrun::resume::in_doubt until the operator says where `moving.tube` is)
+                        properties:
+                          code: { type: string }
+                          message: { type: string }
         "404": { description: no such run, content: { application/json: { schema: { $ref: "#/components/schemas/Error" } } } }
+  /api/runs/{id}/resume:
+    post:
+      summary: Carry on a run that ended early, on a simulated bench rebuilt as its journal left it (as `labrun resume`)
+      description: |
+        Each tube the operator settles is checked as `labrun resume --tube TUBE=PLACE` checks
+        it, and the journal records it (by "the web page (Resume)") when the resume starts.
+        Nothing in the run folder changes when the request is refused.
+      security: [{ token: [] }, {}]
+      parameters: [{ $ref: "#/components/parameters/id" }]
+      requestBody:
+        content:
+          application/json:
+            schema:
+              type: object
+              properties:
+                tubes:
+                  type: object
+                  additionalProperties: { type: string }
+                  description: a tube in doubt and the place it is at (where it came from or where it was going, as `resume.moving` gives them)
+      responses:
+        "202": { description: the resume is queued }
+        "400": { description: the body is not of this shape, content: { application/json: { schema: { $ref: "#/components/schemas/Error" } } } }
+        "404": { description: no such run, content: { application/json: { schema: { $ref: "#/components/schemas/Error" } } } }
+        "409": { description: "refused, with `labrun resume`'s code (labrun::resume::in_doubt, ::settle, ::finished, ...), or labrun::web::busy (under way or queued), labrun::web::resume_board (the run used a board)", content: { application/json: { schema: { $ref: "#/components/schemas/Error" } } } }
   /api/runs/{id}/stop:
     post:
       summary: Stop the run under way safely (as SIGINT does)
@@ -246,6 +294,17 @@ paths:
             image/jpeg:
               schema: { type: string, format: binary }
         "404": { description: no such run or frame, content: { application/json: { schema: { $ref: "#/components/schemas/Error" } } } }
+  /api/runs/{id}/archive:
+    get:
+      summary: The run folder as one tar file (its journal, plan.json and frames; regular files only, no link followed)
+      parameters: [{ $ref: "#/components/parameters/id" }]
+      responses:
+        "200":
+          description: the archive, every file under the run's id
+          content:
+            application/x-tar:
+              schema: { type: string, format: binary }
+        "404": { description: no such run, content: { application/json: { schema: { $ref: "#/components/schemas/Error" } } } }
   /api/events:
     get:
       summary: Server-Sent Events, live

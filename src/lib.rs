@@ -29,6 +29,8 @@ pub mod backend;
 #[cfg(feature = "vision")]
 pub mod exec;
 #[cfg(feature = "vision")]
+pub mod runfolder;
+#[cfg(feature = "vision")]
 pub mod sim;
 #[cfg(feature = "vision")]
 pub mod trials;

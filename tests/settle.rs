@@ -14,19 +14,6 @@ use std::path::Path;
 
 use serde_json::Value;
 
-/// The journal's index of the acknowledged grip on the first loaded tube.
-fn grip_on_first_load(records: &[Value]) -> usize {
-    let load = records
-        .iter()
-        .find(|r| r["ev"] == "step" && r["action"] == "load")
-        .map(|r| r["step"].clone())
-        .expect("the run loads a tube");
-    records
-        .iter()
-        .position(|r| r["ev"] == "ack" && r["step"] == load && r["gcode"] == "M280 P0 S20")
-        .expect("the load grips its tube")
-}
-
 fn records(dir: &Path) -> Vec<Value> {
     labrun::exec::journal::read(&dir.join("journal.jsonl"))
         .unwrap()
@@ -39,7 +26,7 @@ fn a_tube_in_doubt_is_settled_by_the_operator_and_the_run_ends_as_a_clean_one() 
     let clean = common::CleanRun::of("protocols/minimal.proto", &tmp.path().join("runs"));
     let end = clean.records.last().unwrap().clone();
     assert_eq!(end["ev"], "end");
-    let cut = grip_on_first_load(&clean.records);
+    let cut = common::grip_on_first_load(&clean.records);
     for (k, place) in ["rack.A1", "bucket 1"].into_iter().enumerate() {
         let dir = clean.cut(&tmp.path().join(format!("cut{k}")), cut);
         // Without a word from the operator, the resume refuses.
@@ -90,7 +77,7 @@ fn a_tube_in_doubt_is_settled_by_the_operator_and_the_run_ends_as_a_clean_one() 
 fn a_settlement_that_cannot_be_true_is_refused_and_the_folder_is_left_as_it_was() {
     let tmp = tempfile::tempdir().unwrap();
     let clean = common::CleanRun::of("protocols/minimal.proto", &tmp.path().join("runs"));
-    let cut = grip_on_first_load(&clean.records);
+    let cut = common::grip_on_first_load(&clean.records);
     let dir = clean.cut(&tmp.path().join("cut"), cut);
     let before = std::fs::read(dir.join("journal.jsonl")).unwrap();
     for (said, why) in [

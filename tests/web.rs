@@ -207,12 +207,7 @@ fn a_queued_run_is_watched_step_by_step_and_ends_where_the_protocol_says() {
             )
         })
         .collect();
-    let want: Vec<(String, String)> = c
-        .plan
-        .final_locations
-        .iter()
-        .map(|(t, p)| (t.clone(), p.to_string()))
-        .collect();
+    let want = common::final_places(&c.plan);
     assert_eq!(at, want);
     // The run folder is a run folder as `labrun FILE` writes it, and the API shows it.
     let journal = labrun::exec::journal::read(&tmp.path().join(&id).join("journal.jsonl"))
@@ -540,5 +535,193 @@ fn a_protocol_is_checked_without_running_it_as_the_command_line_checks_it() {
         .as_str()
         .unwrap()
         .contains("no such slot"));
+    s.shutdown();
+}
+
+/// Halfway through the first spin's acknowledged lines: the centrifuge may still be on.
+fn inside_first_spin(records: &[Value]) -> usize {
+    let spin = records
+        .iter()
+        .find(|r| r["ev"] == "step" && r["action"] == "spin")
+        .map(|r| r["step"].clone())
+        .expect("the run spins");
+    let acks: Vec<usize> = (0..records.len())
+        .filter(|&i| records[i]["ev"] == "ack" && records[i]["step"] == spin)
+        .collect();
+    assert!(acks.len() >= 4, "{acks:?}");
+    acks[acks.len() / 2]
+}
+
+#[test]
+fn a_run_that_ended_early_is_resumed_from_the_page_and_a_tube_in_doubt_is_settled_first() {
+    let tmp = tempfile::tempdir().unwrap();
+    let clean = common::CleanRun::of("protocols/minimal.proto", &tmp.path().join("clean"));
+    let end = clean.end_ledger();
+    let runs = tmp.path().join("runs");
+    let grip = clean.cut(
+        &runs.join("a-grip"),
+        common::grip_on_first_load(&clean.records),
+    );
+    clean.cut(&runs.join("b-spin"), inside_first_spin(&clean.records));
+    let journal = |id: &str| std::fs::read(runs.join(id).join("journal.jsonl")).unwrap();
+    let s = start(&runs, None);
+    let (_, bench) = get(&s, "/api/bench");
+    assert_eq!(bench["interrupted"], json!(["b-spin", "a-grip"]), "{bench}");
+
+    // The power went with the gripper closed on `sample`: the page is told which tube, and
+    // the two places it may be, and that a resume refuses until someone says which.
+    let (status, detail) = get(&s, "/api/runs/a-grip");
+    assert_eq!(status, 200);
+    let resume = &detail["resume"];
+    assert_eq!(
+        resume["moving"],
+        json!({"tube": "sample", "from": "rack.A1", "to": "bucket 1"}),
+        "{resume}"
+    );
+    assert_eq!(
+        resume["refused"]["code"], "labrun::resume::in_doubt",
+        "{resume}"
+    );
+    let before = journal("a-grip");
+    for (body, status, code) in [
+        (json!({}), 409, "labrun::resume::in_doubt"),
+        (
+            json!({"tubes": {"sample": "rack.B3"}}),
+            409,
+            "labrun::resume::settle",
+        ),
+        (
+            json!({"tubes": {"balance": "rack.A2"}}),
+            409,
+            "labrun::resume::settle",
+        ),
+        (json!({"tubes": {"sample": 1}}), 400, "labrun::web::body"),
+        (
+            json!({"tubes": ["sample=rack.A1"]}),
+            400,
+            "labrun::web::body",
+        ),
+    ] {
+        let (got, reply) = post(&s, "/api/runs/a-grip/resume", &body);
+        assert_eq!(got, status, "{body}: {reply}");
+        assert_eq!(reply["error"]["code"], code, "{body}: {reply}");
+        assert_eq!(journal("a-grip"), before, "{body}: the journal changed");
+    }
+    assert_eq!(post(&s, "/api/runs/no-such-run/resume", &json!({})).0, 404);
+
+    // Settled in its bucket, the run carries on from there and ends as the clean run did;
+    // the journal records who said so.
+    let mut w = Watcher::open(&s);
+    let (status, queued) = post(
+        &s,
+        "/api/runs/a-grip/resume",
+        &json!({"tubes": {"sample": "bucket 1"}}),
+    );
+    assert_eq!(status, 202, "{queued}");
+    let events = w.until("ended");
+    let started = &events.iter().find(|e| e.0 == "started").unwrap().1;
+    assert_eq!(started["run"], "a-grip");
+    assert_eq!(started["resumed"], true);
+    let ended = &events.last().unwrap().1;
+    assert_eq!(ended["how"], "finished", "{ended}");
+    let records = labrun::exec::journal::read(&runs.join("a-grip").join("journal.jsonl"))
+        .unwrap()
+        .values();
+    let settle = records
+        .iter()
+        .find(|r| r["ev"] == "settle")
+        .expect("the settlement is journalled");
+    assert_eq!(settle["tube"], "sample");
+    assert_eq!(settle["at"], "bucket 1");
+    assert_eq!(settle["by"], "the web page (Resume)");
+    let last = records.last().unwrap();
+    assert_eq!(last["ev"], "end", "{last}");
+    assert_eq!(last["ledger"], end);
+    // The tube went into its bucket before the power went: it is not picked again.
+    let grips = |rs: &[Value]| {
+        rs.iter()
+            .filter(|r| r["ev"] == "ack" && r["gcode"] == "M280 P0 S20")
+            .count()
+    };
+    assert_eq!(grips(&records), grips(&clean.records));
+
+    // Cut off inside a spin, nothing is in doubt: Resume alone carries it on.
+    let (_, detail) = get(&s, "/api/runs/b-spin");
+    assert_eq!(detail["resume"]["refused"], Value::Null, "{detail}");
+    let (status, queued) = post(&s, "/api/runs/b-spin/resume", &json!({}));
+    assert_eq!(status, 202, "{queued}");
+    let ended = w.until("ended").pop().unwrap().1;
+    assert_eq!(ended["run"], "b-spin");
+    assert_eq!(ended["how"], "finished", "{ended}");
+    let records = labrun::exec::journal::read(&runs.join("b-spin").join("journal.jsonl"))
+        .unwrap()
+        .values();
+    assert_eq!(records.last().unwrap()["ledger"], end);
+
+    // Both finished: nothing is offered, and a resume is refused as the command line
+    // refuses it.
+    assert_eq!(get(&s, "/api/bench").1["interrupted"], json!([]));
+    assert_eq!(get(&s, "/api/runs/a-grip").1["resume"], Value::Null);
+    let (status, reply) = post(&s, "/api/runs/a-grip/resume", &json!({}));
+    assert_eq!(status, 409);
+    assert_eq!(reply["error"]["code"], "labrun::resume::finished");
+    assert!(grip.join("journal.jsonl").is_file());
+    s.shutdown();
+}
+
+#[test]
+fn a_run_folder_downloads_as_one_archive_of_its_own_files_and_nothing_else() {
+    let tmp = tempfile::tempdir().unwrap();
+    let clean = common::CleanRun::of("protocols/minimal.proto", &tmp.path().join("runs"));
+    let id = clean
+        .dir
+        .file_name()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned();
+    // A link in the folder to a file outside it, and one to a folder outside it: neither
+    // may carry anything out.
+    let outside = tmp.path().join("secret.txt");
+    std::fs::write(&outside, "not the run's").unwrap();
+    std::os::unix::fs::symlink(&outside, clean.dir.join("link.txt")).unwrap();
+    std::os::unix::fs::symlink(tmp.path(), clean.dir.join("up")).unwrap();
+    let s = start(&tmp.path().join("runs"), None);
+    let (status, body) = request(&s, "GET", &format!("/api/runs/{id}/archive"), &[], b"");
+    assert_eq!(status, 200);
+    let mut got: Vec<(String, Vec<u8>)> = Vec::new();
+    let mut ar = tar::Archive::new(body.as_slice());
+    for e in ar.entries().unwrap() {
+        let mut e = e.unwrap();
+        assert_eq!(e.header().entry_type(), tar::EntryType::Regular);
+        let path = e.path().unwrap().to_string_lossy().into_owned();
+        let mut bytes = Vec::new();
+        e.read_to_end(&mut bytes).unwrap();
+        got.push((path, bytes));
+    }
+    // Exactly the folder's regular files, under the run's name, byte for byte.
+    let mut want: Vec<(String, Vec<u8>)> = Vec::new();
+    for sub in ["", "frames"] {
+        for e in std::fs::read_dir(clean.dir.join(sub)).unwrap() {
+            let e = e.unwrap();
+            if e.file_type().unwrap().is_file() {
+                let rel = std::path::Path::new(sub).join(e.file_name());
+                want.push((
+                    format!("{id}/{}", rel.display()),
+                    std::fs::read(e.path()).unwrap(),
+                ));
+            }
+        }
+    }
+    got.sort();
+    want.sort();
+    let names = |v: &[(String, Vec<u8>)]| v.iter().map(|f| f.0.clone()).collect::<Vec<_>>();
+    assert_eq!(names(&got), names(&want));
+    assert!(got.iter().any(|f| f.0.ends_with("/journal.jsonl")));
+    assert!(got.iter().filter(|f| f.0.contains("/frames/")).count() >= 3);
+    assert_eq!(got, want);
+    assert_eq!(
+        request(&s, "GET", "/api/runs/no-such-run/archive", &[], b"").0,
+        404
+    );
     s.shutdown();
 }

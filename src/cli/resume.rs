@@ -7,11 +7,11 @@ use clap::Args;
 use serde_json::{json, Value};
 
 use super::link::{on_board, Board};
-use super::{compile, EXIT_INPUT, EXIT_OK};
-use crate::driver::Compiled;
-use crate::exec::journal::{Backend, JournalCode};
+use super::{EXIT_INPUT, EXIT_OK};
+use crate::exec::journal::Backend;
 use crate::exec::resume::{Centrifuge, Ending};
 use crate::exec::{journal, Journal, Replay, ResumeError, Start, Where};
+use crate::runfolder::{self, torn_note, FolderError, RunFolder};
 
 #[derive(Args, Debug)]
 pub(crate) struct ResumeArgs {
@@ -40,14 +40,6 @@ pub(crate) struct StatusArgs {
     json: bool,
 }
 
-/// A run folder read back: the plan recompiled and checked against `plan.json`, and the
-/// journal replayed against it.
-struct Loaded {
-    c: Compiled,
-    replay: Replay,
-    journal: journal::Read,
-}
-
 fn refuse(e: ResumeError) -> u8 {
     match e {
         ResumeError::Record(j) => eprint!("{}", j.render(super::style())),
@@ -56,75 +48,25 @@ fn refuse(e: ResumeError) -> u8 {
     EXIT_INPUT
 }
 
-fn load(dir: &Path) -> Result<Loaded, u8> {
-    let read = journal::read(&dir.join("journal.jsonl")).map_err(|e| refuse(e.into()))?;
-    let run = &read.run;
-    // The run folder's plan, as the run started it.
-    let recorded: Option<Value> = std::fs::read(dir.join("plan.json"))
-        .ok()
-        .and_then(|b| serde_json::from_slice(&b).ok());
-    if let Some(protocol) = recorded
-        .as_ref()
-        .and_then(|p| p["protocol"].as_str())
-        .filter(|p| *p != run.protocol)
-    {
-        let line = &read.lines[0];
-        return Err(refuse(
-            read.problem(
-                JournalCode::OtherProtocol,
-                read.key_span(line, "protocol"),
-                format!(
-                    "the journal is of the protocol `{}`, but the run folder's plan.json is of `{protocol}`",
-                    run.protocol
-                ),
-                format!("`{}`", run.protocol),
-                "a journal resumes only in its own run folder, beside the plan.json its run wrote; put it back where it came from",
-            )
-            .into(),
-        ));
+/// The run folder read back ([`runfolder::load`]), or the exit code once what refused it
+/// is printed.
+fn load(dir: &Path) -> Result<RunFolder, u8> {
+    match runfolder::load(dir) {
+        Ok(f) => {
+            super::report(&f.compiled.warnings);
+            Ok(f)
+        }
+        Err(FolderError::Resume(e)) => Err(refuse(e)),
+        Err(FolderError::Protocol(d)) => {
+            super::report(&d);
+            Err(EXIT_INPUT)
+        }
     }
-    // The protocol as it was named, or where it was, if the run started elsewhere.
-    let file = std::iter::once(&run.file)
-        .chain(run.file_abs.as_ref())
-        .map(PathBuf::from)
-        .find(|p| p.is_file())
-        .ok_or_else(|| {
-            refuse(ResumeError::Journal {
-                why: format!("its protocol {} is not there any more", run.file),
-            })
-        })?;
-    let c = compile(&file, run.machine_arg.as_deref())?;
-    let now = serde_json::to_value(&c.plan).ok();
-    if recorded.is_none() || recorded != now {
-        return Err(refuse(ResumeError::PlanChanged {
-            why: format!(
-                "the plan compiled from {} differs from the run's plan.json",
-                file.display()
-            ),
-        }));
-    }
-    let replay = Replay::from_journal(&c.plan, &c.machine, &read).map_err(refuse)?;
-    Ok(Loaded {
-        c,
-        replay,
-        journal: read,
-    })
-}
-
-/// What `status` and `resume` say of a last line a crash cut short.
-fn torn_note(j: &journal::Read) -> Option<String> {
-    j.torn.map(|s| {
-        format!(
-            "the journal's last line (line {}, {} bytes) was cut short by the crash: it was never finished, so what it announced never happened; it is left out",
-            j.lines.len() + 1,
-            s.len()
-        )
-    })
 }
 
 pub(crate) fn resume(a: ResumeArgs) -> u8 {
-    let Loaded {
-        c,
+    let RunFolder {
+        compiled: c,
         mut replay,
         journal: read,
     } = match load(&a.dir) {
@@ -161,7 +103,7 @@ pub(crate) fn resume(a: ResumeArgs) -> u8 {
     };
     let t = read.lines.last().map_or(0.0, |l| l.record.t());
     for (tube, at, said) in &settled {
-        if let Err(e) = journal.settled(tube, at, said, t) {
+        if let Err(e) = journal.settled(tube, at, said, "the command line (resume --tube)", t) {
             return refuse_folder(e);
         }
         eprintln!("labrun: settled: `{tube}` is at {at}, as the command line says; the journal records it");
@@ -212,8 +154,8 @@ fn refuse_folder(e: std::io::Error) -> u8 {
 }
 
 pub(crate) fn status(a: StatusArgs) -> u8 {
-    let Loaded {
-        c,
+    let RunFolder {
+        compiled: c,
         replay: r,
         journal: read,
     } = match load(&a.dir) {

@@ -74,6 +74,10 @@ pub(crate) fn run(a: ServeArgs) -> u8 {
         Some(t) => println!("labrun serve: {}/#token={t}", server.url()),
         None => println!("labrun serve: {}/", server.url()),
     }
+    // A run this bench was doing when its server (or the power) went, among others.
+    for id in server.interrupted() {
+        println!("labrun serve: run {id} ended before its last step; the page offers to resume it");
+    }
     while !stop.load(Ordering::SeqCst) {
         std::thread::sleep(std::time::Duration::from_millis(100));
     }

@@ -272,50 +272,10 @@ pub(crate) fn resume_here(
     journal: Journal,
     operator: Option<OperatorArg>,
 ) -> u8 {
-    use crate::exec::{ResumeError, Where};
-    use crate::plan::StepAction;
-    // Fills the operator made before the journal ends.
-    let done = replay.next + usize::from(replay.operator_done);
-    let mut volume: BTreeMap<&str, f64> = c
-        .plan
-        .tubes
-        .iter()
-        .map(|t| (t.name.as_str(), t.volume_ul.ul()))
-        .collect();
-    for s in c.plan.steps.iter().take(done) {
-        if let StepAction::Fill { tube, volume_ul } = &s.action {
-            volume.insert(tube.as_str(), volume_ul.ul());
-        }
-    }
-    let mut tubes = Vec::new();
-    for e in replay.ledger.entries() {
-        match &e.at {
-            Where::Place(p) => tubes.push((
-                e.tube.clone(),
-                p.clone(),
-                volume.get(e.tube.as_str()).copied().unwrap_or(0.0),
-            )),
-            Where::Gripper { .. } => {
-                eprintln!(
-                    "{:?}",
-                    miette::Report::new(ResumeError::InDoubt {
-                        tube: e.tube.clone(),
-                        why: "the simulated bench ended while the gripper held it".into(),
-                    })
-                );
-                return EXIT_INPUT;
-            }
-        }
-    }
-    let Backend::Sim { seed, .. } = replay.run.backend else {
-        eprintln!("{:?}", miette::Report::new(ResumeError::NoBench));
-        return EXIT_INPUT;
-    };
-    let seed = seed + 1 + replay.resumes as u64;
-    let bench = match SimBench::rebuilt(&c.machine, &c.plan, &tubes, Conditions::Hard, seed) {
+    let (bench, seed) = match crate::runfolder::sim_bench(c, replay) {
         Ok(b) => b,
         Err(e) => {
-            eprintln!("labrun: the simulated bench cannot be rebuilt from the journal: {e}");
+            eprintln!("{:?}", miette::Report::new(e));
             return EXIT_INPUT;
         }
     };

@@ -388,19 +388,21 @@ impl Journal {
         })
     }
 
-    /// Records that a person settled where `tube` is (see [`Record::Settle`]).
+    /// Records that a person settled where `tube` is, saying `said` where `by` says (see
+    /// [`Record::Settle`]).
     pub fn settled(
         &mut self,
         tube: &str,
         at: &crate::plan::Place,
         said: &str,
+        by: &str,
         t: f64,
     ) -> io::Result<()> {
         self.write(&Record::Settle {
             tube: tube.to_owned(),
             at: at.to_string(),
             said: said.to_owned(),
-            by: "the command line (resume --tube)".into(),
+            by: by.to_owned(),
             t,
         })
     }

@@ -89,6 +89,13 @@ pub enum ResumeError {
     )]
     NoBench,
 
+    #[error("the simulated bench cannot be rebuilt from the journal: {why}")]
+    #[diagnostic(
+        code(labrun::resume::rebuild),
+        help("the journal puts the tubes where the bench cannot hold them; `labrun status RUNDIR` shows where it has each")
+    )]
+    Rebuild { why: String },
+
     #[error("the plan cannot be generated: {why}")]
     #[diagnostic(
         code(labrun::resume::codegen),

@@ -11,7 +11,7 @@ use std::time::Duration;
 use serde_json::{json, Value};
 use tiny_http::{Header, Method, Request, Response, StatusCode};
 
-use super::{Queued, Shared};
+use super::{Job, Queued, Shared};
 use crate::diag::Style;
 use crate::syntax::{Format, MAX_SOURCE_BYTES};
 
@@ -91,12 +91,17 @@ pub(super) fn handle(mut req: Request, shared: &Arc<Shared>) {
             }
         }
         (Method::Get, ["api", "runs", id]) => match run_dir(shared, id) {
-            Some(dir) => run_detail(&dir, id),
+            Some(dir) => run_detail(shared, &dir, id),
             None => no_run(id),
         },
         (Method::Post, ["api", "runs", id, "stop"]) => stop(shared, id),
         (Method::Post, ["api", "runs", id, "operator"]) => operator(shared, id),
+        (Method::Post, ["api", "runs", id, "resume"]) => match body(&mut req).and_then(|b| json_body(&b)) {
+            Ok(v) => resume(shared, id, &v),
+            Err(reply) => reply,
+        },
         (Method::Get, ["api", "runs", id, "frames", n]) => frame(shared, id, n),
+        (Method::Get, ["api", "runs", id, "archive"]) => archive(shared, id),
         (Method::Get | Method::Post, _) => {
             error(404, "labrun::web::not_found", "no such page or API")
         }
@@ -225,7 +230,10 @@ fn bench(shared: &Shared) -> Value {
         "realtime": shared.opts.realtime,
         "token_needed": shared.opts.token.is_some(),
         "current": st.current,
-        "queued": st.queue.iter().map(|q| json!({"ticket": q.ticket, "protocol": q.compiled.plan.protocol})).collect::<Vec<_>>(),
+        "queued": st.queue.iter().map(|q| match &q.job {
+            Job::Fresh { compiled, .. } => json!({"ticket": q.ticket, "protocol": compiled.plan.protocol}),
+            Job::Resume { id, .. } => json!({"ticket": q.ticket, "resume": id}),
+        }).collect::<Vec<_>>(),
         "done": st.done.iter().map(|(t, id, how)| json!({"ticket": t, "run": id, "how": how})).collect::<Vec<_>>(),
         "watchers": shared.hub.watchers(),
         "protocols": protocols,
@@ -395,28 +403,158 @@ fn runs(shared: &Shared) -> Value {
     json!({ "runs": list })
 }
 
-/// Runs that were cut off (not the one under way): a resume can carry them on.
-fn interrupted(shared: &Shared) -> Vec<String> {
-    let current = shared.lock().current.as_ref().map(|c| c.id.clone());
+/// Runs among the 50 newest that were cut off or stopped early (not the one under way,
+/// nor one a resume is queued for): a resume can carry them on.
+pub(super) fn interrupted(shared: &Shared) -> Vec<String> {
+    let busy = busy_runs(shared);
     run_ids(shared)
         .into_iter()
         .take(50)
-        .filter(|id| current.as_deref() != Some(id.as_str()))
-        .filter(|id| summary(shared, id).ending == "cut off")
+        .filter(|id| !busy.contains(id))
+        .filter(|id| summary(shared, id).ending != "finished")
         .collect()
 }
 
-fn run_detail(dir: &Path, id: &str) -> Reply {
+/// The run under way and the runs a resume is queued for.
+fn busy_runs(shared: &Shared) -> Vec<String> {
+    let st = shared.lock();
+    st.current
+        .iter()
+        .map(|c| c.id.clone())
+        .chain(
+            st.queue
+                .iter()
+                .filter_map(|q| q.resumes().map(str::to_owned)),
+        )
+        .collect()
+}
+
+fn run_detail(shared: &Shared, dir: &Path, id: &str) -> Reply {
     let recs = records(dir);
     let frames: Vec<&Value> = recs.iter().filter(|r| r["frame"].is_string()).collect();
+    let state = ending(&recs);
+    let resume = (state != "finished" && !busy_runs(shared).iter().any(|b| b == id))
+        .then(|| resume_info(dir));
     json_reply(
         200,
         &json!({
             "id": id,
-            "state": ending(&recs),
+            "state": state,
             "frames": frames.len(),
             "records": recs,
+            "resume": resume,
         }),
+    )
+}
+
+/// What a resume of the run in `dir` would meet: the tube that was being moved when it
+/// ended, with where it came from and where it was going (the two places the operator may
+/// settle it at), and what would refuse the resume as things stand (`null` if nothing):
+/// `labrun::resume::in_doubt` until the operator says where that tube is.
+fn resume_info(dir: &Path) -> Value {
+    let folder = crate::runfolder::load(dir);
+    let moving = folder.as_ref().ok().and_then(|f| {
+        let (tube, from, to) = f.replay.ledger.transfer_ends()?;
+        Some(json!({"tube": tube, "from": from.to_string(), "to": to.to_string()}))
+    });
+    let refused = match folder {
+        Err(e) => Some(e),
+        Ok(_) => crate::runfolder::prepare_sim_resume(dir, &[]).err(),
+    }
+    .map(|e| {
+        let (code, message) = super::run::folder_refusal(&e);
+        json!({"code": code, "message": message})
+    });
+    json!({"moving": moving, "refused": refused})
+}
+
+/// `POST /api/runs/{id}/resume` with `{"tubes": {TUBE: PLACE, …}}` (optional): what the
+/// operator settled, checked as `labrun resume --tube TUBE=PLACE` checks it, and the resume
+/// queued. Refused, with `labrun resume`'s codes, where it would refuse; nothing in the
+/// folder changes until the runner carries it out.
+fn resume(shared: &Shared, id: &str, body: &Value) -> Reply {
+    let Some(dir) = run_dir(shared, id) else {
+        return no_run(id);
+    };
+    let settle: Vec<String> = match body.get("tubes") {
+        None | Some(Value::Null) => Vec::new(),
+        Some(Value::Object(m)) => {
+            let mut out = Vec::with_capacity(m.len());
+            for (tube, place) in m {
+                let Some(place) = place.as_str() else {
+                    return error(
+                        400,
+                        "labrun::web::body",
+                        &format!(
+                            "`tubes.{}` is a place's name, a string",
+                            tube.escape_debug()
+                        ),
+                    );
+                };
+                out.push(format!("{tube}={place}"));
+            }
+            out
+        }
+        Some(_) => {
+            return error(
+                400,
+                "labrun::web::body",
+                "`tubes` is an object: each tube in doubt and the place it is at",
+            )
+        }
+    };
+    if busy_runs(shared).iter().any(|b| b == id) {
+        return error(
+            409,
+            "labrun::web::busy",
+            &format!("run `{}` is under way or already queued", id.escape_debug()),
+        );
+    }
+    if let Err(e) = crate::runfolder::prepare_sim_resume(&dir, &settle) {
+        let (code, message) = super::run::folder_refusal(&e);
+        let (status, code, message) = match (&e, code) {
+            (crate::runfolder::FolderError::Resume(crate::exec::ResumeError::NoBench), _) => (
+                409,
+                "labrun::web::resume_board".to_owned(),
+                "the run used a board, not this server's simulated bench: `labrun resume RUNDIR` carries it on, on that board".to_owned(),
+            ),
+            (_, code) => (
+                409,
+                code.unwrap_or_else(|| "labrun::resume".into()),
+                message,
+            ),
+        };
+        return error(status, &code, &message);
+    }
+    let mut st = shared.lock();
+    if st.shutting_down {
+        return error(503, "labrun::web::shutting_down", "the server is stopping");
+    }
+    // Checked again under the lock: two presses of Resume queue one resume.
+    if st.current.as_ref().is_some_and(|c| c.id == id)
+        || st.queue.iter().any(|q| q.resumes() == Some(id))
+    {
+        return error(
+            409,
+            "labrun::web::busy",
+            &format!("run `{}` is under way or already queued", id.escape_debug()),
+        );
+    }
+    st.next_ticket += 1;
+    let ticket = st.next_ticket;
+    st.queue.push_back(Queued {
+        ticket,
+        job: Job::Resume {
+            id: id.to_owned(),
+            settle: settle.clone(),
+        },
+    });
+    let ahead = st.queue.len() - 1 + usize::from(st.current.is_some());
+    drop(st);
+    shared.wake.notify_all();
+    json_reply(
+        202,
+        &json!({"ticket": ticket, "run": id, "settled": settle, "ahead": ahead}),
     )
 }
 
@@ -449,6 +587,82 @@ fn frame(shared: &Shared, id: &str, n: &str) -> Reply {
             &format!("the frame cannot be read: {e}"),
         ),
     }
+}
+
+/// The most a run folder's archive may hold: a long run's frames are a few MB.
+const MAX_ARCHIVE: u64 = 512 * 1024 * 1024;
+
+/// `GET /api/runs/{id}/archive`: run folder `id` as one tar file, named by the run: its
+/// journal, plan and frames, and anything else it holds, as regular files only (no link in
+/// the folder can reach outside it). A journal still being written is read as far as it
+/// is.
+fn archive(shared: &Shared, id: &str) -> Reply {
+    let Some(dir) = run_dir(shared, id) else {
+        return no_run(id);
+    };
+    let fail = |e: std::io::Error| {
+        error(
+            500,
+            "labrun::web::archive",
+            &format!("the run folder cannot be archived: {e}"),
+        )
+    };
+    let files = match folder_files(&dir, MAX_ARCHIVE) {
+        Ok(f) => f,
+        Err(e) => return fail(e),
+    };
+    let mut tar = tar::Builder::new(Vec::new());
+    tar.mode(tar::HeaderMode::Deterministic);
+    for rel in &files {
+        let Ok(bytes) = std::fs::read(dir.join(rel)) else {
+            continue;
+        };
+        let mut h = tar::Header::new_ustar();
+        h.set_size(bytes.len() as u64);
+        h.set_mode(0o644);
+        h.set_entry_type(tar::EntryType::Regular);
+        if let Err(e) = tar.append_data(&mut h, Path::new(id).join(rel), bytes.as_slice()) {
+            return fail(e);
+        }
+    }
+    match tar.into_inner() {
+        Ok(bytes) => Response::from_data(bytes)
+            .with_header(header("Content-Type", "application/x-tar"))
+            .with_header(header(
+                "Content-Disposition",
+                &format!("attachment; filename=\"{}.tar\"", file_stem(id)),
+            )),
+        Err(e) => fail(e),
+    }
+}
+
+/// The regular files of a run folder and of its folders one level down (`frames/`),
+/// relative to it, in name order; symbolic links are skipped. Refused past `max` bytes.
+fn folder_files(dir: &Path, max: u64) -> std::io::Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    let mut total = 0u64;
+    // Folders still to list, relative to `dir`, with their depth.
+    let mut todo = vec![(PathBuf::new(), 0)];
+    while let Some((rel, depth)) = todo.pop() {
+        let mut entries: Vec<_> = std::fs::read_dir(dir.join(&rel))?.flatten().collect();
+        entries.sort_by_key(|e| e.file_name());
+        for e in entries {
+            // The entry itself, not what a link points at.
+            let kind = e.file_type()?;
+            let name = rel.join(e.file_name());
+            if kind.is_file() {
+                total += e.metadata()?.len();
+                if total > max {
+                    return Err(std::io::Error::other("it is larger than an archive may be"));
+                }
+                out.push(name);
+            } else if kind.is_dir() && depth == 0 {
+                todo.push((name, depth + 1));
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
 }
 
 /// A protocol as a request gives it: `{"protocol": NAME}` for a file in `protocols/`, or
@@ -626,8 +840,10 @@ fn submit(shared: &Shared, body: &Value, raw: Option<Vec<u8>>) -> Reply {
     let protocol = compiled.plan.protocol.clone();
     st.queue.push_back(Queued {
         ticket,
-        name: file.to_string_lossy().into_owned(),
-        compiled,
+        job: Job::Fresh {
+            name: file.to_string_lossy().into_owned(),
+            compiled: Box::new(compiled),
+        },
     });
     let ahead = st.queue.len() - 1 + usize::from(st.current.is_some());
     drop(st);

@@ -70,11 +70,31 @@ pub struct WebOptions {
     pub realtime: bool,
 }
 
-/// A protocol waiting its turn.
+/// A run waiting its turn.
 pub(crate) struct Queued {
     pub ticket: u64,
-    pub name: String,
-    pub compiled: Compiled,
+    pub job: Job,
+}
+
+pub(crate) enum Job {
+    /// A protocol to run: its file's name and its plan.
+    Fresh {
+        name: String,
+        compiled: Box<Compiled>,
+    },
+    /// A run under `runs/` to carry on (`POST /api/runs/{id}/resume`), with what the
+    /// operator settled (`TUBE=PLACE`, as `labrun resume --tube` takes it).
+    Resume { id: String, settle: Vec<String> },
+}
+
+impl Queued {
+    /// The run folder a resume carries on, by its id.
+    pub(crate) fn resumes(&self) -> Option<&str> {
+        match &self.job {
+            Job::Resume { id, .. } => Some(id),
+            Job::Fresh { .. } => None,
+        }
+    }
 }
 
 /// The run under way.
@@ -266,6 +286,12 @@ impl WebServer {
     /// `http://HOST:PORT`.
     pub fn url(&self) -> String {
         format!("http://{}", self.addr)
+    }
+
+    /// The runs under `runs/` that ended early and can be resumed from the page, newest
+    /// first (as `GET /api/bench` lists them).
+    pub fn interrupted(&self) -> Vec<String> {
+        api::interrupted(&self.shared)
     }
 
     /// The token changes must carry, if one is needed.

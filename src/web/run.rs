@@ -10,13 +10,15 @@ use std::time::Duration;
 
 use serde_json::json;
 
-use super::{Current, Queued, Shared};
+use super::{Current, Job, Queued, Shared};
 use crate::backend::{Gantry, Paced};
 use crate::exec::journal::{operator_message, Backend};
+use crate::exec::Journal;
 use crate::exec::{
     Answer, Answerer, ExecError, Executor, Ledger, Observer, Operator, Part, RunReport, Start,
 };
 use crate::plan::{PlanStep, StepAction};
+use crate::runfolder::{FolderError, SimResume};
 use crate::sim::render::Conditions;
 use crate::sim::SimBench;
 
@@ -57,11 +59,26 @@ fn ledger_json(l: &Ledger) -> serde_json::Value {
 }
 
 fn run_one(shared: &Arc<Shared>, job: Queued) {
-    let Queued {
-        ticket,
-        name,
-        compiled: c,
-    } = job;
+    let ticket = job.ticket;
+    match job.job {
+        Job::Fresh { name, compiled } => fresh(shared, ticket, &name, *compiled),
+        Job::Resume { id, settle } => resume(shared, ticket, &id, &settle),
+    }
+}
+
+/// A run that could not start: said on the events and in the list of what was done.
+fn refused(shared: &Shared, ticket: u64, run: &str, code: Option<String>, why: &str) {
+    shared.hub.publish(
+        "refused",
+        &json!({"ticket": ticket, "run": run, "code": code, "why": why}),
+    );
+    shared
+        .lock()
+        .done
+        .push((ticket, run.to_owned(), format!("refused: {why}")));
+}
+
+fn fresh(shared: &Arc<Shared>, ticket: u64, name: &str, c: crate::driver::Compiled) {
     // The first run has the server's seed, as `labrun FILE --seed N` would.
     let seed = shared.opts.seed + ticket - 1;
     let backend = Backend::Sim {
@@ -71,7 +88,7 @@ fn run_one(shared: &Arc<Shared>, job: Queued) {
         realtime: shared.opts.realtime,
         faults: Vec::new(),
     };
-    let file = std::path::Path::new(&name);
+    let file = std::path::Path::new(name);
     let journal = match crate::cli::simulate::run_folder(
         &shared.opts.runs,
         file,
@@ -80,25 +97,10 @@ fn run_one(shared: &Arc<Shared>, job: Queued) {
         backend,
     ) {
         Ok(j) => j,
-        Err(_) => {
-            shared.hub.publish(
-                "refused",
-                &json!({"ticket": ticket, "why": "cannot create the run folder"}),
-            );
-            shared
-                .lock()
-                .done
-                .push((ticket, String::new(), "no run folder".into()));
-            return;
-        }
+        Err(_) => return refused(shared, ticket, "", None, "cannot create the run folder"),
     };
-    let id = journal
-        .dir()
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let estimate_s = crate::sim::estimate::estimate(&c.plan, &c.machine).map_or(0.0, |e| e.total_s);
-    let start: Vec<(String, Option<crate::plan::Place>)> = c
+    let bench = SimBench::for_plan(&c.machine, &c.plan, Conditions::Hard, seed);
+    let tubes = c
         .plan
         .tubes
         .iter()
@@ -110,10 +112,101 @@ fn run_one(shared: &Arc<Shared>, job: Queued) {
             (t.name.clone(), Some(at))
         })
         .collect();
+    execute(shared, ticket, &c, bench, journal, Start::Fresh, tubes);
+}
+
+/// Carries on run `id` under `runs/` on a simulated bench rebuilt as its journal left it,
+/// as `labrun resume` does, with what the operator settled recorded first. The request was
+/// checked when it was queued; it is checked again here, since a run ahead of it in the
+/// queue may have changed the folder.
+fn resume(shared: &Arc<Shared>, ticket: u64, id: &str, settle: &[String]) {
+    let dir = shared.opts.runs.join(id);
+    let prepared = match crate::runfolder::prepare_sim_resume(&dir, settle) {
+        Ok(p) => p,
+        Err(e) => {
+            let (code, why) = folder_refusal(&e);
+            return refused(shared, ticket, id, code, &why);
+        }
+    };
+    let SimResume {
+        folder,
+        settled,
+        bench,
+        ..
+    } = prepared;
+    let read = &folder.journal;
+    let mut journal = match Journal::open(&dir, read.whole_len()) {
+        Ok(j) => j,
+        Err(e) => {
+            return refused(
+                shared,
+                ticket,
+                id,
+                Some("labrun::journal::read_only".into()),
+                &format!("the run folder cannot be written: {e}"),
+            )
+        }
+    };
+    let t = read.lines.last().map_or(0.0, |l| l.record.t());
+    for (tube, at, said) in &settled {
+        if let Err(e) = journal.settled(tube, at, said, "the web page (Resume)", t) {
+            return refused(
+                shared,
+                ticket,
+                id,
+                Some("labrun::journal::read_only".into()),
+                &format!("the settlement cannot be journalled: {e}"),
+            );
+        }
+    }
+    let tubes = ledger_places(&folder.replay.ledger);
+    execute(
+        shared,
+        ticket,
+        &folder.compiled,
+        bench,
+        journal,
+        Start::Resume(&folder.replay),
+        tubes,
+    );
+}
+
+/// The code and the words of what refused a run folder's resume.
+pub(super) fn folder_refusal(e: &FolderError) -> (Option<String>, String) {
+    match e {
+        FolderError::Resume(e) => (
+            miette::Diagnostic::code(e).map(|c| c.to_string()),
+            e.to_string(),
+        ),
+        FolderError::Protocol(d) => (
+            d.codes().first().cloned(),
+            format!("the run's protocol no longer compiles: {}", d.summary()),
+        ),
+    }
+}
+
+/// Runs a plan on `bench` from `start`, journalled to `journal`, with the page as the
+/// operator, and publishes it as it goes; `tubes`: where the deck view first puts them.
+fn execute(
+    shared: &Arc<Shared>,
+    ticket: u64,
+    c: &crate::driver::Compiled,
+    bench: SimBench,
+    journal: Journal,
+    start: Start<'_>,
+    tubes: Vec<(String, Option<crate::plan::Place>)>,
+) {
+    let id = journal
+        .dir()
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let estimate_s = crate::sim::estimate::estimate(&c.plan, &c.machine).map_or(0.0, |e| e.total_s);
+    let resumed = matches!(start, Start::Resume(_));
     shared.lock().deck = Some((
         c.plan.clone(),
         crate::draw::DeckState {
-            tubes: start,
+            tubes,
             ..Default::default()
         },
     ));
@@ -134,10 +227,9 @@ fn run_one(shared: &Arc<Shared>, job: Queued) {
     });
     shared.hub.publish(
         "started",
-        &json!({"ticket": ticket, "run": id, "protocol": c.plan.protocol, "steps": c.plan.steps.len(), "estimate_s": estimate_s}),
+        &json!({"ticket": ticket, "run": id, "protocol": c.plan.protocol, "steps": c.plan.steps.len(), "estimate_s": estimate_s, "resumed": resumed}),
     );
 
-    let bench = SimBench::for_plan(&c.machine, &c.plan, Conditions::Hard, seed);
     let operator = WebOperator {
         shared: shared.clone(),
         run: id.clone(),
@@ -158,7 +250,7 @@ fn run_one(shared: &Arc<Shared>, job: Queued) {
         .observe(journal)
         .observe(live)
         .interrupt_on(shared.stop.clone());
-    let result = ex.start(Start::Fresh);
+    let result = ex.start(start);
     let ledger = ledger_json(ex.ledger());
     drop(ex);
     // A stop asked for from the page ends in the executor's safe stop, whether it came
@@ -177,7 +269,7 @@ fn run_one(shared: &Arc<Shared>, job: Queued) {
     }
     shared.hub.publish(
         "ended",
-        &json!({"ticket": ticket, "run": id, "how": how, "ok": result.is_ok(), "ledger": ledger}),
+        &json!({"ticket": ticket, "run": id, "how": how, "ok": result.is_ok(), "ledger": ledger, "resumed": resumed}),
     );
 }
 

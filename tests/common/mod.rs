@@ -343,3 +343,28 @@ pub fn fast_serial() -> labrun::backend::serial::SerialOptions {
 
 #[cfg(feature = "sim-server")]
 pub mod stop;
+
+/// Where a clean run of `plan` puts every tube: each tube and its place, as the ledger and
+/// the page print them.
+#[allow(dead_code)]
+pub fn final_places(plan: &Plan) -> Vec<(String, String)> {
+    plan.final_locations
+        .iter()
+        .map(|(t, p)| (t.clone(), p.to_string()))
+        .collect()
+}
+
+/// The journal's index of the acknowledged grip on the first loaded tube: a run cut off
+/// there left the tube in the gripper.
+#[allow(dead_code)]
+pub fn grip_on_first_load(records: &[serde_json::Value]) -> usize {
+    let load = records
+        .iter()
+        .find(|r| r["ev"] == "step" && r["action"] == "load")
+        .map(|r| r["step"].clone())
+        .expect("the run loads a tube");
+    records
+        .iter()
+        .position(|r| r["ev"] == "ack" && r["step"] == load && r["gcode"] == "M280 P0 S20")
+        .expect("the load grips its tube")
+}
