@@ -9,10 +9,11 @@ use std::collections::VecDeque;
 
 use labrun::backend::{BackendError, Camera, ErrorKind, Gantry};
 use labrun::driver::compile_file;
-use labrun::exec::{ExecError, Executor, Where};
+use labrun::exec::{ExecError, Executor, Observer, Where};
 use labrun::machine::Machine;
 use labrun::plan::Place;
 use labrun::sim::render::{render, Scene};
+use labrun::vision::BucketVerdict;
 use opencv::core::Mat;
 
 /// What the script expects next.
@@ -206,6 +207,7 @@ struct Run {
     log: Vec<String>,
     left: usize,
     ledger: labrun::exec::Ledger,
+    labels: Seen,
 }
 
 fn run(script: Vec<(Expect, Answer)>, scenes: Vec<Scene>) -> Run {
@@ -220,14 +222,44 @@ fn run(script: Vec<(Expect, Answer)>, scenes: Vec<Scene>) -> Run {
         scenes: scenes.into(),
         last: None,
     };
-    let mut ex = Executor::new(&c.plan, &c.machine, gantry, camera, |_: &_| Ok(()));
+    let labels = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let mut ex = Executor::new(&c.plan, &c.machine, gantry, camera, |_: &_| Ok(()))
+        .observe(Labels(labels.clone()));
     let result = ex.run();
     let g = ex.gantry();
+    let (log, left, ledger) = (g.log.clone(), g.script.len(), ex.ledger().clone());
+    drop(ex);
+    let seen = std::mem::take(&mut *labels.lock().unwrap());
     Run {
         result,
-        log: g.log.clone(),
-        left: g.script.len(),
-        ledger: ex.ledger().clone(),
+        log,
+        left,
+        ledger,
+        labels: seen,
+    }
+}
+
+/// What the executor made of each frame's buckets, frame by frame, with its verdict.
+type Seen = Vec<(Vec<BucketVerdict>, Result<f64, String>)>;
+
+struct Labels(std::sync::Arc<std::sync::Mutex<Seen>>);
+
+impl Observer for Labels {
+    fn detection(
+        &mut self,
+        _part: labrun::exec::Part,
+        _capture: usize,
+        _frame: &Mat,
+        _d: Option<&labrun::vision::Detection>,
+        verdict: Result<f64, &str>,
+        labels: &[BucketVerdict],
+        _t: f64,
+    ) -> std::io::Result<()> {
+        self.0
+            .lock()
+            .unwrap()
+            .push((labels.to_vec(), verdict.map_err(str::to_owned)));
+        Ok(())
     }
 }
 
@@ -241,6 +273,20 @@ fn a_run_sends_exactly_the_plans_lines_with_the_buckets_vision_found() {
     let report = r.result.unwrap();
     assert_eq!(r.left, 0, "lines the executor never sent");
     assert_eq!(report.captures, 2);
+    // Each frame's buckets, as its annotation labels them: both of the rotor's, each once,
+    // what the ledger expects there, and agreeing.
+    assert_eq!(r.labels.len(), 2);
+    for (labels, verdict) in &r.labels {
+        assert!(verdict.is_ok(), "{verdict:?}");
+        let mut buckets: Vec<usize> = labels.iter().map(|l| l.bucket).collect();
+        buckets.sort();
+        assert_eq!(buckets, [1, 2], "{labels:?}");
+        let mut found: Vec<usize> = labels.iter().map(|l| l.found).collect();
+        found.sort();
+        assert_eq!(found, [0, 1], "{labels:?}");
+        assert!(labels.iter().all(|l| l.agrees), "{labels:?}");
+    }
+    assert!(r.labels[0].0.iter().all(|l| l.expected.is_none()));
     assert_eq!(report.resends, 0);
     // The load and the unload went to the same bucket.
     let moves: Vec<&String> = r
@@ -366,6 +412,15 @@ fn a_frame_that_disagrees_three_times_stops_before_any_pick() {
     };
     let r = run(script, vec![stray(0.0), stray(8.0), stray(-8.0)]);
     let e = r.result.unwrap_err();
+    // Each of the three frames is labelled with the bucket that should be empty and is not.
+    assert_eq!(r.labels.len(), 3);
+    for (labels, verdict) in &r.labels {
+        assert!(verdict.is_err());
+        assert_eq!(labels.len(), 2, "{labels:?}");
+        let wrong: Vec<&BucketVerdict> = labels.iter().filter(|l| !l.agrees).collect();
+        assert_eq!(wrong.len(), 1, "{labels:?}");
+        assert_eq!(wrong[0].expected, None);
+    }
     assert!(
         e.to_string()
             .contains("should be empty but shows a red tube"),

@@ -43,8 +43,8 @@ use crate::backend::BackendError;
 use crate::diag::{Code, Diagnostics, Source, StageError, Style};
 use crate::plan::{PlanStep, StepAction};
 use crate::span::Span;
-use crate::vision::detect::annotate;
-use crate::vision::Detection;
+use crate::vision::detect::annotate_verdict;
+use crate::vision::{BucketVerdict, Detection};
 
 /// The journal format this labrun writes and reads (the `run` record's `format`).
 pub const FORMAT: u32 = 1;
@@ -557,11 +557,12 @@ impl Observer for Journal {
         frame: &Mat,
         d: Option<&Detection>,
         verdict: Result<f64, &str>,
+        labels: &[BucketVerdict],
         t: f64,
     ) -> io::Result<()> {
         let path = self.frame_path(part, capture);
         let written = match d {
-            Some(d) => annotate(frame, d).ok(),
+            Some(d) => annotate_verdict(frame, d, labels, verdict).ok(),
             None => Some(frame.clone()),
         }
         .and_then(|img| {

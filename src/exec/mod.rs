@@ -35,7 +35,7 @@ use crate::guard::{Guard, GuardError};
 use crate::machine::Machine;
 use crate::plan::{Plan, PlanStep, StepAction};
 use crate::vision::detect::{check_frame, Detector, LOW_CONFIDENCE};
-use crate::vision::Detection;
+use crate::vision::{BucketVerdict, Detection};
 
 /// How many frames a detect may take before it gives up.
 pub const MAX_CAPTURES: usize = 3;
@@ -186,7 +186,9 @@ pub trait Observer {
         Ok(())
     }
     /// A frame was read: `d` is `None` if the frame was unusable; `verdict` is the rotor
-    /// angle the executor took from it, or why it did not.
+    /// angle the executor took from it, or why it did not; `labels`, what it made of each
+    /// bucket vision found (none where it could not tell which bucket is which).
+    #[allow(clippy::too_many_arguments)]
     fn detection(
         &mut self,
         part: Part,
@@ -194,6 +196,7 @@ pub trait Observer {
         frame: &Mat,
         d: Option<&Detection>,
         verdict: Result<f64, &str>,
+        labels: &[BucketVerdict],
         t: f64,
     ) -> io::Result<()> {
         Ok(())
@@ -1024,7 +1027,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                     why = e.to_string();
                     let w = why.as_str();
                     notify(&mut self.observers, |o| {
-                        o.detection(part, capture, &Mat::default(), None, Err(w), t)
+                        o.detection(part, capture, &Mat::default(), None, Err(w), &[], t)
                     })?;
                     continue;
                 }
@@ -1040,11 +1043,26 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                 })?;
             report.vision_ms.push(d.elapsed_ms);
             let verdict = self.rotor_angle(&d, expect);
-            let shown = verdict.as_ref().map(|a| *a).map_err(|f| f.why.as_str());
+            let shown = verdict.as_ref().map(|a| a.0).map_err(|f| f.why.as_str());
+            let assignment = match &verdict {
+                Ok((_, a)) => a.as_slice(),
+                Err(f) => f.assignment.as_slice(),
+            };
+            let labels: Vec<BucketVerdict> = assignment
+                .iter()
+                .zip(expect)
+                .enumerate()
+                .map(|(i, (&j, tube))| BucketVerdict {
+                    found: j,
+                    bucket: i + 1,
+                    expected: tube.clone(),
+                    agrees: self.agrees(tube.as_deref(), &d.buckets[j]),
+                })
+                .collect();
             notify(&mut self.observers, |o| {
-                o.detection(part, capture, &frame, Some(&d), shown, t)
+                o.detection(part, capture, &frame, Some(&d), shown, &labels, t)
             })?;
-            match verdict {
+            match verdict.map(|(angle, _)| angle) {
                 Ok(angle) => {
                     self.ledger.confirmed();
                     self.settlements.clear();
@@ -1079,11 +1097,42 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
     /// The rotor angle that makes the detected buckets agree with the ledger, if exactly one
     /// does (up to the rotor's symmetry, which the tubes' looks can break, and its
     /// fiducial, where vision read it: then the buckets come in the rotor's own order).
-    fn rotor_angle(&self, d: &Detection, expect: &[Option<String>]) -> Result<f64, Disagreement> {
+    /// Whether vision's reading `b` agrees with the ledger's `tube` there (`None`: empty):
+    /// occupied or not, and of the tube's colour where it has one.
+    fn agrees(&self, tube: Option<&str>, b: &crate::vision::BucketSeen) -> bool {
+        match tube {
+            None => !b.occupied,
+            Some(t) => {
+                b.occupied
+                    && self
+                        .colour_of(t)
+                        .is_none_or(|c| b.color.as_deref() == Some(c.as_str()))
+            }
+        }
+    }
+
+    /// How tube `tube` looks to the camera: its colour; a tube declared without one looks
+    /// clear (see `plan::TubeInfo::color`). `None` for a tube the plan does not know.
+    fn colour_of(&self, tube: &str) -> Option<String> {
+        self.plan
+            .tubes
+            .iter()
+            .find(|t| t.name == tube)
+            .map(|t| t.color.clone().unwrap_or_else(|| "clear".to_owned()))
+    }
+
+    /// The rotor angle a frame shows, with which of the frame's buckets is each of the
+    /// rotor's (by index), or why the frame cannot be used.
+    fn rotor_angle(
+        &self,
+        d: &Detection,
+        expect: &[Option<String>],
+    ) -> Result<(f64, Vec<usize>), Disagreement> {
         let n = self.m.centrifuge.buckets as usize;
         let unread = |why: String| Disagreement {
             why,
             seen: vec![None; n],
+            assignment: Vec::new(),
         };
         if d.rotor_center_px.is_none() {
             return Err(unread("no rotor found".into()));
@@ -1104,14 +1153,6 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
         let yaw = self.m.centrifuge.yaw_deg;
         let angle_of = |g: [f64; 2]| (g[1] - c[1]).atan2(g[0] - c[0]).to_degrees() - yaw;
         let phi0 = angle_of(d.buckets[0].gantry_mm);
-        let colour_of = |tube: &str| {
-            self.plan
-                .tubes
-                .iter()
-                .find(|t| t.name == tube)
-                // A tube declared without a colour looks clear (see `plan::TubeInfo::color`).
-                .map(|t| t.color.clone().unwrap_or_else(|| "clear".to_owned()))
-        };
         let mut fits = Vec::new();
         // The labelling that agrees with the ledger on most buckets, for the message.
         let mut best: Option<(usize, Vec<usize>)> = None;
@@ -1133,17 +1174,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             let agreeing = expect
                 .iter()
                 .enumerate()
-                .filter(|(i, tube)| {
-                    let b = &d.buckets[assignment[*i]];
-                    match tube {
-                        None => !b.occupied,
-                        Some(t) => {
-                            b.occupied
-                                && colour_of(t)
-                                    .is_none_or(|c| b.color.as_deref() == Some(c.as_str()))
-                        }
-                    }
-                })
+                .filter(|(i, tube)| self.agrees(tube.as_deref(), &d.buckets[assignment[*i]]))
                 .count();
             if agreeing == expect.len() {
                 // The mean angle over all buckets, each less its place on the rotor.
@@ -1180,15 +1211,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                         } else {
                             "empty".to_string()
                         };
-                        let ok = match t {
-                            None => !b.occupied,
-                            Some(t) => {
-                                b.occupied
-                                    && colour_of(t)
-                                        .is_none_or(|c| b.color.as_deref() == Some(c.as_str()))
-                            }
-                        };
-                        (!ok).then(|| match t {
+                        (!self.agrees(t.as_deref(), b)).then(|| match t {
                             Some(t) => {
                                 let said = self
                                     .settlements
@@ -1211,9 +1234,10 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                 Err(Disagreement {
                     why: format!("the frame disagrees with the ledger: {}", wrong.join("; ")),
                     seen,
+                    assignment,
                 })
             }
-            [(angle, _)] => Ok(*angle),
+            [(angle, a)] => Ok((*angle, a.clone())),
             [(angle, first), rest @ ..] => {
                 // Several labellings fit: harmless only if they put every tube in the same place.
                 let same = rest.iter().all(|(_, a)| {
@@ -1223,7 +1247,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
                         .all(|(i, t)| t.is_none() || a[i] == first[i])
                 });
                 if same || expect.iter().all(Option::is_none) {
-                    Ok(*angle)
+                    Ok((*angle, first.clone()))
                 } else {
                     Err(unread(if let Some(sure) = d.fiducial {
                         format!(
@@ -1250,6 +1274,9 @@ pub enum Start<'r> {
 struct Disagreement {
     why: String,
     seen: Vec<Option<bool>>,
+    /// Which of the frame's buckets is each of the rotor's, in the labelling that agrees
+    /// best (empty where the frame could not be labelled).
+    assignment: Vec<usize>,
 }
 
 fn dist(a: [f64; 2], b: Point2<f64>) -> f64 {

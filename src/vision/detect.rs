@@ -25,7 +25,7 @@ use opencv::{imgcodecs, imgproc};
 
 use super::camera::{Lens, PlaneCamera};
 use super::holes::{self, Plane};
-use super::{BucketSeen, Context, Detection, Method, VisionError};
+use super::{BucketSeen, BucketVerdict, Context, Detection, Method, VisionError};
 use crate::machine::{Fiducial, Machine, MarkLook, Preset};
 
 /// Below this confidence a bucket's reading should not be acted on: capture again.
@@ -1683,6 +1683,12 @@ fn name_hue(hue: f64, saturation: f64, highlight: bool, washed: bool) -> (&'stat
 
 /// Draws what was found, like the paper's figure: circles, centres, labels, confidence.
 pub fn annotate(img: &Mat, d: &Detection) -> Result<Mat, VisionError> {
+    draw_detection(img, d, true)
+}
+
+/// [`annotate`]'s drawing; `numbered`: each bucket's label starts with its place in the
+/// detection's list (left out where a run labels the buckets by the rotor's numbers).
+fn draw_detection(img: &Mat, d: &Detection, numbered: bool) -> Result<Mat, VisionError> {
     let mut out = img.clone();
     let green = Scalar::new(60.0, 220.0, 60.0, 0.0);
     let red = Scalar::new(40.0, 40.0, 240.0, 0.0);
@@ -1752,9 +1758,13 @@ pub fn annotate(img: &Mat, d: &Detection) -> Result<Mat, VisionError> {
             0,
         )
         .during("annotating")?;
+        let number = if numbered {
+            format!("{} ", i + 1)
+        } else {
+            String::new()
+        };
         let label = format!(
-            "{} {} {:.2}",
-            i + 1,
+            "{number}{} {:.2}",
             if b.occupied {
                 b.color.as_deref().unwrap_or("tube")
             } else {
@@ -1778,9 +1788,181 @@ pub fn annotate(img: &Mat, d: &Detection) -> Result<Mat, VisionError> {
     Ok(out)
 }
 
+/// Text the frame's font can draw (printable ASCII; anything else as `?`), cut at `max`
+/// characters with `...`.
+fn drawable(text: &str, max: usize) -> String {
+    let mut out: String = text
+        .chars()
+        .take(max)
+        .map(|c| {
+            if c == ' ' || c.is_ascii_graphic() {
+                c
+            } else {
+                '?'
+            }
+        })
+        .collect();
+    if text.chars().count() > max {
+        out.push_str("...");
+    }
+    out
+}
+
+/// [`annotate`], with what the run made of the frame: under each bucket, its number on the
+/// rotor and the tube the ledger expects there, green where vision's reading agrees and red
+/// where it does not; across the top, the verdict (the rotor angle taken from the frame, or
+/// why the frame was not used).
+pub fn annotate_verdict(
+    img: &Mat,
+    d: &Detection,
+    labels: &[BucketVerdict],
+    verdict: Result<f64, &str>,
+) -> Result<Mat, VisionError> {
+    let mut out = draw_detection(img, d, labels.is_empty())?;
+    let green = Scalar::new(60.0, 220.0, 60.0, 0.0);
+    let red = Scalar::new(40.0, 40.0, 240.0, 0.0);
+    let ink = Scalar::new(20.0, 20.0, 20.0, 0.0);
+    // Text on a dark box, legible over any bench.
+    let boxed = |out: &mut Mat, text: &str, at: Point, scale: f64, color: Scalar| {
+        let mut base = 0;
+        let size = imgproc::get_text_size(text, imgproc::FONT_HERSHEY_SIMPLEX, scale, 2, &mut base)
+            .during("annotating")?;
+        imgproc::rectangle(
+            out,
+            core::Rect::new(
+                at.x - 4,
+                at.y - size.height - 6,
+                size.width + 8,
+                size.height + base + 10,
+            ),
+            ink,
+            -1,
+            imgproc::LINE_8,
+            0,
+        )
+        .during("annotating")?;
+        imgproc::put_text(
+            out,
+            text,
+            at,
+            imgproc::FONT_HERSHEY_SIMPLEX,
+            scale,
+            color,
+            2,
+            imgproc::LINE_AA,
+            false,
+        )
+        .during("annotating")
+    };
+    for l in labels {
+        let Some(b) = d.buckets.get(l.found) else {
+            continue;
+        };
+        let r = (b.radius_px * 1.7).round() as i32;
+        let at = Point::new(
+            b.center_px[0].round() as i32 - r,
+            b.center_px[1].round() as i32 + r + 24,
+        );
+        let text = format!(
+            "bucket {}: {} {}",
+            l.bucket,
+            drawable(l.expected.as_deref().unwrap_or("empty"), 40),
+            if l.agrees {
+                "as expected"
+            } else {
+                "NOT as expected"
+            }
+        );
+        boxed(&mut out, &text, at, 0.6, if l.agrees { green } else { red })?;
+    }
+    let (banner, color) = match verdict {
+        Ok(deg) => (
+            format!("rotor at {deg:.1} deg: agrees with the ledger"),
+            green,
+        ),
+        Err(why) => (format!("not used: {}", drawable(why, 110)), red),
+    };
+    boxed(&mut out, &banner, Point::new(16, 34), 0.7, color)?;
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// How many pixels of `img` inside `r` are mostly green, and how many mostly red.
+    fn greens_and_reds(img: &Mat, r: core::Rect) -> (usize, usize) {
+        let (mut g, mut red) = (0, 0);
+        for y in r.y..r.y + r.height {
+            for x in r.x..r.x + r.width {
+                let p = img.at_2d::<core::Vec3b>(y, x).unwrap();
+                let (b, gr, rd) = (p[0] as i32, p[1] as i32, p[2] as i32);
+                if gr > 150 && gr > rd + 80 && gr > b + 80 {
+                    g += 1;
+                }
+                if rd > 150 && rd > gr + 80 && rd > b + 80 {
+                    red += 1;
+                }
+            }
+        }
+        (g, red)
+    }
+
+    #[test]
+    fn a_run_frame_names_each_bucket_with_its_expected_tube_and_the_verdict() {
+        let img =
+            Mat::new_rows_cols_with_default(720, 1280, core::CV_8UC3, Scalar::all(128.0)).unwrap();
+        let bucket = |x: f64, occupied: bool| BucketSeen {
+            center_px: [x, 360.0],
+            radius_px: 31.0,
+            occupied,
+            color: occupied.then(|| "red".to_owned()),
+            confidence: 0.97,
+            gantry_mm: [0.0, 0.0],
+        };
+        let d = Detection {
+            image: "frame".into(),
+            rotor_center_px: Some([640.0, 360.0]),
+            buckets: vec![bucket(413.0, true), bucket(867.0, true)],
+            elapsed_ms: 1.0,
+            method: Method::Holes,
+            fiducial: None,
+        };
+        let labels = [
+            BucketVerdict {
+                found: 0,
+                bucket: 1,
+                expected: Some("sample".into()),
+                agrees: true,
+            },
+            BucketVerdict {
+                found: 1,
+                bucket: 2,
+                expected: None,
+                agrees: false,
+            },
+        ];
+        let under = |x: i32| core::Rect::new(x - 53, 360 + 53 + 4, 300, 26);
+        let banner = core::Rect::new(12, 8, 500, 32);
+        let out = annotate_verdict(&img, &d, &labels, Err("the frame disagrees")).unwrap();
+        let (g, r) = greens_and_reds(&out, under(413));
+        assert!(g > 100 && r == 0, "bucket 1 agrees: green {g}, red {r}");
+        let (g, r) = greens_and_reds(&out, under(867));
+        assert!(r > 100 && g == 0, "bucket 2 does not: green {g}, red {r}");
+        let (g, r) = greens_and_reds(&out, banner);
+        assert!(
+            r > 100 && g == 0,
+            "the frame was not used: green {g}, red {r}"
+        );
+        // Taken: the banner says so in green; and without labels, only the banner is added.
+        let out = annotate_verdict(&img, &d, &[], Ok(42.0)).unwrap();
+        let (g, r) = greens_and_reds(&out, banner);
+        assert!(g > 100 && r == 0, "the frame was used: green {g}, red {r}");
+        assert_eq!(greens_and_reds(&out, under(413)), (0, 0));
+        // Text the font cannot draw is drawn as `?`, and a long reason is cut.
+        assert_eq!(drawable("a\u{e9}b\n", 10), "a?b?");
+        assert_eq!(drawable("abcdef", 3), "abc...");
+    }
 
     fn priors() -> Priors {
         Priors {

@@ -33,6 +33,18 @@ pub struct BucketSeen {
     pub gantry_mm: [f64; 2],
 }
 
+/// What a run made of one bucket vision found in a frame: which of the rotor's buckets it
+/// is (from 1), the tube the ledger expects there (`None`: empty), and whether what vision
+/// read there agrees.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BucketVerdict {
+    /// Its index in [`Detection::buckets`].
+    pub found: usize,
+    pub bucket: usize,
+    pub expected: Option<String>,
+    pub agrees: bool,
+}
+
 /// What a detector found in one frame (the JSON of `labrun detect --json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Detection {

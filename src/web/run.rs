@@ -416,6 +416,7 @@ impl Observer for Live {
         _frame: &opencv::core::Mat,
         d: Option<&crate::vision::Detection>,
         verdict: Result<f64, &str>,
+        labels: &[crate::vision::BucketVerdict],
         t: f64,
     ) -> io::Result<()> {
         let mut n = 0;
@@ -428,7 +429,7 @@ impl Observer for Live {
         }
         self.shared.hub.publish(
             "frame",
-            &json!({"run": self.run, "frame": n, "buckets": d.map(|d| d.buckets.len()), "rotor_deg": verdict.as_ref().ok(), "why": verdict.err(), "t": t}),
+            &json!({"run": self.run, "frame": n, "buckets": d.map(|d| d.buckets.len()), "rotor_deg": verdict.as_ref().ok(), "why": verdict.err(), "expected": labels, "t": t}),
         );
         Ok(())
     }
