@@ -73,7 +73,18 @@ paths:
               schema:
                 type: object
                 properties:
-                  bench: { type: string, enum: [sim] }
+                  bench:
+                    type: string
+                    enum: [sim, port, duet]
+                    description: the in-process simulator, a board over USB serial (--port), or a Duet over HTTP (--duet)
+                  board:
+                    type: string
+                    nullable: true
+                    description: the serial port or the Duet's URL; null on the simulator
+                  camera:
+                    type: string
+                    nullable: true
+                    description: a board's camera (sim, the served simulator's, or a video device); null on the simulator
                   machine: { type: string }
                   seed: { type: integer }
                   realtime: { type: boolean }

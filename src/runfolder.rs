@@ -31,6 +31,8 @@ pub enum FolderError {
     Resume(ResumeError),
     /// The run's protocol no longer compiles.
     Protocol(Diagnostics),
+    /// The run was on another bench than the one that would resume it.
+    OtherBench,
 }
 
 impl From<ResumeError> for FolderError {
@@ -148,32 +150,42 @@ pub fn sim_bench(c: &Compiled, replay: &Replay) -> Result<(SimBench, u64), Resum
     Ok((bench, seed))
 }
 
-/// A resume of a run on the in-process simulator, made ready and checked: nothing is
-/// written until it is carried out.
-pub struct SimResume {
-    pub folder: RunFolder,
-    /// What the operator settled: the tube, the place, and the words they gave for it.
-    pub settled: Vec<(String, crate::plan::Place, String)>,
-    pub bench: SimBench,
-    pub seed: u64,
-}
+/// What the operator settled: the tube, the place, and the words they gave for it.
+pub type Settled = Vec<(String, crate::plan::Place, String)>;
 
-/// Reads run folder `dir` back, applies what the operator settled (each `TUBE=PLACE`, as
-/// `labrun resume --tube` takes it), checks that the resume can be carried out on a bench
-/// that was just switched on, and rebuilds the simulated bench for it. Refused, with the
-/// same codes as `labrun resume`, where that would refuse.
-pub fn prepare_sim_resume(dir: &Path, settle: &[String]) -> Result<SimResume, FolderError> {
+/// Reads run folder `dir` back for a resume and applies what the operator settled (each
+/// `TUBE=PLACE`, as `labrun resume --tube` takes it); refused for a finished run. What the
+/// board's state makes of it is for the executor to decide once it has asked the board.
+pub fn prepare_resume(dir: &Path, settle: &[String]) -> Result<(RunFolder, Settled), FolderError> {
     let mut folder = load(dir)?;
     if folder.replay.ending == crate::exec::resume::Ending::Finished {
         return Err(ResumeError::Finished.into());
-    }
-    if !matches!(folder.replay.run.backend, Backend::Sim { .. }) {
-        return Err(ResumeError::NoBench.into());
     }
     let mut settled = Vec::with_capacity(settle.len());
     for said in settle {
         let (tube, at) = folder.replay.settle(said)?;
         settled.push((tube, at, said.clone()));
+    }
+    Ok((folder, settled))
+}
+
+/// A resume of a run on the in-process simulator, made ready and checked: nothing is
+/// written until it is carried out.
+pub struct SimResume {
+    pub folder: RunFolder,
+    pub settled: Settled,
+    pub bench: SimBench,
+    pub seed: u64,
+}
+
+/// [`prepare_resume`], for a run on the in-process simulator: also checks that the resume
+/// can be carried out on a bench that was just switched on, and rebuilds the simulated
+/// bench for it. Refused, with the
+/// same codes as `labrun resume`, where that would refuse.
+pub fn prepare_sim_resume(dir: &Path, settle: &[String]) -> Result<SimResume, FolderError> {
+    let (folder, settled) = prepare_resume(dir, settle)?;
+    if !matches!(folder.replay.run.backend, Backend::Sim { .. }) {
+        return Err(ResumeError::NoBench.into());
     }
     let c = &folder.compiled;
     crate::exec::Resume::decide(&folder.replay, &c.plan, &c.machine, false)?;

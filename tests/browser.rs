@@ -13,6 +13,8 @@ use webdriver::{Driver, Session};
 
 fn server(runs: &std::path::Path) -> WebServer {
     WebServer::start(WebOptions {
+        bench: labrun::web::WebBench::Sim,
+        camera: "sim".into(),
         listen: "127.0.0.1:0".into(),
         token: None,
         runs: runs.to_path_buf(),

@@ -10,7 +10,7 @@ use std::net::TcpStream;
 use std::path::Path;
 use std::time::Duration;
 
-use labrun::web::{WebOptions, WebServer};
+use labrun::web::{WebBench, WebOptions, WebServer};
 use serde_json::{json, Value};
 
 fn start(runs: &Path, token: Option<&str>) -> WebServer {
@@ -19,7 +19,14 @@ fn start(runs: &Path, token: Option<&str>) -> WebServer {
 
 /// The same, listening on `listen`.
 fn start_on(listen: &str, runs: &Path, token: Option<&str>) -> WebServer {
-    WebServer::start(WebOptions {
+    WebServer::start(options(WebBench::Sim, listen, runs, token)).expect("the server starts")
+}
+
+/// A server's options: on `bench` (its camera the simulator's), listening on `listen`.
+fn options(bench: WebBench, listen: &str, runs: &Path, token: Option<&str>) -> WebOptions {
+    WebOptions {
+        bench,
+        camera: "sim".into(),
         listen: listen.into(),
         token: token.map(str::to_owned),
         runs: runs.to_path_buf(),
@@ -27,8 +34,22 @@ fn start_on(listen: &str, runs: &Path, token: Option<&str>) -> WebServer {
         machine: "benchtop".into(),
         seed: 5,
         realtime: false,
-    })
-    .expect("the server starts")
+    }
+}
+
+/// Where a run's `ended` event says each tube is, as `(tube, place)`.
+fn ledger_at(ended: &Value) -> Vec<(String, String)> {
+    ended["ledger"]
+        .as_array()
+        .expect("a ledger")
+        .iter()
+        .map(|t| {
+            (
+                t["tube"].as_str().unwrap().into(),
+                t["at"].as_str().unwrap().into(),
+            )
+        })
+        .collect()
 }
 
 /// One HTTP request on a fresh connection: the status and the body.
@@ -196,17 +217,7 @@ fn a_queued_run_is_watched_step_by_step_and_ends_where_the_protocol_says() {
     let ended = &events.last().unwrap().1;
     assert_eq!(ended["how"], "finished", "{ended}");
     // Every tube where the protocol puts it.
-    let at: Vec<(String, String)> = ended["ledger"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|t| {
-            (
-                t["tube"].as_str().unwrap().into(),
-                t["at"].as_str().unwrap().into(),
-            )
-        })
-        .collect();
+    let at = ledger_at(ended);
     let want = common::final_places(&c.plan);
     assert_eq!(at, want);
     // The run folder is a run folder as `labrun FILE` writes it, and the API shows it.
@@ -723,5 +734,159 @@ fn a_run_folder_downloads_as_one_archive_of_its_own_files_and_nothing_else() {
         request(&s, "GET", "/api/runs/no-such-run/archive", &[], b"").0,
         404
     );
+    s.shutdown();
+}
+
+/// A board for `labrun serve --port PATH` or `--duet URL`: the simulated bench served on a
+/// pty or over HTTP, as `labrun sim serve` serves it.
+enum Board {
+    Pty(labrun::server::pty::PtyServer),
+    Http(labrun::server::http::HttpServer),
+}
+
+impl Board {
+    fn web_bench(&self) -> labrun::web::WebBench {
+        match self {
+            Board::Pty(s) => WebBench::Port(s.link().to_string_lossy().into_owned()),
+            Board::Http(s) => WebBench::Duet(s.url()),
+        }
+    }
+}
+
+#[test]
+fn a_server_on_a_board_runs_there_and_resumes_only_that_boards_runs() {
+    use labrun::sim::render::Conditions;
+    for http in [false, true] {
+        let tmp = tempfile::tempdir().unwrap();
+        let runs = tmp.path().join("runs");
+        // A run cut off on the in-process simulator: not this board's to resume.
+        let sim = common::CleanRun::of("protocols/minimal.proto", &tmp.path().join("sim"));
+        sim.cut(
+            &runs.join("a-sim"),
+            common::grip_on_first_load(&sim.records),
+        );
+        let link = tmp.path().join("ttyDuet");
+        let (c, bench) = common::bench_in("protocols/minimal.proto", 7, Conditions::Clean);
+        let board = if http {
+            let opts = labrun::server::http::HttpOptions {
+                plan: Some(c.plan.clone()),
+                speed: f64::INFINITY,
+                ..Default::default()
+            };
+            Board::Http(labrun::server::http::serve("127.0.0.1:0", bench.clone(), opts).unwrap())
+        } else {
+            let faults = labrun::sim::link::LinkFaults::default();
+            Board::Pty(common::serve_bench(
+                &c,
+                &bench,
+                link.clone(),
+                7,
+                faults,
+                false,
+            ))
+        };
+        let on = board.web_bench();
+        let s = WebServer::start(options(on.clone(), "127.0.0.1:0", &runs, None))
+            .expect("the server starts");
+        let (_, info) = get(&s, "/api/bench");
+        let (kind, target) = match &on {
+            WebBench::Port(p) => ("port", p.clone()),
+            WebBench::Duet(u) => ("duet", u.clone()),
+            WebBench::Sim => unreachable!("a board serves"),
+        };
+        assert_eq!(info["bench"], kind, "{info}");
+        assert_eq!(info["board"], target.as_str(), "{info}");
+        assert_eq!(info["camera"], "sim", "{info}");
+        let (status, reply) = post(
+            &s,
+            "/api/runs/a-sim/resume",
+            &json!({"tubes": {"sample": "bucket 1"}}),
+        );
+        assert_eq!(status, 409, "{reply}");
+        assert_eq!(
+            reply["error"]["code"], "labrun::web::resume_board",
+            "{reply}"
+        );
+
+        // The run goes to the board: its tubes end where the protocol says, on the board's
+        // own bench, and the journal names the board.
+        let mut w = Watcher::open(&s);
+        let (status, queued) = post(&s, "/api/runs", &json!({"protocol": "minimal.proto"}));
+        assert_eq!(status, 202, "{queued}");
+        let events = w.until("ended");
+        let ended = &events.last().unwrap().1;
+        assert_eq!(ended["how"], "finished", "{kind}: {ended}");
+        assert_eq!(ledger_at(ended), common::final_places(&c.plan), "{kind}");
+        let world = common::world_places(&bench.lock().unwrap().world);
+        assert_eq!(
+            world,
+            common::protocol_ends(&c),
+            "{kind}: the board's bench"
+        );
+        assert!(
+            events.iter().any(|e| e.0 == "frame"),
+            "{kind}: the board's camera"
+        );
+        let id = events.iter().find(|e| e.0 == "started").unwrap().1["run"]
+            .as_str()
+            .unwrap()
+            .to_owned();
+        let records = labrun::exec::journal::read(&runs.join(&id).join("journal.jsonl"))
+            .unwrap()
+            .values();
+        let run = &records[0];
+        assert_eq!(
+            run["backend"],
+            if http { "http" } else { "serial" },
+            "{run}"
+        );
+
+        // Cut off after its last step, before its end: this board resumes it, and the tubes
+        // stay where they are.
+        let lines: Vec<String> = std::fs::read_to_string(runs.join(&id).join("journal.jsonl"))
+            .unwrap()
+            .lines()
+            .map(str::to_owned)
+            .collect();
+        let cut = runs.join("z-cut");
+        std::fs::create_dir_all(cut.join("frames")).unwrap();
+        std::fs::copy(runs.join(&id).join("plan.json"), cut.join("plan.json")).unwrap();
+        std::fs::write(
+            cut.join("journal.jsonl"),
+            lines[..lines.len() - 1].join("\n") + "\n",
+        )
+        .unwrap();
+        let (status, queued) = post(&s, "/api/runs/z-cut/resume", &json!({}));
+        assert_eq!(status, 202, "{kind}: {queued}");
+        let ended = w.until("ended").pop().unwrap().1;
+        assert_eq!(ended["run"], "z-cut");
+        assert_eq!(ended["how"], "finished", "{kind}: {ended}");
+        let world = common::world_places(&bench.lock().unwrap().world);
+        assert_eq!(world, common::protocol_ends(&c), "{kind}: after the resume");
+        s.shutdown();
+        drop(board);
+    }
+}
+
+#[test]
+fn a_board_that_is_not_there_refuses_the_run_and_leaves_no_run_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    let nothing = WebBench::Port(tmp.path().join("ttyNone").to_string_lossy().into());
+    let s = WebServer::start(options(nothing, "127.0.0.1:0", &runs, None))
+        .expect("the server starts without its board");
+    let mut w = Watcher::open(&s);
+    let (status, queued) = post(&s, "/api/runs", &json!({"protocol": "minimal.proto"}));
+    assert_eq!(status, 202, "{queued}");
+    let refused = w.until("refused").pop().unwrap().1;
+    assert_eq!(refused["code"], "labrun::web::bench", "{refused}");
+    assert!(
+        refused["why"].as_str().unwrap().contains("ttyNone"),
+        "{refused}"
+    );
+    let left = std::fs::read_dir(&runs).map_or(0, |d| d.count());
+    assert_eq!(left, 0, "a run folder was left behind");
+    // The server goes on.
+    assert_eq!(get(&s, "/api/bench").0, 200);
     s.shutdown();
 }

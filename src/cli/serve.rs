@@ -6,11 +6,11 @@ use std::sync::atomic::Ordering;
 use clap::Args;
 
 use super::{BoardArgs, MachineArg, EXIT_INPUT, EXIT_OK, EXIT_USAGE};
-use crate::web::{WebOptions, WebServer};
+use crate::web::{WebBench, WebOptions, WebServer};
 
 #[derive(Args, Debug)]
 pub(crate) struct ServeArgs {
-    /// The bench: the built-in simulator (the default).
+    /// The bench: the built-in simulator (the default), or a board with --port or --duet.
     #[arg(long)]
     sim: bool,
     #[command(flatten)]
@@ -39,10 +39,21 @@ pub(crate) struct ServeArgs {
 }
 
 pub(crate) fn run(a: ServeArgs) -> u8 {
-    if a.board.port.is_some() || a.board.duet.is_some() || a.board.camera.is_some() {
-        eprintln!(
-            "labrun serve: only the simulated bench (--sim) is served so far; for a board, run `labrun FILE --port PATH` or `--duet URL`"
-        );
+    let bench = match (&a.board.port, &a.board.duet) {
+        (Some(p), _) => WebBench::Port(p.clone()),
+        (None, Some(u)) => WebBench::Duet(u.clone()),
+        (None, None) => WebBench::Sim,
+    };
+    if bench != WebBench::Sim && a.sim {
+        eprintln!("labrun serve: --sim is the built-in simulator; give it or a board (--port, --duet), not both");
+        return EXIT_USAGE;
+    }
+    if bench == WebBench::Sim && a.board.camera.is_some() {
+        eprintln!("labrun serve: --camera is a board's camera; the built-in simulator has its own (give --port or --duet)");
+        return EXIT_USAGE;
+    }
+    if bench != WebBench::Sim && a.realtime {
+        eprintln!("labrun serve: --realtime paces the built-in simulator; a board runs on the wall clock anyway");
         return EXIT_USAGE;
     }
     if a.token
@@ -54,6 +65,8 @@ pub(crate) fn run(a: ServeArgs) -> u8 {
     }
     let _ = a.sim;
     let opts = WebOptions {
+        bench,
+        camera: a.board.camera.unwrap_or_else(|| "sim".into()),
         listen: a.listen,
         token: a.token,
         runs: a.runs,

@@ -11,7 +11,7 @@ use std::time::Duration;
 use serde_json::{json, Value};
 use tiny_http::{Header, Method, Request, Response, StatusCode};
 
-use super::{Job, Queued, Shared};
+use super::{Job, Queued, Shared, WebBench};
 use crate::diag::Style;
 use crate::syntax::{Format, MAX_SOURCE_BYTES};
 
@@ -224,7 +224,16 @@ fn bench(shared: &Shared) -> Value {
     let interrupted = interrupted(shared);
     let st = shared.lock();
     json!({
-        "bench": "sim",
+        "bench": match &shared.opts.bench {
+            WebBench::Sim => "sim",
+            WebBench::Port(_) => "port",
+            WebBench::Duet(_) => "duet",
+        },
+        "board": match &shared.opts.bench {
+            WebBench::Sim => None,
+            WebBench::Port(p) | WebBench::Duet(p) => Some(p),
+        },
+        "camera": (shared.opts.bench != WebBench::Sim).then_some(&shared.opts.camera),
         "machine": shared.machine.name,
         "seed": shared.opts.seed,
         "realtime": shared.opts.realtime,
@@ -434,7 +443,7 @@ fn run_detail(shared: &Shared, dir: &Path, id: &str) -> Reply {
     let frames: Vec<&Value> = recs.iter().filter(|r| r["frame"].is_string()).collect();
     let state = ending(&recs);
     let resume = (state != "finished" && !busy_runs(shared).iter().any(|b| b == id))
-        .then(|| resume_info(dir));
+        .then(|| resume_info(shared, dir));
     json_reply(
         200,
         &json!({
@@ -451,7 +460,7 @@ fn run_detail(shared: &Shared, dir: &Path, id: &str) -> Reply {
 /// ended, with where it came from and where it was going (the two places the operator may
 /// settle it at), and what would refuse the resume as things stand (`null` if nothing):
 /// `labrun::resume::in_doubt` until the operator says where that tube is.
-fn resume_info(dir: &Path) -> Value {
+fn resume_info(shared: &Shared, dir: &Path) -> Value {
     let folder = crate::runfolder::load(dir);
     let moving = folder.as_ref().ok().and_then(|f| {
         let (tube, from, to) = f.replay.ledger.transfer_ends()?;
@@ -459,13 +468,26 @@ fn resume_info(dir: &Path) -> Value {
     });
     let refused = match folder {
         Err(e) => Some(e),
-        Ok(_) => crate::runfolder::prepare_sim_resume(dir, &[]).err(),
+        Ok(_) => check_resume(shared, dir, &[]).err(),
     }
     .map(|e| {
         let (code, message) = super::run::folder_refusal(&e);
         json!({"code": code, "message": message})
     });
     json!({"moving": moving, "refused": refused})
+}
+
+/// Whether the run in `dir` can be resumed on this server's bench, with `settle`: the checks
+/// the runner makes again when it carries the resume out.
+fn check_resume(
+    shared: &Shared,
+    dir: &Path,
+    settle: &[String],
+) -> Result<(), crate::runfolder::FolderError> {
+    match &shared.opts.bench {
+        WebBench::Sim => crate::runfolder::prepare_sim_resume(dir, settle).map(drop),
+        bench => super::run::board_resume(dir, settle, bench).map(drop),
+    }
 }
 
 /// `POST /api/runs/{id}/resume` with `{"tubes": {TUBE: PLACE, …}}` (optional): what the
@@ -510,21 +532,18 @@ fn resume(shared: &Shared, id: &str, body: &Value) -> Reply {
             &format!("run `{}` is under way or already queued", id.escape_debug()),
         );
     }
-    if let Err(e) = crate::runfolder::prepare_sim_resume(&dir, &settle) {
-        let (code, message) = super::run::folder_refusal(&e);
-        let (status, code, message) = match (&e, code) {
-            (crate::runfolder::FolderError::Resume(crate::exec::ResumeError::NoBench), _) => (
-                409,
+    if let Err(e) = check_resume(shared, &dir, &settle) {
+        let (code, message) = match &e {
+            crate::runfolder::FolderError::Resume(crate::exec::ResumeError::NoBench) => (
                 "labrun::web::resume_board".to_owned(),
                 "the run used a board, not this server's simulated bench: `labrun resume RUNDIR` carries it on, on that board".to_owned(),
             ),
-            (_, code) => (
-                409,
-                code.unwrap_or_else(|| "labrun::resume".into()),
-                message,
-            ),
+            e => {
+                let (code, message) = super::run::folder_refusal(e);
+                (code.unwrap_or_else(|| "labrun::resume".into()), message)
+            }
         };
-        return error(status, &code, &message);
+        return error(409, &code, &message);
     }
     let mut st = shared.lock();
     if st.shutting_down {

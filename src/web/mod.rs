@@ -51,9 +51,26 @@ pub enum WebError {
     Machine { spec: String },
 }
 
+/// The bench a server owns.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum WebBench {
+    /// The built-in simulator, one bench per run (`--sim`).
+    #[default]
+    Sim,
+    /// A board over USB serial: a Duet, or `labrun sim serve`'s pty link (`--port`).
+    Port(String),
+    /// A Duet over its HTTP API (`--duet`).
+    Duet(String),
+}
+
 /// How `labrun serve` runs.
 #[derive(Debug, Clone)]
 pub struct WebOptions {
+    /// The bench: the built-in simulator or a board.
+    pub bench: WebBench,
+    /// With a board, its camera: `sim` (a served simulator's camera, and its operator's
+    /// hands) or a V4L2 device (a person carries out the operator steps).
+    pub camera: String,
     /// HOST:PORT to listen on.
     pub listen: String,
     /// The token every change must carry; needed off loopback.

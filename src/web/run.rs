@@ -10,15 +10,15 @@ use std::time::Duration;
 
 use serde_json::json;
 
-use super::{Current, Job, Queued, Shared};
-use crate::backend::{Gantry, Paced};
+use super::{Current, Job, Queued, Shared, WebBench};
+use crate::backend::{Camera, Gantry, Paced};
 use crate::exec::journal::{operator_message, Backend};
 use crate::exec::Journal;
 use crate::exec::{
     Answer, Answerer, ExecError, Executor, Ledger, Observer, Operator, Part, RunReport, Start,
 };
 use crate::plan::{PlanStep, StepAction};
-use crate::runfolder::{FolderError, SimResume};
+use crate::runfolder::FolderError;
 use crate::sim::render::Conditions;
 use crate::sim::SimBench;
 
@@ -79,27 +79,6 @@ fn refused(shared: &Shared, ticket: u64, run: &str, code: Option<String>, why: &
 }
 
 fn fresh(shared: &Arc<Shared>, ticket: u64, name: &str, c: crate::driver::Compiled) {
-    // The first run has the server's seed, as `labrun FILE --seed N` would.
-    let seed = shared.opts.seed + ticket - 1;
-    let backend = Backend::Sim {
-        seed,
-        conditions: "hard".into(),
-        preset: format!("{:?}", c.machine.vision.preset).to_lowercase(),
-        realtime: shared.opts.realtime,
-        faults: Vec::new(),
-    };
-    let file = std::path::Path::new(name);
-    let journal = match crate::cli::simulate::run_folder(
-        &shared.opts.runs,
-        file,
-        &c,
-        Some(&shared.opts.machine),
-        backend,
-    ) {
-        Ok(j) => j,
-        Err(_) => return refused(shared, ticket, "", None, "cannot create the run folder"),
-    };
-    let bench = SimBench::for_plan(&c.machine, &c.plan, Conditions::Hard, seed);
     let tubes = c
         .plan
         .tubes
@@ -112,7 +91,140 @@ fn fresh(shared: &Arc<Shared>, ticket: u64, name: &str, c: crate::driver::Compil
             (t.name.clone(), Some(at))
         })
         .collect();
-    execute(shared, ticket, &c, bench, journal, Start::Fresh, tubes);
+    let camera = shared.opts.camera.clone();
+    let (backend, seed) = match &shared.opts.bench {
+        // The first run has the server's seed, as `labrun FILE --seed N` would.
+        WebBench::Sim => {
+            let seed = shared.opts.seed + ticket - 1;
+            let backend = Backend::Sim {
+                seed,
+                conditions: "hard".into(),
+                preset: format!("{:?}", c.machine.vision.preset).to_lowercase(),
+                realtime: shared.opts.realtime,
+                faults: Vec::new(),
+            };
+            (backend, seed)
+        }
+        WebBench::Port(port) => (
+            Backend::Serial {
+                port: port.clone(),
+                camera,
+            },
+            0,
+        ),
+        WebBench::Duet(duet) => (
+            Backend::Http {
+                duet: duet.clone(),
+                camera,
+            },
+            0,
+        ),
+    };
+    // The folder is made only once the bench is there: a board that cannot be reached
+    // leaves no run behind.
+    let folder = || {
+        crate::cli::simulate::run_folder(
+            &shared.opts.runs,
+            std::path::Path::new(name),
+            &c,
+            Some(&shared.opts.machine),
+            backend.clone(),
+        )
+        .map_err(|e| format!("cannot create the run folder: {e}"))
+    };
+    let outcome = match &shared.opts.bench {
+        WebBench::Sim => folder().map(|journal| {
+            let bench = SimBench::for_plan(&c.machine, &c.plan, Conditions::Hard, seed);
+            let gantry = sim_gantry(shared, &bench);
+            let hands = bench.operator(|_| {});
+            execute(
+                shared,
+                ticket,
+                &c,
+                gantry,
+                bench,
+                hands,
+                journal,
+                Start::Fresh,
+                tubes,
+            );
+        }),
+        _ => on_board(shared, ticket, &c, folder, Start::Fresh, tubes),
+    };
+    if let Err(why) = outcome {
+        refused(shared, ticket, "", Some("labrun::web::bench".into()), &why);
+    }
+}
+
+/// The simulated bench as the run's gantry: on the wall clock if the server is.
+fn sim_gantry(shared: &Shared, bench: &SimBench) -> Box<dyn Gantry> {
+    if shared.opts.realtime {
+        Box::new(Paced::new(bench.clone()).until(shared.stop.clone()))
+    } else {
+        Box::new(bench.clone())
+    }
+}
+
+/// Runs on the server's board, with its camera: a served simulator's camera and operator
+/// (`--camera sim`), or a device, where a person carries out what the page asks. The run
+/// folder (`folder`) is made once the board answers.
+fn on_board(
+    shared: &Arc<Shared>,
+    ticket: u64,
+    c: &crate::driver::Compiled,
+    folder: impl FnOnce() -> Result<Journal, String>,
+    start: Start<'_>,
+    tubes: Vec<(String, Option<crate::plan::Place>)>,
+) -> Result<(), String> {
+    use crate::backend::serial::{SerialGantry, SerialOptions};
+    use crate::backend::{DeviceCamera, HttpGantry};
+    use crate::server::client::{side_door_operator, HttpCamera, HttpOperator, SideDoorCamera};
+    let unreachable = |e: crate::backend::BackendError| format!("the board cannot be reached: {e}");
+    let gantry: Box<dyn Gantry> = match &shared.opts.bench {
+        WebBench::Port(port) => {
+            Box::new(SerialGantry::open(port, SerialOptions::default()).map_err(unreachable)?)
+        }
+        WebBench::Duet(url) => Box::new(HttpGantry::connect(url, "").map_err(unreachable)?),
+        WebBench::Sim => return Err("the simulated bench is not a board".into()),
+    };
+    // One run on the board's gantry with camera `cam` and hands `hands`.
+    macro_rules! run_with {
+        ($cam:expr, $hands:expr) => {
+            execute(
+                shared,
+                ticket,
+                c,
+                gantry,
+                $cam,
+                $hands,
+                folder()?,
+                start,
+                tubes,
+            )
+        };
+    }
+    let camera = shared.opts.camera.as_str();
+    let no_camera = |e: crate::backend::BackendError| format!("the camera cannot be opened: {e}");
+    if camera != "sim" {
+        let [w, h] = c.machine.camera.resolution;
+        let cam = DeviceCamera::open(camera, w, h).map_err(no_camera)?;
+        // A person at the bench carries out each step the page asks for.
+        run_with!(cam, |_: &StepAction| Ok(()));
+        return Ok(());
+    }
+    match &shared.opts.bench {
+        WebBench::Port(port) => {
+            let door = crate::server::pty::side_door(std::path::Path::new(port));
+            run_with!(SideDoorCamera::new(&door), side_door_operator(&door));
+        }
+        WebBench::Duet(url) => {
+            let cam = HttpCamera::new(url).map_err(no_camera)?;
+            let mut op = HttpOperator::new(url, &c.plan).map_err(no_camera)?;
+            run_with!(cam, move |a: &StepAction| op.step(a));
+        }
+        WebBench::Sim => {}
+    }
+    Ok(())
 }
 
 /// Carries on run `id` under `runs/` on a simulated bench rebuilt as its journal left it,
@@ -121,54 +233,66 @@ fn fresh(shared: &Arc<Shared>, ticket: u64, name: &str, c: crate::driver::Compil
 /// queue may have changed the folder.
 fn resume(shared: &Arc<Shared>, ticket: u64, id: &str, settle: &[String]) {
     let dir = shared.opts.runs.join(id);
-    let prepared = match crate::runfolder::prepare_sim_resume(&dir, settle) {
+    let prepared = match &shared.opts.bench {
+        WebBench::Sim => crate::runfolder::prepare_sim_resume(&dir, settle)
+            .map(|p| (p.folder, p.settled, Some(p.bench))),
+        bench => board_resume(&dir, settle, bench).map(|(f, s)| (f, s, None)),
+    };
+    let (folder, settled, bench) = match prepared {
         Ok(p) => p,
         Err(e) => {
             let (code, why) = folder_refusal(&e);
             return refused(shared, ticket, id, code, &why);
         }
     };
-    let SimResume {
-        folder,
-        settled,
-        bench,
-        ..
-    } = prepared;
+    // The journal, with what the operator settled, once the bench is there.
     let read = &folder.journal;
-    let mut journal = match Journal::open(&dir, read.whole_len()) {
-        Ok(j) => j,
-        Err(e) => {
-            return refused(
-                shared,
-                ticket,
-                id,
-                Some("labrun::journal::read_only".into()),
-                &format!("the run folder cannot be written: {e}"),
-            )
+    let journal = || -> Result<Journal, String> {
+        let mut journal = Journal::open(&dir, read.whole_len())
+            .map_err(|e| format!("the run folder cannot be written: {e}"))?;
+        let t = read.lines.last().map_or(0.0, |l| l.record.t());
+        for (tube, at, said) in &settled {
+            journal
+                .settled(tube, at, said, "the web page (Resume)", t)
+                .map_err(|e| format!("the settlement cannot be journalled: {e}"))?;
         }
+        Ok(journal)
     };
-    let t = read.lines.last().map_or(0.0, |l| l.record.t());
-    for (tube, at, said) in &settled {
-        if let Err(e) = journal.settled(tube, at, said, "the web page (Resume)", t) {
-            return refused(
-                shared,
-                ticket,
-                id,
-                Some("labrun::journal::read_only".into()),
-                &format!("the settlement cannot be journalled: {e}"),
-            );
-        }
-    }
     let tubes = ledger_places(&folder.replay.ledger);
-    execute(
-        shared,
-        ticket,
-        &folder.compiled,
-        bench,
-        journal,
-        Start::Resume(&folder.replay),
-        tubes,
-    );
+    let start = Start::Resume(&folder.replay);
+    let c = &folder.compiled;
+    let outcome = match bench {
+        Some(bench) => journal().map(|journal| {
+            let gantry = sim_gantry(shared, &bench);
+            let hands = bench.operator(|_| {});
+            execute(
+                shared, ticket, c, gantry, bench, hands, journal, start, tubes,
+            );
+        }),
+        None => on_board(shared, ticket, c, journal, start, tubes),
+    };
+    if let Err(why) = outcome {
+        refused(shared, ticket, id, Some("labrun::web::bench".into()), &why);
+    }
+}
+
+/// [`crate::runfolder::prepare_resume`] for a server on a board: only a run on that same
+/// board resumes on it.
+pub(super) fn board_resume(
+    dir: &std::path::Path,
+    settle: &[String],
+    bench: &WebBench,
+) -> Result<(crate::runfolder::RunFolder, crate::runfolder::Settled), FolderError> {
+    let (folder, settled) = crate::runfolder::prepare_resume(dir, settle)?;
+    let same = match (&folder.replay.run.backend, bench) {
+        (Backend::Serial { port, .. }, WebBench::Port(p)) => port == p,
+        (Backend::Http { duet, .. }, WebBench::Duet(u)) => duet == u,
+        _ => false,
+    };
+    if !same {
+        return Err(FolderError::OtherBench);
+    }
+    Ok((folder, settled))
 }
 
 /// The code and the words of what refused a run folder's resume.
@@ -182,16 +306,24 @@ pub(super) fn folder_refusal(e: &FolderError) -> (Option<String>, String) {
             d.codes().first().cloned(),
             format!("the run's protocol no longer compiles: {}", d.summary()),
         ),
+        FolderError::OtherBench => (
+            Some("labrun::web::resume_board".into()),
+            "the run was on another bench than this server's: `labrun resume RUNDIR` carries it on where it ran".into(),
+        ),
     }
 }
 
-/// Runs a plan on `bench` from `start`, journalled to `journal`, with the page as the
-/// operator, and publishes it as it goes; `tubes`: where the deck view first puts them.
-fn execute(
+/// Runs a plan on `gantry` with `camera` from `start`, journalled to `journal`, with the
+/// page as the operator (and `hands` doing what it asks once it is answered), and publishes
+/// it as it goes; `tubes`: where the deck view first puts them.
+#[allow(clippy::too_many_arguments)]
+fn execute<C: Camera, H: FnMut(&StepAction) -> Result<(), String>>(
     shared: &Arc<Shared>,
     ticket: u64,
     c: &crate::driver::Compiled,
-    bench: SimBench,
+    gantry: Box<dyn Gantry>,
+    camera: C,
+    hands: H,
     journal: Journal,
     start: Start<'_>,
     tubes: Vec<(String, Option<crate::plan::Place>)>,
@@ -233,19 +365,14 @@ fn execute(
     let operator = WebOperator {
         shared: shared.clone(),
         run: id.clone(),
-        hands: bench.operator(|_| {}),
-    };
-    let gantry: Box<dyn Gantry> = if shared.opts.realtime {
-        Box::new(Paced::new(bench.clone()).until(shared.stop.clone()))
-    } else {
-        Box::new(bench.clone())
+        hands,
     };
     let live = Live {
         shared: shared.clone(),
         run: id.clone(),
         guard: crate::guard::Guard::new(&c.machine),
     };
-    let mut ex = Executor::new(&c.plan, &c.machine, gantry, bench.clone(), operator)
+    let mut ex = Executor::new(&c.plan, &c.machine, gantry, camera, operator)
         .answered_by(Answerer::Web)
         .observe(journal)
         .observe(live)
