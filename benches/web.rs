@@ -36,6 +36,21 @@ fn cpu_s(pid: &str) -> (f64, f64) {
     ((f[11] + f[12]) / tick, (f[13] + f[14]) / tick)
 }
 
+/// User plus system CPU seconds of process `pid`'s thread named `name`, from `/proc`.
+fn thread_cpu_s(pid: &str, name: &str) -> Option<f64> {
+    std::fs::read_dir(format!("/proc/{pid}/task"))
+        .ok()?
+        .flatten()
+        .find_map(|t| {
+            let comm = std::fs::read_to_string(t.path().join("comm")).ok()?;
+            if comm.trim_end() != name {
+                return None;
+            }
+            let tid = t.file_name().to_string_lossy().into_owned();
+            Some(cpu_s(&format!("{pid}/task/{tid}")).0)
+        })
+}
+
 fn now_ms() -> f64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -190,6 +205,11 @@ fn main() {
         lat.extend(l);
     }
     let served_cpu = cpu_s(&pid).0 - serve_before;
+    // The same moment's split, within the one process: the runner's thread (the run, with
+    // its journal and the events it publishes) against every other thread (HTTP, the event
+    // streams). Unlike two processes run one after the other, this split does not move
+    // with the machine's speed.
+    let runner_cpu = thread_cpu_s(&pid, labrun::web::RUNNER_THREAD).expect("the runner thread");
     let _ = server.kill();
     let _ = server.wait();
     let served_t = end_t(&served_runs);
@@ -200,6 +220,11 @@ fn main() {
     println!(
         "  CPU time: labrun FILE {plain_cpu:.2} s (the whole process), labrun serve {served_cpu:.2} s (the run), {:+.1} %",
         100.0 * (served_cpu - plain_cpu) / plain_cpu
+    );
+    println!(
+        "  within labrun serve: the runner thread {runner_cpu:.2} s, the serving threads {:.2} s, {:.1} % of the runner's",
+        served_cpu - runner_cpu,
+        100.0 * (served_cpu - runner_cpu) / runner_cpu
     );
     println!(
         "  journal record to watcher: {} events, p50 {:.2} ms, p95 {:.2} ms, max {:.2} ms",

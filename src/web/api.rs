@@ -930,7 +930,10 @@ fn operator(shared: &Shared, id: &str) -> Reply {
 }
 
 /// `GET /api/events`: Server-Sent Events, one per journal-worthy moment of the run, until
-/// the browser goes. Written straight to the connection and flushed event by event.
+/// the browser goes. Written straight to the connection: an event, and every other that
+/// comes within `EVENT_GATHER` of it, in one write. A fast-forward run publishes hundreds
+/// a second; waking each watcher's thread for each of them cost the server 6 % of the
+/// run's CPU time with ten watchers (`benches/web.rs`).
 fn events(req: Request, shared: &Arc<Shared>) {
     let rx = shared.hub.subscribe();
     let hello = json!({"bench": bench(shared)});
@@ -943,17 +946,36 @@ fn events(req: Request, shared: &Arc<Shared>) {
     {
         return;
     }
+    let mut out = String::new();
     loop {
-        let msg = match rx.recv_timeout(KEEPALIVE) {
-            Ok(m) => m,
-            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => ": keep-alive\n\n".to_owned(),
+        out.clear();
+        match rx.recv_timeout(KEEPALIVE) {
+            Ok(m) => out.push_str(&m),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => out.push_str(": keep-alive\n\n"),
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return,
-        };
+        }
+        if !out.starts_with(':') {
+            std::thread::sleep(EVENT_GATHER);
+        }
+        while out.len() < EVENT_BATCH {
+            match rx.try_recv() {
+                Ok(m) => out.push_str(&m),
+                Err(_) => break,
+            }
+        }
         if shared.lock().shutting_down {
             return;
         }
-        if w.write_all(msg.as_bytes()).and_then(|_| w.flush()).is_err() {
+        if w.write_all(out.as_bytes()).and_then(|_| w.flush()).is_err() {
             return;
         }
     }
 }
+
+/// At most about this many bytes of queued events go out in one write.
+const EVENT_BATCH: usize = 64 * 1024;
+
+/// How long a watcher's thread gathers events after the first before it writes them: well
+/// inside the 100 ms an event may take to reach the page, and long enough that a burst
+/// wakes it once. `EVENT_BACKLOG` holds far more than a run publishes in that time.
+const EVENT_GATHER: Duration = Duration::from_millis(20);

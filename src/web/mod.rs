@@ -49,6 +49,9 @@ pub enum WebError {
     #[error("the machine `{spec}` cannot be loaded")]
     #[diagnostic(code(labrun::web::machine))]
     Machine { spec: String },
+    #[error("cannot start the server's {what} thread: {why}")]
+    #[diagnostic(code(labrun::web::thread))]
+    Thread { what: &'static str, why: String },
 }
 
 /// The bench a server owns.
@@ -173,15 +176,19 @@ impl Shared {
     }
 }
 
-/// The browsers watching: each has a bounded channel of events.
+/// The name of the thread that runs the queue's runs, one after the other.
+pub const RUNNER_THREAD: &str = "labrun-runner";
+
+/// The browsers watching: each has a bounded channel of events, each event's text made
+/// once and shared.
 #[derive(Default)]
 pub(crate) struct Hub {
-    clients: Mutex<Vec<SyncSender<String>>>,
+    clients: Mutex<Vec<SyncSender<Arc<str>>>>,
 }
 
 impl Hub {
     /// A new watcher's events.
-    pub(crate) fn subscribe(&self) -> Receiver<String> {
+    pub(crate) fn subscribe(&self) -> Receiver<Arc<str>> {
         let (tx, rx) = std::sync::mpsc::sync_channel(EVENT_BACKLOG);
         self.clients
             .lock()
@@ -205,7 +212,7 @@ impl Hub {
                 serde_json::json!((now * 1000.0).round() / 1000.0),
             );
         }
-        let text = format!("event: {kind}\ndata: {data}\n\n");
+        let text: Arc<str> = format!("event: {kind}\ndata: {data}\n\n").into();
         let mut clients = self.clients.lock().unwrap_or_else(|e| e.into_inner());
         clients.retain(|c| match c.try_send(text.clone()) {
             Ok(()) => true,
@@ -284,7 +291,16 @@ impl WebServer {
         let mut threads = Vec::new();
         {
             let shared = shared.clone();
-            threads.push(std::thread::spawn(move || run::runner(&shared)));
+            // Named, so that its CPU time can be told from the serving threads'
+            // (`benches/web.rs`).
+            let runner = std::thread::Builder::new()
+                .name(RUNNER_THREAD.into())
+                .spawn(move || run::runner(&shared))
+                .map_err(|e| WebError::Thread {
+                    what: "runner",
+                    why: e.to_string(),
+                })?;
+            threads.push(runner);
         }
         {
             let shared = shared.clone();
