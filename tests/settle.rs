@@ -179,13 +179,20 @@ fn a_settlement_the_camera_contradicts_is_refused() {
     let (code, _, err) = common::labrun_in(&["resume".as_ref(), dir.as_os_str()]);
     assert!(code != 0, "{err}");
     assert!(err.contains("labrun::resume::in_doubt"), "{err}");
-    let faults = bench.lock().unwrap().world.faults().len();
+    // The power went with the tool on the arm: it fell. The person settling the tube puts it
+    // back on its dock first, as the resume asks.
+    let faults = {
+        let mut b = bench.lock().unwrap();
+        assert!(b.world.put_tool_back(), "the tool fell with the power");
+        b.world.faults().len()
+    };
     let (code, out, err) = common::labrun_in(&[
         "resume".as_ref(),
         dir.as_os_str(),
         "--tube".as_ref(),
         "sample=bucket 1".as_ref(),
     ]);
+    assert!(err.contains("put it back on the dock first"), "{err}");
     assert_ne!(
         code, 0,
         "a settlement the camera contradicts ran on:\n{out}{err}"
@@ -210,11 +217,11 @@ fn a_settlement_the_camera_contradicts_is_refused() {
             .any(|r| r["ev"] == "sent" && r["gcode"] == "M280 P0 S20"),
         "the gripper closed after a settlement the camera contradicts"
     );
-    // The restart let the tool fall where the arm was, so putting the tool back on is a fault
-    // of its own (the resume cannot know the tool fell); nothing happened to any tube.
+    // With the tool back on its dock, the resume attached it and touched nothing else: the
+    // world saw no fault at all.
     let b = bench.lock().unwrap();
     let new = b.world.faults_since(faults);
-    assert!(new.iter().all(|f| f.tube.is_none()), "{new:?}");
+    assert!(new.is_empty(), "{new:?}");
     assert_eq!(held(&b), sample_before);
     drop(b);
     drop(server);

@@ -467,6 +467,17 @@ impl World {
         self.tool
     }
 
+    /// A person puts a tool that fell back on its dock, as `labrun resume` asks after a
+    /// power loss ("if it fell off, put it back on the dock first"). A tool on the dock or on
+    /// the arm is left as it is; `false` then.
+    pub fn put_tool_back(&mut self) -> bool {
+        let fell = matches!(self.tool, ToolState::Dropped { .. });
+        if fell {
+            self.tool = ToolState::Docked;
+        }
+        fell
+    }
+
     pub fn gripper_closed(&self) -> bool {
         self.gripper_closed
     }
