@@ -149,6 +149,91 @@ fn the_six_bucket_machine_can_be_chosen_on_the_command_line() {
     // Buckets 1 and 2 are adjacent on six: the spin is unbalanced there.
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("labrun::plan::unbalanced"));
+    // Built in by its name, it is the same machine as its file.
+    let by_name = labrun(&["plan", "protocols/minimal.proto", "--machine", "six_bucket"]);
+    assert_eq!(by_name.status.code(), Some(1), "{}", stderr(&by_name));
+    assert_eq!(stderr(&by_name), stderr(&o));
+    let by_name = labrun(&[
+        "plan",
+        "protocols/balance_demo.proto",
+        "--machine",
+        "six_bucket",
+    ]);
+    let by_file = labrun(&[
+        "plan",
+        "protocols/balance_demo.proto",
+        "--machine",
+        "examples/machines/six_bucket.yaml",
+    ]);
+    assert_eq!(by_name.stdout, by_file.stdout);
+    assert_eq!(by_name.status.code(), by_file.status.code());
+}
+
+#[test]
+fn a_misspelt_subcommand_is_named_with_what_was_meant() {
+    let o = labrun(&["chek", "protocols/minimal.proto"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o)
+            .contains("`chek` is neither a subcommand nor a protocol file: did you mean `check`?"),
+        "{}",
+        stderr(&o)
+    );
+    // Asked for the machines, it names the built-in ones.
+    let o = labrun(&["machines"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("benchtop, six_bucket"),
+        "{}",
+        stderr(&o)
+    );
+    // A word like no subcommand lists them all; a file that is not there is still a file.
+    let o = labrun(&["frobnicate"]);
+    assert!(stderr(&o).contains("check, plan, gcode"), "{}", stderr(&o));
+    let o = labrun(&["no/such.proto"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("labrun::input::read"), "{}", stderr(&o));
+}
+
+#[test]
+fn every_argument_says_what_it_is_and_machine_help_fits_its_command() {
+    let help = |args: &[&str]| String::from_utf8_lossy(&labrun(args).stdout).into_owned();
+    for cmd in ["check", "plan", "gcode"] {
+        let h = help(&[cmd, "--help"]);
+        let file = h
+            .lines()
+            .find(|l| l.trim_start().starts_with("<FILE"))
+            .unwrap_or("");
+        assert!(file.to_lowercase().contains("protocol file"), "{cmd}: {h}");
+        assert!(
+            h.contains("instead of the one the protocol names"),
+            "{cmd}: {h}"
+        );
+    }
+    for cmd in [
+        &["render"][..],
+        &["detect"],
+        &["eval"],
+        &["trials"],
+        &["serve"],
+    ] {
+        let h = help(&[cmd, &["--help"]].concat());
+        assert!(
+            !h.contains("protocol names"),
+            "{cmd:?} takes no protocol: {h}"
+        );
+        assert!(h.contains("benchtop when not given"), "{cmd:?}: {h}");
+    }
+    let h = help(&["calibrate", "vision", "--help"]);
+    assert!(h.contains("to update in place"), "{h}");
+    let h = help(&["render", "--help"]);
+    assert!(
+        h.contains("--seed <SEED>  The seed") || h.contains("The seed every scene"),
+        "{h}"
+    );
+    assert!(h.contains("How many frames"), "{h}");
+    let h = help(&["eval", "--help"]);
+    assert!(h.contains("One JSON report per set"), "{h}");
 }
 
 /// Bad input of every kind: a diagnostic and exit 1, never a panic, a hang or a crash.

@@ -351,7 +351,7 @@ pub(crate) struct SendArgs {
     #[arg(long, value_name = "PATH")]
     port: String,
     /// The machine whose soft limits and keep-out every line is checked against: a built-in
-    /// machine (benchtop) or a machine YAML file.
+    /// machine (benchtop, six_bucket) or a machine YAML file.
     #[arg(long, value_name = "M", default_value = "benchtop")]
     machine: String,
 }

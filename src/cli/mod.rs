@@ -121,9 +121,29 @@ pub(crate) enum OperatorArg {
     Terminal,
 }
 
+/// `--machine` of a command that reads a protocol.
 #[derive(Args, Debug, Clone)]
 pub(crate) struct MachineArg {
-    /// A built-in machine (benchtop) or a machine YAML file; overrides the protocol's.
+    /// A built-in machine (benchtop, six_bucket) or a machine YAML file, instead of the
+    /// one the protocol names.
+    #[arg(long, value_name = "M")]
+    pub(crate) machine: Option<String>,
+}
+
+/// `--machine` of a command that reads no protocol.
+#[derive(Args, Debug, Clone)]
+pub(crate) struct BenchArg {
+    /// The bench: a built-in machine (benchtop, six_bucket) or a machine YAML file;
+    /// benchtop when not given.
+    #[arg(long, value_name = "M")]
+    pub(crate) machine: Option<String>,
+}
+
+/// `--machine` of `labrun calibrate`, which writes what it measured into the machine file.
+#[derive(Args, Debug, Clone)]
+pub(crate) struct CalibrateArg {
+    /// The machine YAML file to update in place (benchtop when not given); a built-in
+    /// machine (benchtop, six_bucket) is written with -o only.
     #[arg(long, value_name = "M")]
     pub(crate) machine: Option<String>,
 }
@@ -149,6 +169,7 @@ struct GenArgs {
 enum Command {
     /// Check protocols and report every problem, without running anything.
     Check {
+        /// Protocol files: `.proto`, or the same protocol in YAML (`.yaml`, `.yml`).
         #[arg(required = true, value_name = "FILE")]
         files: Vec<PathBuf>,
         #[command(flatten)]
@@ -156,6 +177,7 @@ enum Command {
     },
     /// Show the typed plan, with the steps the planner adds marked.
     Plan {
+        /// A protocol file: `.proto`, or the same protocol in YAML (`.yaml`, `.yml`).
         file: PathBuf,
         /// Print the plan as JSON.
         #[arg(long)]
@@ -168,6 +190,7 @@ enum Command {
     },
     /// Print the G-code preview (the same as `labrun FILE --dry-run`).
     Gcode {
+        /// A protocol file: `.proto`, or the same protocol in YAML (`.yaml`, `.yml`).
         file: PathBuf,
         /// Also draw the toolpath (a top view of the deck with every move), as SVG, to this
         /// file.
@@ -222,7 +245,11 @@ pub(crate) fn report(d: &Diagnostics) {
 }
 
 pub fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
+    let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    if let Some(code) = not_a_subcommand(&args) {
+        return ExitCode::from(code);
+    }
+    let cli = match Cli::try_parse_from(&args) {
         Ok(c) => c,
         Err(e) => {
             let code = if e.use_stderr() { EXIT_USAGE } else { EXIT_OK };
@@ -231,6 +258,40 @@ pub fn main() -> ExitCode {
         }
     };
     ExitCode::from(run(cli))
+}
+
+/// `labrun WORD …` where WORD names neither a subcommand nor a file, and looks like neither a
+/// path nor a file name: a misspelt subcommand (`labrun chek FILE`). clap would take WORD
+/// for the protocol to run and refuse what follows with "the subcommand 'FILE' cannot be
+/// used with '[FILE]'"; this says what WORD is not, and what was likely meant. The exit
+/// code, once that is printed.
+fn not_a_subcommand(args: &[std::ffi::OsString]) -> Option<u8> {
+    use clap::CommandFactory;
+    let word = args.get(1)?.to_str()?;
+    if word.starts_with('-') || word.contains(['/', '.', '\\']) || Path::new(word).exists() {
+        return None;
+    }
+    let mut names: Vec<String> = Cli::command()
+        .get_subcommands()
+        .map(|c| c.get_name().to_owned())
+        .collect();
+    names.push("help".into());
+    if names.iter().any(|n| n == word) {
+        return None;
+    }
+    let hint = if word.to_lowercase().starts_with("machine") {
+        format!(
+            "the built-in machines are {}; give one, or a machine YAML file, with --machine",
+            crate::machine::builtin_names().join(", ")
+        )
+    } else {
+        crate::diag::did_you_mean(word, names.iter().map(String::as_str))
+            .unwrap_or_else(|| format!("the subcommands are {}", names.join(", ")))
+    };
+    eprintln!(
+        "error: `{word}` is neither a subcommand nor a protocol file: {hint}\n\nUsage: labrun [OPTIONS] [FILE]\n       labrun <COMMAND>\n\nFor more information, try '--help'."
+    );
+    Some(EXIT_USAGE)
 }
 
 fn run(cli: Cli) -> u8 {

@@ -5,7 +5,7 @@ use std::sync::atomic::Ordering;
 
 use clap::Args;
 
-use super::{BoardArgs, MachineArg, EXIT_INPUT, EXIT_OK, EXIT_USAGE};
+use super::{BenchArg, BoardArgs, EXIT_INPUT, EXIT_OK, EXIT_USAGE};
 use crate::web::{WebBench, WebOptions, WebServer};
 
 #[derive(Args, Debug)]
@@ -16,7 +16,7 @@ pub(crate) struct ServeArgs {
     #[command(flatten)]
     board: BoardArgs,
     #[command(flatten)]
-    machine: MachineArg,
+    machine: BenchArg,
     /// HOST:PORT to listen on. Any address but loopback needs a token.
     #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080")]
     listen: String,

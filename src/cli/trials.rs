@@ -6,7 +6,7 @@ use std::path::Path;
 use clap::Args;
 
 use super::vision::{FamilyArg, PresetArg};
-use super::{emit, report, MachineArg, EXIT_INPUT};
+use super::{emit, report, BenchArg, EXIT_INPUT};
 use crate::diag::Source;
 use crate::driver::resolve_machine;
 use crate::trials::{Counts, Kind, Trials, MAX_TRIALS};
@@ -43,7 +43,7 @@ pub(crate) struct TrialsArgs {
     #[arg(long, value_name = "OUT")]
     html: Option<std::path::PathBuf>,
     #[command(flatten)]
-    machine: MachineArg,
+    machine: BenchArg,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use clap::{Subcommand, ValueEnum};
 
-use super::{emit, report, MachineArg, EXIT_INPUT, EXIT_OK, EXIT_USAGE};
+use super::{emit, report, BenchArg, CalibrateArg, EXIT_INPUT, EXIT_OK, EXIT_USAGE};
 use crate::diag::Source;
 use crate::driver::resolve_machine;
 use crate::machine::{Machine, Preset};
@@ -52,9 +52,12 @@ impl From<FamilyArg> for crate::sim::Family {
 pub(crate) enum VisionCommand {
     /// Render bench-camera frames with their ground truth (PNG + JSON pairs).
     Render {
+        /// The folder to write the frames and their truth into (made if missing).
         outdir: PathBuf,
+        /// The seed every scene is drawn from: the same seed draws the same frames.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// How many frames to draw.
         #[arg(long, default_value_t = 10)]
         n: usize,
         /// Clean conditions only: even light, no glare, no distractors, no pose error.
@@ -64,14 +67,14 @@ pub(crate) enum VisionCommand {
         #[arg(long, value_enum, default_value_t = FamilyArg::Labrun)]
         family: FamilyArg,
         #[command(flatten)]
-        machine: MachineArg,
+        machine: BenchArg,
     },
     /// Find the buckets and tell which hold tubes, in one or more frames.
     Detect {
         #[arg(required = true, value_name = "IMAGE")]
         images: Vec<PathBuf>,
         #[command(flatten)]
-        machine: MachineArg,
+        machine: BenchArg,
         /// The vision pipeline; the machine file's preset when not given.
         #[arg(long, value_enum)]
         preset: Option<PresetArg>,
@@ -89,9 +92,11 @@ pub(crate) enum VisionCommand {
         #[arg(required = true, value_name = "DIR")]
         dirs: Vec<PathBuf>,
         #[command(flatten)]
-        machine: MachineArg,
+        machine: BenchArg,
+        /// Only this preset (both when not given).
         #[arg(long, value_enum)]
         preset: Option<PresetArg>,
+        /// One JSON report per set and preset, one per line, instead of text.
         #[arg(long)]
         json: bool,
     },
@@ -114,9 +119,8 @@ pub(crate) enum CalibrateCommand {
         /// Inner corners, columns x rows.
         #[arg(long, default_value = "9x6")]
         pattern: String,
-        /// The machine file to update (a built-in machine needs -o).
         #[command(flatten)]
-        machine: MachineArg,
+        machine: CalibrateArg,
         /// Write the updated machine file here instead of in place.
         #[arg(short = 'o', long, value_name = "OUT")]
         output: Option<PathBuf>,
@@ -130,7 +134,7 @@ pub(crate) enum CalibrateCommand {
         #[arg(long)]
         pixels: bool,
         #[command(flatten)]
-        machine: MachineArg,
+        machine: CalibrateArg,
         #[arg(short = 'o', long, value_name = "OUT")]
         output: Option<PathBuf>,
     },
@@ -150,7 +154,7 @@ pub(crate) enum CalibrateCommand {
         #[arg(long = "empty", value_name = "FRAME")]
         empty: Vec<PathBuf>,
         #[command(flatten)]
-        machine: MachineArg,
+        machine: CalibrateArg,
         #[arg(short = 'o', long, value_name = "OUT")]
         output: Option<PathBuf>,
     },
@@ -165,7 +169,7 @@ pub(crate) fn run(cmd: VisionCommand) -> u8 {
             clean,
             family,
             machine,
-        } => with_machine(&machine, |m| {
+        } => with_machine(machine.machine.as_deref(), |m| {
             match family {
                 FamilyArg::Labrun => {
                     let cond = if clean {
@@ -189,7 +193,7 @@ pub(crate) fn run(cmd: VisionCommand) -> u8 {
             preset,
             json,
             annotate,
-        } => with_machine(&machine, |m| {
+        } => with_machine(machine.machine.as_deref(), |m| {
             detect(
                 m,
                 &images,
@@ -203,7 +207,7 @@ pub(crate) fn run(cmd: VisionCommand) -> u8 {
             machine,
             preset,
             json,
-        } => with_machine(&machine, |m| {
+        } => with_machine(machine.machine.as_deref(), |m| {
             let presets = match preset {
                 Some(p) => vec![p.into()],
                 None => vec![Preset::Default, Preset::Paper],
@@ -227,27 +231,44 @@ pub(crate) fn run(cmd: VisionCommand) -> u8 {
                 pattern,
                 machine,
                 output,
-            } => chessboard(&images, &square, &pattern, &machine, output.as_deref()),
+            } => chessboard(
+                &images,
+                &square,
+                &pattern,
+                machine.machine.as_deref(),
+                output.as_deref(),
+            ),
             CalibrateCommand::Rotor {
                 points,
                 pixels,
                 machine,
                 output,
-            } => rotor(&points, pixels, &machine, output.as_deref()),
+            } => rotor(
+                &points,
+                pixels,
+                machine.machine.as_deref(),
+                output.as_deref(),
+            ),
             CalibrateCommand::Vision {
                 frames,
                 teach,
                 empty,
                 machine,
                 output,
-            } => learn(frames, &teach, &empty, &machine, output.as_deref()),
+            } => learn(
+                frames,
+                &teach,
+                &empty,
+                machine.machine.as_deref(),
+                output.as_deref(),
+            ),
         },
     }
 }
 
 /// Loads `--machine` (default `benchtop`) and runs `f`, printing any error as a diagnostic.
-fn with_machine(arg: &MachineArg, f: impl FnOnce(&Machine) -> Result<u8, VisionError>) -> u8 {
-    let spec = arg.machine.as_deref().unwrap_or("benchtop");
+fn with_machine(arg: Option<&str>, f: impl FnOnce(&Machine) -> Result<u8, VisionError>) -> u8 {
+    let spec = arg.unwrap_or("benchtop");
     let machine = match resolve_machine(spec, Path::new(""), None, &Source::new("--machine", "")) {
         Ok(m) => m,
         Err(d) => {
@@ -342,10 +363,10 @@ fn detect(
 
 /// The machine file to rewrite: its text and where the result goes.
 fn machine_target(
-    arg: &MachineArg,
+    arg: Option<&str>,
     output: Option<&Path>,
 ) -> Result<(String, Option<PathBuf>), u8> {
-    let spec = arg.machine.as_deref().unwrap_or("benchtop");
+    let spec = arg.unwrap_or("benchtop");
     if let Some(text) = crate::machine::builtin(spec) {
         return Ok((text.to_owned(), output.map(Path::to_path_buf)));
     }
@@ -363,7 +384,7 @@ fn machine_target(
 
 /// [`machine_target`], with the file loaded as a machine.
 fn loaded_target(
-    arg: &MachineArg,
+    arg: Option<&str>,
     output: Option<&Path>,
 ) -> Result<(String, Option<PathBuf>, Machine), u8> {
     let (text, to) = machine_target(arg, output)?;
@@ -402,7 +423,7 @@ fn chessboard(
     images: &[PathBuf],
     square: &str,
     pattern: &str,
-    arg: &MachineArg,
+    arg: Option<&str>,
     output: Option<&Path>,
 ) -> u8 {
     let Some(square_mm) = parse_mm(square) else {
@@ -449,7 +470,7 @@ fn chessboard(
     }
 }
 
-fn rotor(points: &[String], pixels: bool, arg: &MachineArg, output: Option<&Path>) -> u8 {
+fn rotor(points: &[String], pixels: bool, arg: Option<&str>, output: Option<&Path>) -> u8 {
     let mut pts = Vec::new();
     for p in points {
         match parse_xy(p) {
@@ -494,7 +515,7 @@ fn learn(
     mut frames: Vec<PathBuf>,
     teach: &[String],
     empty: &[PathBuf],
-    arg: &MachineArg,
+    arg: Option<&str>,
     output: Option<&Path>,
 ) -> u8 {
     use crate::vision::learn::{self, BucketRef, Label};

@@ -61,15 +61,20 @@ pub type MachineError = StageError<MachineCode>;
 const BENCHTOP: &str = include_str!("../../examples/machines/benchtop.yaml");
 
 /// The machines built into labrun, by name, with their YAML text.
+const SIX_BUCKET: &str = include_str!("../../examples/machines/six_bucket.yaml");
+
+/// The text of the built-in machine `name`: each is the file of that name in
+/// `examples/machines/`, compiled in.
 pub fn builtin(name: &str) -> Option<&'static str> {
     match name {
         "benchtop" => Some(BENCHTOP),
+        "six_bucket" => Some(SIX_BUCKET),
         _ => None,
     }
 }
 
 pub fn builtin_names() -> &'static [&'static str] {
-    &["benchtop"]
+    &["benchtop", "six_bucket"]
 }
 
 /// Reads and checks a machine file. All problems are reported at once.
@@ -709,6 +714,17 @@ mod tests {
         let m = load_machine(BENCHTOP).expect("benchtop is valid");
         assert_eq!(m.name, "benchtop");
         assert_eq!(m.centrifuge.buckets, 2);
+    }
+
+    #[test]
+    fn every_builtin_machine_loads_clean_under_its_own_name() {
+        for name in builtin_names() {
+            let text = builtin(name).expect("each name has its text");
+            let m = load_machine(text).unwrap_or_else(|e| panic!("{name}: {e:?}"));
+            assert_eq!(m.name, *name);
+        }
+        assert_eq!(load_machine(SIX_BUCKET).unwrap().centrifuge.buckets, 6);
+        assert!(builtin("six-bucket").is_none());
     }
 
     #[test]
