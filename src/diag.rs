@@ -605,7 +605,9 @@ pub fn closest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) ->
         .filter(|c| c.chars().count().abs_diff(len) <= limit)
         .map(|c| {
             (
-                strsim::levenshtein(&word.to_lowercase(), &c.to_lowercase()),
+                // Two letters swapped (`laod`, `tueb`) count as one edit, as a typist makes
+                // them.
+                strsim::osa_distance(&word.to_lowercase(), &c.to_lowercase()),
                 c,
             )
         })
@@ -632,5 +634,7 @@ mod tests {
         assert_eq!(closest("Balnce", ["balance", "lysate"]), Some("balance"));
         assert_eq!(closest("lysat", ["balance", "lysate"]), Some("lysate"));
         assert_eq!(closest("zzz", ["balance", "lysate"]), None);
+        assert_eq!(closest("laod", ["load", "unload"]), Some("load"));
+        assert_eq!(closest("tueb", ["tube", "step"]), Some("tube"));
     }
 }

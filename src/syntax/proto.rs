@@ -601,12 +601,32 @@ pub(super) fn from_pest(
     };
     let help = match crate::diag::did_you_mean(&found, words.iter().copied()) {
         Some(dym) if !found.is_empty() => Some(dym),
-        _ => help,
+        _ => hyphenated_name(text, pos).or(help),
     };
     if let Some(h) = help {
         e = e.help(h);
     }
     e
+}
+
+/// A word with a `-` in it (`sample-1`) on the line before `pos`: names are letters, digits
+/// and `_`, so the parser read `sample` as the name and `-1` as a number, and went wrong
+/// later in the line ("expected a unit, found `1`"). The help that says so.
+fn hyphenated_name(text: &str, pos: usize) -> Option<String> {
+    let line_start = text[..pos].rfind('\n').map_or(0, |i| i + 1);
+    let line = &text[line_start..pos];
+    let is_word = |c: char| c.is_ascii_alphanumeric() || c == '_';
+    let word = line.split(|c: char| c.is_whitespace()).find(|w| {
+        let b = w.as_bytes();
+        w.starts_with(|c: char| c.is_ascii_alphabetic())
+            && (1..b.len().saturating_sub(1))
+                .any(|i| b[i] == b'-' && is_word(b[i - 1] as char) && is_word(b[i + 1] as char))
+            && w.chars().all(|c| is_word(c) || c == '-')
+    })?;
+    Some(format!(
+        "names are letters, digits and `_`, so `{word}` is not one name: write `{}`",
+        word.replace('-', "_")
+    ))
 }
 
 /// Errors pest reports at the start of a token that went wrong further in: a string that is
