@@ -535,3 +535,32 @@ fn the_operator_is_chosen_and_says_who_answered() {
         "{help}"
     );
 }
+
+/// The grammar README's first protocol and the plan it shows for it: the plan is what
+/// `labrun plan` prints for that protocol today (up to the estimate, which the README
+/// leaves out), so the document cannot drift from the planner again.
+#[test]
+fn the_grammar_readmes_example_plan_is_the_planners() {
+    let readme = std::fs::read_to_string(common::root().join("grammar/README.md")).unwrap();
+    let block = |after: &str, fence: &str| -> String {
+        let at = readme.find(after).expect(after);
+        let start = at + readme[at..].find(fence).expect(fence) + fence.len();
+        let end = start + readme[start..].find("```").expect("the block's end");
+        readme[start..end].trim_start_matches('\n').to_owned()
+    };
+    let protocol = block("## A first protocol", "```proto");
+    let shown = block("The first protocol above becomes this plan", "```text");
+    let dir = scratch("readme-plan");
+    let file = write(&dir, "first.proto", protocol.as_bytes());
+    let o = labrun(&["plan", &file]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    let planned = out
+        .split("estimated machine time")
+        .next()
+        .unwrap_or_default();
+    assert_eq!(
+        shown, planned,
+        "grammar/README.md's example plan is out of date"
+    );
+}

@@ -571,6 +571,8 @@ pub(super) fn from_pest(
     }
     let found_text = if found.is_empty() {
         end.to_owned()
+    } else if found == "\n" || found == "\r" {
+        "the end of the line".to_owned()
     } else {
         format!("`{}`", shorten(&found))
     };
@@ -599,14 +601,66 @@ pub(super) fn from_pest(
     } else {
         &[]
     };
-    let help = match crate::diag::did_you_mean(&found, words.iter().copied()) {
+    // And the keywords the message names in backticks (`any`, `opposite TUBE`, `into`):
+    // `bucket Any` is one of them in the wrong case, as `Step` is.
+    let named: Vec<&str> = expected
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .filter_map(|w| w.split_whitespace().next())
+        .filter(|w| w.chars().all(|c| c.is_ascii_lowercase()))
+        .collect();
+    let help = match crate::diag::did_you_mean(&found, words.iter().chain(&named).copied()) {
         Some(dym) if !found.is_empty() => Some(dym),
         _ => hyphenated_name(text, pos).or(help),
     };
     if let Some(h) = help {
         e = e.help(h);
     }
+    // The input ended inside a block: point at the `{` that was never closed, not only at
+    // the end.
+    if found.is_empty() && expected.contains("`}`") {
+        if let Some(open) = unclosed_brace(text) {
+            e = e
+                .related(Span::new(open, open + 1), "this `{` is never closed")
+                .help("close the block that starts here with `}`");
+        }
+    }
     e
+}
+
+/// The innermost `{` of `text` that no `}` closes, outside strings and comments.
+fn unclosed_brace(text: &str) -> Option<usize> {
+    let mut open = Vec::new();
+    let mut chars = text.char_indices();
+    while let Some((i, c)) = chars.next() {
+        match c {
+            '#' => {
+                for (_, c) in chars.by_ref() {
+                    if c == '\n' {
+                        break;
+                    }
+                }
+            }
+            '"' => {
+                while let Some((_, c)) = chars.next() {
+                    match c {
+                        '\\' => {
+                            chars.next();
+                        }
+                        '"' | '\n' => break,
+                        _ => {}
+                    }
+                }
+            }
+            '{' => open.push(i),
+            '}' => {
+                open.pop();
+            }
+            _ => {}
+        }
+    }
+    open.pop()
 }
 
 /// A word with a `-` in it (`sample-1`) on the line before `pos`: names are letters, digits

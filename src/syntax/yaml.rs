@@ -47,13 +47,41 @@ pub fn yaml_error(e: &serde_yaml::Error, text: &str) -> SyntaxError {
     if msg.contains("recursion limit exceeded") {
         return too_deep(Span::new(at, end.max(at)));
     }
+    // A tab where YAML wants indentation: the reader says only that the character "cannot
+    // start any token", and a terminal shows the tab as spaces.
+    let line_start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+    let indent_end = text[line_start..]
+        .find(|c: char| c != ' ' && c != '\t')
+        .map_or(text.len(), |i| line_start + i);
+    let tab = text[line_start..indent_end.max(at).min(end.max(at))]
+        .find('\t')
+        .map(|i| line_start + i);
+    if let Some(tab) = tab {
+        return SyntaxError::new(
+            SyntaxCode::Yaml,
+            Span::new(tab, tab + 1),
+            "the YAML is malformed: a tab in the indentation (YAML indents with spaces only)",
+        )
+        .label("a tab")
+        .help("replace the tabs at the start of this line with spaces");
+    }
+    // `pause: Note: keep it on ice`: a second `: ` on the line, in what was meant as the
+    // value. (A key indented too far, the same error, has one.)
+    let line = &text[line_start..end.max(at)];
+    let colons = line.split('#').next().unwrap_or("").matches(": ").count()
+        + usize::from(line.trim_end().ends_with(':'));
+    let help = if msg.contains("mapping values are not allowed") && colons >= 2 {
+        "a value that holds `: ` must be quoted: `pause: \"Note: keep it on ice\"`"
+    } else {
+        "check the indentation and quoting on this line"
+    };
     SyntaxError::new(
         SyntaxCode::Yaml,
         Span::new(at, end.max(at)),
         format!("the YAML is malformed: {msg}"),
     )
     .label("here")
-    .help("check the indentation and quoting on this line")
+    .help(help)
 }
 
 fn too_deep(span: Span) -> SyntaxError {
