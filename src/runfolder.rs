@@ -31,8 +31,6 @@ pub enum FolderError {
     Resume(ResumeError),
     /// The run's protocol no longer compiles.
     Protocol(Diagnostics),
-    /// The run was on another bench than the one that would resume it.
-    OtherBench,
 }
 
 impl From<ResumeError> for FolderError {

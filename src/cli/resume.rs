@@ -61,11 +61,6 @@ fn load(dir: &Path) -> Result<RunFolder, u8> {
             super::report(&d);
             Err(EXIT_INPUT)
         }
-        // `runfolder::load` does not compare benches: `labrun resume` resumes where it ran.
-        Err(FolderError::OtherBench) => {
-            eprintln!("labrun: the run was on another bench than the one asked to resume it");
-            Err(EXIT_INPUT)
-        }
     }
 }
 

@@ -467,11 +467,11 @@ fn resume_info(shared: &Shared, dir: &Path) -> Value {
         Some(json!({"tube": tube, "from": from.to_string(), "to": to.to_string()}))
     });
     let refused = match folder {
-        Err(e) => Some(e),
+        Err(e) => Some(e.into()),
         Ok(_) => check_resume(shared, dir, &[]).err(),
     }
     .map(|e| {
-        let (code, message) = super::run::folder_refusal(&e);
+        let (code, message) = super::run::refusal(&e);
         json!({"code": code, "message": message})
     });
     json!({"moving": moving, "refused": refused})
@@ -479,15 +479,8 @@ fn resume_info(shared: &Shared, dir: &Path) -> Value {
 
 /// Whether the run in `dir` can be resumed on this server's bench, with `settle`: the checks
 /// the runner makes again when it carries the resume out.
-fn check_resume(
-    shared: &Shared,
-    dir: &Path,
-    settle: &[String],
-) -> Result<(), crate::runfolder::FolderError> {
-    match &shared.opts.bench {
-        WebBench::Sim => crate::runfolder::prepare_sim_resume(dir, settle).map(drop),
-        bench => super::run::board_resume(dir, settle, bench).map(drop),
-    }
+fn check_resume(shared: &Shared, dir: &Path, settle: &[String]) -> Result<(), super::run::Refusal> {
+    super::run::prepare(dir, settle, &shared.opts.bench).map(drop)
 }
 
 /// `POST /api/runs/{id}/resume` with `{"tubes": {TUBE: PLACE, …}}` (optional): what the
@@ -533,17 +526,8 @@ fn resume(shared: &Shared, id: &str, body: &Value) -> Reply {
         );
     }
     if let Err(e) = check_resume(shared, &dir, &settle) {
-        let (code, message) = match &e {
-            crate::runfolder::FolderError::Resume(crate::exec::ResumeError::NoBench) => (
-                "labrun::web::resume_board".to_owned(),
-                "the run used a board, not this server's simulated bench: `labrun resume RUNDIR` carries it on, on that board".to_owned(),
-            ),
-            e => {
-                let (code, message) = super::run::folder_refusal(e);
-                (code.unwrap_or_else(|| "labrun::resume".into()), message)
-            }
-        };
-        return error(409, &code, &message);
+        let (code, message) = super::run::refusal(&e);
+        return error(409, code.as_deref().unwrap_or("labrun::resume"), &message);
     }
     let mut st = shared.lock();
     if st.shutting_down {

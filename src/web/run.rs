@@ -18,7 +18,7 @@ use crate::exec::{
     Answer, Answerer, ExecError, Executor, Ledger, Observer, Operator, Part, RunReport, Start,
 };
 use crate::plan::{PlanStep, StepAction};
-use crate::runfolder::FolderError;
+use crate::runfolder::{FolderError, RunFolder, Settled};
 use crate::sim::render::Conditions;
 use crate::sim::SimBench;
 
@@ -233,15 +233,10 @@ fn on_board(
 /// queue may have changed the folder.
 fn resume(shared: &Arc<Shared>, ticket: u64, id: &str, settle: &[String]) {
     let dir = shared.opts.runs.join(id);
-    let prepared = match &shared.opts.bench {
-        WebBench::Sim => crate::runfolder::prepare_sim_resume(&dir, settle)
-            .map(|p| (p.folder, p.settled, Some(p.bench))),
-        bench => board_resume(&dir, settle, bench).map(|(f, s)| (f, s, None)),
-    };
-    let (folder, settled, bench) = match prepared {
+    let (folder, settled, bench) = match prepare(&dir, settle, &shared.opts.bench) {
         Ok(p) => p,
         Err(e) => {
-            let (code, why) = folder_refusal(&e);
+            let (code, why) = refusal(&e);
             return refused(shared, ticket, id, code, &why);
         }
     };
@@ -276,13 +271,35 @@ fn resume(shared: &Arc<Shared>, ticket: u64, id: &str, settle: &[String]) {
     }
 }
 
-/// [`crate::runfolder::prepare_resume`] for a server on a board: only a run on that same
-/// board resumes on it.
-pub(super) fn board_resume(
+/// Why this server will not resume a run: what refuses the run folder's resume anywhere,
+/// or that the run was made on another bench than the server's.
+pub(super) enum Refusal {
+    Folder(FolderError),
+    OtherBench,
+}
+
+impl From<FolderError> for Refusal {
+    fn from(e: FolderError) -> Self {
+        Refusal::Folder(e)
+    }
+}
+
+/// The run in `dir` made ready to resume on `bench` with what the operator settled, checked
+/// as `labrun resume` checks it (and, on the simulator, the simulated bench rebuilt for
+/// it). Only a run made on this same bench resumes on it: the simulator's on the simulator,
+/// a board's on that port or URL.
+pub(super) fn prepare(
     dir: &std::path::Path,
     settle: &[String],
     bench: &WebBench,
-) -> Result<(crate::runfolder::RunFolder, crate::runfolder::Settled), FolderError> {
+) -> Result<(RunFolder, Settled, Option<SimBench>), Refusal> {
+    if *bench == WebBench::Sim {
+        return match crate::runfolder::prepare_sim_resume(dir, settle) {
+            Ok(p) => Ok((p.folder, p.settled, Some(p.bench))),
+            Err(FolderError::Resume(crate::exec::ResumeError::NoBench)) => Err(Refusal::OtherBench),
+            Err(e) => Err(e.into()),
+        };
+    }
     let (folder, settled) = crate::runfolder::prepare_resume(dir, settle)?;
     let same = match (&folder.replay.run.backend, bench) {
         (Backend::Serial { port, .. }, WebBench::Port(p)) => port == p,
@@ -290,25 +307,25 @@ pub(super) fn board_resume(
         _ => false,
     };
     if !same {
-        return Err(FolderError::OtherBench);
+        return Err(Refusal::OtherBench);
     }
-    Ok((folder, settled))
+    Ok((folder, settled, None))
 }
 
-/// The code and the words of what refused a run folder's resume.
-pub(super) fn folder_refusal(e: &FolderError) -> (Option<String>, String) {
+/// The code and the words of what refused a resume.
+pub(super) fn refusal(e: &Refusal) -> (Option<String>, String) {
     match e {
-        FolderError::Resume(e) => (
+        Refusal::Folder(FolderError::Resume(e)) => (
             miette::Diagnostic::code(e).map(|c| c.to_string()),
             e.to_string(),
         ),
-        FolderError::Protocol(d) => (
+        Refusal::Folder(FolderError::Protocol(d)) => (
             d.codes().first().cloned(),
             format!("the run's protocol no longer compiles: {}", d.summary()),
         ),
-        FolderError::OtherBench => (
+        Refusal::OtherBench => (
             Some("labrun::web::resume_board".into()),
-            "the run was on another bench than this server's: `labrun resume RUNDIR` carries it on where it ran".into(),
+            "the run was made on another bench than this server's: `labrun resume RUNDIR` carries it on where it ran".into(),
         ),
     }
 }
