@@ -143,7 +143,7 @@ fn unit_char(c: char) -> bool {
     matches!(c, 'µ' | 'μ' | '×')
 }
 
-fn ident_char(c: char) -> bool {
+pub(crate) fn ident_char(c: char) -> bool {
     c.is_ascii_alphanumeric() || c == '_'
 }
 

@@ -631,30 +631,12 @@ pub(super) fn from_pest(
 
 /// The innermost `{` of `text` that no `}` closes, outside strings and comments.
 fn unclosed_brace(text: &str) -> Option<usize> {
+    use super::chars::Region;
     let mut open = Vec::new();
-    let mut chars = text.char_indices();
-    while let Some((i, c)) = chars.next() {
-        match c {
-            '#' => {
-                for (_, c) in chars.by_ref() {
-                    if c == '\n' {
-                        break;
-                    }
-                }
-            }
-            '"' => {
-                while let Some((_, c)) = chars.next() {
-                    match c {
-                        '\\' => {
-                            chars.next();
-                        }
-                        '"' | '\n' => break,
-                        _ => {}
-                    }
-                }
-            }
-            '{' => open.push(i),
-            '}' => {
+    for (i, c, region) in super::chars::regions(text) {
+        match (region, c) {
+            (Region::Code, '{') => open.push(i),
+            (Region::Code, '}') => {
                 open.pop();
             }
             _ => {}
@@ -669,7 +651,7 @@ fn unclosed_brace(text: &str) -> Option<usize> {
 fn hyphenated_name(text: &str, pos: usize) -> Option<String> {
     let line_start = text[..pos].rfind('\n').map_or(0, |i| i + 1);
     let line = &text[line_start..pos];
-    let is_word = |c: char| c.is_ascii_alphanumeric() || c == '_';
+    let is_word = super::chars::ident_char;
     let word = line.split(|c: char| c.is_whitespace()).find(|w| {
         let b = w.as_bytes();
         w.starts_with(|c: char| c.is_ascii_alphabetic())
