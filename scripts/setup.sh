@@ -11,8 +11,11 @@ if [ "${CI:-}" = "true" ]; then export CARGO_INCREMENTAL=0; fi
 # System packages: a C toolchain and pkg-config for the crates that build C, OpenCV (the
 # `opencv` crate binds the system's libopencv-dev, 4.6 on Debian 12) and libclang, which the
 # `opencv` crate uses to generate its bindings; Chromium and its WebDriver, for the tests
-# of `labrun serve`'s page in a real browser (tests/browser.rs).
-packages=(build-essential pkg-config libopencv-dev clang libclang-dev chromium chromium-driver)
+# of `labrun serve`'s page in a real browser (tests/browser.rs); protoc, which compiles the
+# SiLA 2 protobuf (build.rs); xmllint, which checks the feature definitions against the SiLA
+# schema, and Python's venv, for the SiLA 2 test clients (tests/sila.rs).
+packages=(build-essential pkg-config libopencv-dev clang libclang-dev chromium chromium-driver
+          protobuf-compiler libxml2-utils python3-venv)
 
 if command -v dpkg-query >/dev/null 2>&1; then
   missing=()
@@ -49,6 +52,16 @@ fi
 if ! command -v cargo >/dev/null 2>&1; then
   echo "setup: Rust is not installed; install it with rustup (https://rustup.rs), then run this again" >&2
   exit 1
+fi
+
+# The SiLA 2 tests' clients, two independent implementations from PyPI, in a virtualenv of
+# their own (tests/sila.rs finds it here).
+venv=target/sila-venv
+if ! "$venv/bin/python" -c "import sila2, sila, lxml" >/dev/null 2>&1; then
+  echo "setup: installing the SiLA 2 test clients (sila2, unitelabs-sila) into $venv"
+  rm -rf "$venv"
+  python3 -m venv "$venv"
+  "$venv/bin/pip" install -q --disable-pip-version-check sila2==0.14.0 unitelabs-sila==0.13.0
 fi
 
 # The dev profile: labrun and its dependencies optimised at level 1 (Cargo.toml), fast

@@ -19,9 +19,9 @@ RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked
 cargo clippy --no-default-features --all-targets --locked -- -D warnings
 cargo test --no-default-features --all-targets --locked
 if cargo tree --no-default-features --edges normal --prefix none --locked \
-  | grep -E '^(opencv|serialport|nix|ureq|tiny_http) ' >/dev/null; then
+  | grep -E '^(opencv|serialport|nix|ureq|tiny_http|tonic|tokio|prost) ' >/dev/null; then
   echo "test: the compile core depends on a runtime crate:" >&2
   cargo tree --no-default-features --edges normal --prefix none --locked \
-    | grep -E '^(opencv|serialport|nix|ureq|tiny_http) ' >&2
+    | grep -E '^(opencv|serialport|nix|ureq|tiny_http|tonic|tokio|prost) ' >&2
   exit 1
 fi

@@ -149,6 +149,30 @@ pub struct Problem {
     pub spans: Vec<Span>,
     /// The length of the source the spans point into.
     pub source_len: usize,
+    /// Which of the inputs the spans point into, in the order they were added (a protocol's
+    /// own text is the first; a machine file it names comes after it).
+    pub source: usize,
+    /// What is wrong, in one sentence.
+    pub message: String,
+    /// How to mend it, where labrun knows.
+    pub help: Option<String>,
+    /// The problem as [`Diagnostics::render`] draws it, without the closing count.
+    pub rendered: String,
+}
+
+impl Problem {
+    /// Where the problem starts in `text` (the source its spans point into), as a line and
+    /// a column in characters, both from 1; `None` when `text` is not that source.
+    pub fn line_col(&self, text: &str) -> Option<(usize, usize)> {
+        let at = self.spans.first()?.start;
+        if text.len() != self.source_len || !text.is_char_boundary(at.min(text.len())) {
+            return None;
+        }
+        let before = &text[..at.min(text.len())];
+        let line = before.matches('\n').count() + 1;
+        let start = before.rfind('\n').map_or(0, |i| i + 1);
+        Some((line, before[start..].chars().count() + 1))
+    }
 }
 
 /// Every problem found in one input, errors and warnings kept apart.
@@ -227,17 +251,33 @@ impl Diagnostics {
         }
     }
 
-    /// Every problem, errors first, each group in source order (as [`Self::codes`]).
-    pub fn problems(&self) -> Vec<Problem> {
+    /// Every problem, errors first, each group in source order (as [`Self::codes`]),
+    /// rendered in `style`.
+    pub fn problems_rendered(&self, style: Style) -> Vec<Problem> {
+        let handler = style.handler();
         self.sorted()
             .iter()
-            .map(|e| Problem {
-                code: e.code,
-                is_error: e.severity == Severity::Error,
-                spans: e.spans.clone(),
-                source_len: e.source_len,
+            .map(|e| {
+                let mut rendered = String::new();
+                // Rendering into a String cannot fail.
+                let _ = handler.render_report(&mut rendered, e.report.as_ref());
+                Problem {
+                    code: e.code,
+                    is_error: e.severity == Severity::Error,
+                    spans: e.spans.clone(),
+                    source_len: e.source_len,
+                    source: e.order.0,
+                    message: e.report.to_string(),
+                    help: e.report.help().map(|h| h.to_string()),
+                    rendered,
+                }
             })
             .collect()
+    }
+
+    /// [`Self::problems_rendered`], plain at 100 columns.
+    pub fn problems(&self) -> Vec<Problem> {
+        self.problems_rendered(Style::Plain { width: 100 })
     }
 
     pub fn push<C: Code>(&mut self, source: &Source, problem: StageError<C>) {

@@ -43,6 +43,8 @@ pub mod vision;
 pub mod cli;
 #[cfg(feature = "sim-server")]
 pub mod server;
+#[cfg(feature = "sila")]
+pub mod sila;
 #[cfg(feature = "sim-server")]
 pub mod web;
 

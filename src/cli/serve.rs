@@ -36,6 +36,13 @@ pub(crate) struct ServeArgs {
     /// Run on the wall clock (spins take as long as they say) instead of fast-forward.
     #[arg(long)]
     realtime: bool,
+    /// Also serve the bench as a SiLA 2 server on HOST:PORT, for a lab's orchestrator. Its
+    /// UUID and name are kept in RUNS/sila-server.json.
+    #[arg(long, value_name = "ADDR")]
+    sila: Option<String>,
+    /// With --sila: plain HTTP/2, without TLS. For tests and trusted networks only.
+    #[arg(long, requires = "sila")]
+    insecure: bool,
 }
 
 pub(crate) fn run(a: ServeArgs) -> u8 {
@@ -64,6 +71,12 @@ pub(crate) fn run(a: ServeArgs) -> u8 {
         return EXIT_USAGE;
     }
     let _ = a.sim;
+    let sila = a.sila.clone().map(|listen| crate::sila::SilaOptions {
+        listen,
+        identity: a.runs.join("sila-server.json"),
+        page_url: String::new(),
+        insecure: a.insecure,
+    });
     let opts = WebOptions {
         bench,
         camera: a.board.camera.unwrap_or_else(|| "sim".into()),
@@ -83,9 +96,35 @@ pub(crate) fn run(a: ServeArgs) -> u8 {
             return EXIT_INPUT;
         }
     };
+    let sila = match sila {
+        None => None,
+        Some(mut o) => {
+            o.page_url = format!("{}/", server.url());
+            match crate::sila::SilaServer::start(o.clone(), &server) {
+                Ok(s) => Some(s),
+                Err(e) => {
+                    eprintln!("{:?}", miette::Report::new(e));
+                    server.shutdown();
+                    return EXIT_INPUT;
+                }
+            }
+        }
+    };
     match server.token() {
         Some(t) => println!("labrun serve: {}/#token={t}", server.url()),
         None => println!("labrun serve: {}/", server.url()),
+    }
+    if let Some(s) = &sila {
+        println!(
+            "labrun serve: SiLA 2 server on {} (server UUID {}){}",
+            s.addr(),
+            s.uuid(),
+            if a.insecure {
+                "; insecure: plain HTTP/2 without TLS, for tests and trusted networks only"
+            } else {
+                ""
+            }
+        );
     }
     // A run this bench was doing when its server (or the power) went, among others.
     for id in server.interrupted() {
@@ -95,6 +134,9 @@ pub(crate) fn run(a: ServeArgs) -> u8 {
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
     eprintln!("labrun serve: stopping the run under way safely, then the server");
+    if let Some(s) = sila {
+        s.shutdown();
+    }
     server.shutdown();
     EXIT_OK
 }

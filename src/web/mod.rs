@@ -316,6 +316,16 @@ impl WebServer {
         })
     }
 
+    /// The bench this server owns, for its other faces ([`crate::sila`]): its machine, the
+    /// name or file it was given by, and whether it is the built-in simulator.
+    pub fn bench(&self) -> (crate::machine::Machine, String, bool) {
+        (
+            self.shared.machine.clone(),
+            self.shared.opts.machine.clone(),
+            self.shared.opts.bench == WebBench::Sim,
+        )
+    }
+
     /// `http://HOST:PORT`.
     pub fn url(&self) -> String {
         format!("http://{}", self.addr)

@@ -1,0 +1,412 @@
+//! `labrun serve --sila` against two independent SiLA 2 implementations from PyPI, the
+//! `sila2` reference client and `unitelabs-sila`, installed by `scripts/setup.sh` into
+//! `target/sila-venv` (or the Python named by `LABRUN_SILA_PYTHON`). The feature definitions
+//! are checked against the standard's schema with Debian's xmllint, and their protobuf
+//! against the standard's own FDL-to-proto stylesheet. No test uses a client of labrun's.
+#![cfg(feature = "sila")]
+
+mod common;
+
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+use serde_json::Value;
+
+fn python() -> PathBuf {
+    let p = std::env::var_os("LABRUN_SILA_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| common::root().join("target/sila-venv/bin/python"));
+    assert!(
+        p.exists(),
+        "the SiLA 2 test clients are not installed ({}): run scripts/setup.sh",
+        common::rel(&p).display()
+    );
+    p
+}
+
+fn py(args: &[&str], stdin: Option<&[u8]>) -> String {
+    let mut child = Command::new(python())
+        .args(args)
+        .current_dir(common::root())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::Write;
+        let mut i = child.stdin.take().unwrap();
+        if let Some(b) = stdin {
+            i.write_all(b).unwrap();
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "python {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// The directory of the schema the `sila2` package ships (sila_base's).
+fn xsd_dir() -> PathBuf {
+    PathBuf::from(
+        py(
+            &[
+                "-c",
+                "import pathlib, sila2.resources.xsd as x; print(pathlib.Path(x.__file__).parent)",
+            ],
+            None,
+        )
+        .trim(),
+    )
+}
+
+/// `labrun serve --sila` as a process, on free ports.
+struct Served {
+    child: Child,
+    port: u16,
+    uuid: String,
+}
+
+impl Served {
+    fn start(runs: &Path, extra: &[&str]) -> Served {
+        let child = Command::new(env!("CARGO_BIN_EXE_labrun"))
+            .current_dir(common::root())
+            .args(["serve", "--listen", "127.0.0.1:0", "--sila", "127.0.0.1:0"])
+            .args(extra)
+            .arg("--runs")
+            .arg(runs)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        // Owned at once, so that a failed assertion below still kills and reaps it.
+        let mut served = Served {
+            child,
+            port: 0,
+            uuid: String::new(),
+        };
+        let mut out = std::io::BufReader::new(served.child.stdout.take().unwrap());
+        let mut said = String::new();
+        loop {
+            let mut line = String::new();
+            assert!(
+                out.read_line(&mut line).unwrap_or(0) > 0,
+                "labrun serve ended before it served SiLA 2:\n{said}"
+            );
+            said.push_str(&line);
+            if let Some(rest) = line.trim().strip_prefix("labrun serve: SiLA 2 server on ") {
+                let (addr, rest) = rest.split_once(' ').unwrap();
+                served.port = addr.rsplit_once(':').unwrap().1.parse().unwrap();
+                served.uuid = rest
+                    .strip_prefix("(server UUID ")
+                    .unwrap()
+                    .split(')')
+                    .next()
+                    .unwrap()
+                    .to_owned();
+                // The rest of what it prints is not read; keep the pipe drained.
+                std::thread::spawn(move || for _ in out.lines() {});
+                return served;
+            }
+        }
+    }
+
+    /// SIGINT, as Ctrl-C: the server stops cleanly.
+    fn stop(mut self) {
+        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
+        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).unwrap();
+        let status = self.child.wait().unwrap();
+        assert!(status.success(), "{status:?}");
+    }
+}
+
+impl Drop for Served {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+#[test]
+fn every_feature_definition_is_valid_against_the_sila_schema_and_its_proto_is_the_standards() {
+    let dir = common::root().join("src/sila/features");
+    let mut on_disk: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    on_disk.sort();
+    let mut served: Vec<String> = labrun::sila::FEATURES
+        .iter()
+        .map(|f| format!("{}.sila.xml", f.identifier.split('/').nth(2).unwrap()))
+        .collect();
+    served.sort();
+    assert_eq!(
+        on_disk, served,
+        "every definition in features/ is served, and only those"
+    );
+    let xsd = xsd_dir().join("FeatureDefinition.xsd");
+    for f in &on_disk {
+        let out = Command::new("xmllint")
+            .args(["--noout", "--schema"])
+            .arg(&xsd)
+            .arg(dir.join(f))
+            .output()
+            .expect("xmllint (Debian's libxml2-utils) is installed by scripts/setup.sh");
+        assert!(
+            out.status.success(),
+            "{f} is not a valid feature definition:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // A definition that breaks the schema is refused: the check can fail.
+    let bad = tempfile::NamedTempFile::new().unwrap();
+    let text = std::fs::read_to_string(dir.join("SimulationController.sila.xml")).unwrap();
+    std::fs::write(bad.path(), text.replace("<Observable>No</Observable>", "")).unwrap();
+    let out = Command::new("xmllint")
+        .args(["--noout", "--schema"])
+        .arg(&xsd)
+        .arg(bad.path())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    // The committed protobuf is what the standard's stylesheet makes of each definition.
+    py(&["scripts/fdl2proto.py", "--check"], None);
+}
+
+/// What `labrun check` would say of the protocol at `path`: its step count and its problems'
+/// codes.
+fn checked(path: &str) -> (usize, Vec<String>) {
+    let bytes = std::fs::read(common::root().join(path)).unwrap();
+    let machine = labrun::driver::resolve_machine(
+        "benchtop",
+        Path::new(""),
+        None,
+        &labrun::diag::Source::new("--machine", ""),
+    )
+    .unwrap();
+    match labrun::driver::compile_for_bench(
+        "protocol.proto",
+        &bytes,
+        labrun::syntax::Format::Proto,
+        &machine,
+        "benchtop",
+    ) {
+        Ok(c) => (c.plan.steps.len(), c.warnings.codes()),
+        Err(d) => (0, d.codes()),
+    }
+}
+
+fn assert_client_saw_the_bench(out: &Value, served: &Served) {
+    let client = out["client"].as_str().unwrap();
+    let ids: Vec<&str> = labrun::sila::FEATURES
+        .iter()
+        .map(|f| f.identifier)
+        .collect();
+    let features = out["features"].as_object().unwrap();
+    assert_eq!(
+        features
+            .keys()
+            .map(String::as_str)
+            .collect::<Vec<_>>()
+            .len(),
+        ids.len()
+    );
+    for id in &ids {
+        let f = &features[*id];
+        assert_eq!(
+            f["schema_valid"], true,
+            "{client}: {id}: {}",
+            f["schema_errors"]
+        );
+        assert_eq!(f["identifier"], id.split('/').nth(2).unwrap());
+        // Every property was read.
+        let props = f["properties"].as_array().unwrap();
+        assert_eq!(
+            f["values"].as_object().unwrap().len(),
+            props.len(),
+            "{client}: {id}"
+        );
+    }
+    let service = &features["org.silastandard/core/SiLAService/v1"]["values"];
+    assert_eq!(service["ServerUUID"], served.uuid.as_str(), "{client}");
+    assert_eq!(service["ServerType"], "LabrunBench");
+    assert_eq!(service["ServerVersion"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(service["ImplementedFeatures"], serde_json::json!(ids));
+    assert!(service["ServerVendorURL"]
+        .as_str()
+        .unwrap()
+        .starts_with("http://127.0.0.1:"));
+    assert_eq!(
+        features["org.silastandard/core/SimulationController/v1"]["values"]["SimulationMode"],
+        true
+    );
+
+    let calls = &out["calls"];
+    let (steps, codes) = checked("protocols/minimal.proto");
+    assert_eq!(calls["check_valid"]["Valid"], true, "{client}");
+    assert_eq!(calls["check_valid"]["StepCount"], steps as u64, "{client}");
+    let got: Vec<&str> = calls["check_valid"]["Diagnostics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d["Code"].as_str().unwrap())
+        .collect();
+    assert_eq!(got, codes, "{client}: the warnings `labrun check` gives");
+
+    let (_, codes) = checked("protocols/invalid/missing_into.proto");
+    let bad = &calls["check_invalid"];
+    assert_eq!(bad["Valid"], false, "{client}");
+    assert_eq!(bad["StepCount"], 0);
+    let diags = bad["Diagnostics"].as_array().unwrap();
+    let got: Vec<&str> = diags.iter().map(|d| d["Code"].as_str().unwrap()).collect();
+    assert_eq!(got, codes, "{client}: the problems `labrun check` finds");
+    for d in diags {
+        // The line and column are where the drawn report says the problem is.
+        let rendered = d["Rendered"].as_str().unwrap();
+        let at = format!("[protocol.proto:{}:{}]", d["Line"], d["Column"]);
+        assert!(rendered.contains(&at), "{client}: {at} not in\n{rendered}");
+        assert!(d["Line"].as_u64().unwrap() >= 1);
+        assert!(!d["Message"].as_str().unwrap().is_empty());
+        assert_eq!(d["Severity"], "error");
+    }
+
+    assert_eq!(
+        calls["unimplemented"]["identifier"], "UnimplementedFeature",
+        "{client}"
+    );
+    assert_eq!(
+        calls["real_mode"]["identifier"], "StartRealModeFailed",
+        "{client}"
+    );
+}
+
+#[test]
+fn both_sila_clients_read_every_property_and_definition_and_check_protocols() {
+    let runs = tempfile::tempdir().unwrap();
+    let served = Served::start(runs.path(), &["--insecure"]);
+    let port = served.port.to_string();
+    for client in ["sila2", "unitelabs"] {
+        let out = py(
+            &[
+                "tests/sila/clients.py",
+                client,
+                "127.0.0.1",
+                &port,
+                "protocols/minimal.proto",
+                "protocols/invalid/missing_into.proto",
+            ],
+            None,
+        );
+        let out: Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(out["client"], client);
+        assert_client_saw_the_bench(&out, &served);
+    }
+    served.stop();
+}
+
+#[test]
+fn hostile_requests_get_sila_errors_and_the_server_answers_after_them() {
+    let runs = tempfile::tempdir().unwrap();
+    let served = Served::start(runs.path(), &["--insecure"]);
+    let minimal = std::fs::read(common::root().join("protocols/minimal.proto")).unwrap();
+    let out = py(
+        &["tests/sila/raw.py", "127.0.0.1", &served.port.to_string()],
+        Some(&minimal),
+    );
+    let out: Value = serde_json::from_str(&out).unwrap();
+    let runner = "org.labrun/protocol/ProtocolRunner/v1/Command/CheckProtocol/Parameter/";
+    let service = "org.silastandard/core/SiLAService/v1/Command/";
+    for (case, parameter) in [
+        ("check_missing_parameters", format!("{runner}ProtocolText")),
+        ("check_missing_format", format!("{runner}Format")),
+        ("check_unknown_format", format!("{runner}Format")),
+        ("check_too_long", format!("{runner}ProtocolText")),
+        (
+            "name_too_long",
+            format!("{service}SetServerName/Parameter/ServerName"),
+        ),
+        (
+            "name_missing",
+            format!("{service}SetServerName/Parameter/ServerName"),
+        ),
+        (
+            "definition_not_an_identifier",
+            format!("{service}GetFeatureDefinition/Parameter/FeatureIdentifier"),
+        ),
+    ] {
+        let r = &out[case];
+        assert_eq!(r["code"], "ABORTED", "{case}: {r}");
+        assert_eq!(r["sila"], "validationError", "{case}: {r}");
+        assert_eq!(r["parameter"], parameter.as_str(), "{case}");
+    }
+    assert_eq!(
+        out["definition_unimplemented"]["sila"],
+        "definedExecutionError"
+    );
+    assert_eq!(
+        out["definition_unimplemented"]["errorIdentifier"],
+        "org.silastandard/core/SiLAService/v1/DefinedExecutionError/UnimplementedFeature"
+    );
+    // What is no SiLA request at all gets gRPC's own errors, not a hang or a crash.
+    assert_eq!(out["check_far_too_long"]["code"], "OUT_OF_RANGE");
+    assert_eq!(out["check_malformed_protobuf"]["code"], "INTERNAL");
+    assert_eq!(out["check_not_utf8"]["code"], "INTERNAL");
+    assert_eq!(out["unknown_method"]["code"], "UNIMPLEMENTED");
+    assert_eq!(out["check_after_all_that"]["code"], "OK");
+    served.stop();
+}
+
+const RENAME: &str = r#"
+import sys
+from sila2.client import SilaClient
+c = SilaClient("127.0.0.1", int(sys.argv[1]), insecure=True)
+if len(sys.argv) > 2:
+    c.SiLAService.SetServerName(sys.argv[2])
+print(c.SiLAService.ServerUUID.get())
+print(c.SiLAService.ServerName.get())
+"#;
+
+#[test]
+fn the_servers_uuid_and_name_are_kept_across_restarts_and_a_broken_identity_is_refused() {
+    let runs = tempfile::tempdir().unwrap();
+    let served = Served::start(runs.path(), &["--insecure"]);
+    let name = "Bench 7 — cold room";
+    let said = py(&["-c", RENAME, &served.port.to_string(), name], None);
+    assert_eq!(said, format!("{}\n{name}\n", served.uuid));
+    let uuid = served.uuid.clone();
+    served.stop();
+
+    let again = Served::start(runs.path(), &["--insecure"]);
+    assert_eq!(again.uuid, uuid);
+    let said = py(&["-c", RENAME, &again.port.to_string()], None);
+    assert_eq!(said, format!("{uuid}\n{name}\n"));
+    again.stop();
+
+    // An identity file that is not one stops the server, and is left as it was.
+    let file = runs.path().join("sila-server.json");
+    std::fs::write(&file, "{\"uuid\": 7}").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_labrun"))
+        .current_dir(common::root())
+        .args([
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--sila",
+            "127.0.0.1:0",
+            "--insecure",
+            "--runs",
+        ])
+        .arg(runs.path())
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("labrun::sila::identity"), "{err}");
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "{\"uuid\": 7}");
+}
