@@ -57,11 +57,11 @@ fi
 # The SiLA 2 tests' clients, two independent implementations from PyPI, in a virtualenv of
 # their own (tests/sila.rs finds it here).
 venv=target/sila-venv
-if ! "$venv/bin/python" -c "import sila2, sila, lxml" >/dev/null 2>&1; then
-  echo "setup: installing the SiLA 2 test clients (sila2, unitelabs-sila) into $venv"
+if ! "$venv/bin/python" -c "import sila2, sila, lxml, cryptography" >/dev/null 2>&1; then
+  echo "setup: installing the SiLA 2 test clients (sila2, unitelabs-sila, and cryptography to read certificates) into $venv"
   rm -rf "$venv"
   python3 -m venv "$venv"
-  "$venv/bin/pip" install -q --disable-pip-version-check sila2==0.14.0 unitelabs-sila==0.13.0
+  "$venv/bin/pip" install -q --disable-pip-version-check sila2==0.14.0 unitelabs-sila==0.13.0 cryptography==51.0.1
 fi
 
 # The dev profile: labrun and its dependencies optimised at level 1 (Cargo.toml), fast

@@ -285,28 +285,59 @@ fn assert_client_saw_the_bench(out: &Value, served: &Served) {
     );
 }
 
+const CERTIFICATE: &str = r#"
+import sys
+from cryptography import x509
+cert = x509.load_pem_x509_certificate(open(sys.argv[1], "rb").read())
+ext = cert.extensions.get_extension_for_oid(x509.ObjectIdentifier("1.3.6.1.4.1.58583"))
+sans = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+print(ext.value.value.decode("ascii"))
+print(" ".join(sorted(str(n.value) for n in sans)))
+"#;
+
 #[test]
-fn both_sila_clients_read_every_property_and_definition_and_check_protocols() {
-    let runs = tempfile::tempdir().unwrap();
-    let served = Served::start(runs.path(), &["--insecure"]);
-    let port = served.port.to_string();
-    for client in ["sila2", "unitelabs"] {
-        let out = py(
-            &[
+fn both_sila_clients_read_every_property_and_definition_and_check_protocols_with_tls_and_without() {
+    for tls in [true, false] {
+        let runs = tempfile::tempdir().unwrap();
+        let served = Served::start(runs.path(), if tls { &[] } else { &["--insecure"] });
+        let port = served.port.to_string();
+        let cert = runs.path().join("sila-server.crt");
+        assert_eq!(cert.exists(), tls);
+        if tls {
+            // The certificate carries the server's UUID where the standard puts it, and the
+            // names a local client reaches it by, as a third party reads them.
+            let said = py(&["-c", CERTIFICATE, cert.to_str().unwrap()], None);
+            let (uuid, names) = said.trim().split_once('\n').unwrap();
+            assert_eq!(uuid, served.uuid);
+            for n in ["127.0.0.1", "::1", "localhost"] {
+                assert!(names.split(' ').any(|x| x == n), "{n} not in {names}");
+            }
+        }
+        for client in ["sila2", "unitelabs"] {
+            let mut args = vec![
                 "tests/sila/clients.py",
                 client,
                 "127.0.0.1",
                 &port,
                 "protocols/minimal.proto",
                 "protocols/invalid/missing_into.proto",
-            ],
-            None,
-        );
-        let out: Value = serde_json::from_str(&out).unwrap();
-        assert_eq!(out["client"], client);
-        assert_client_saw_the_bench(&out, &served);
+            ];
+            if tls {
+                args.push(cert.to_str().unwrap());
+            }
+            let out: Value = serde_json::from_str(&py(&args, None)).unwrap();
+            assert_eq!(out["client"], client);
+            assert_client_saw_the_bench(&out, &served);
+        }
+        served.stop();
+        if tls {
+            // Made once: the next start presents the same certificate.
+            let before = std::fs::read(&cert).unwrap();
+            let again = Served::start(runs.path(), &[]);
+            assert_eq!(std::fs::read(&cert).unwrap(), before);
+            again.stop();
+        }
     }
-    served.stop();
 }
 
 #[test]

@@ -36,8 +36,9 @@ pub(crate) struct ServeArgs {
     /// Run on the wall clock (spins take as long as they say) instead of fast-forward.
     #[arg(long)]
     realtime: bool,
-    /// Also serve the bench as a SiLA 2 server on HOST:PORT, for a lab's orchestrator. Its
-    /// UUID and name are kept in RUNS/sila-server.json.
+    /// Also serve the bench as a SiLA 2 server on HOST:PORT, for a lab's orchestrator, over
+    /// TLS with a self-signed certificate made at the first start. Its UUID and name are kept
+    /// in RUNS/sila-server.json, its certificate and key beside it (.crt, .key).
     #[arg(long, value_name = "ADDR")]
     sila: Option<String>,
     /// With --sila: plain HTTP/2, without TLS. For tests and trusted networks only.
@@ -115,16 +116,26 @@ pub(crate) fn run(a: ServeArgs) -> u8 {
         None => println!("labrun serve: {}/", server.url()),
     }
     if let Some(s) = &sila {
-        println!(
-            "labrun serve: SiLA 2 server on {} (server UUID {}){}",
-            s.addr(),
-            s.uuid(),
-            if a.insecure {
-                "; insecure: plain HTTP/2 without TLS, for tests and trusted networks only"
-            } else {
-                ""
+        match s.certificate() {
+            None => println!(
+                "labrun serve: SiLA 2 server on {} (server UUID {}); insecure: plain HTTP/2 without TLS, for tests and trusted networks only",
+                s.addr(),
+                s.uuid()
+            ),
+            Some(c) => {
+                println!(
+                    "labrun serve: SiLA 2 server on {} (server UUID {}), over TLS",
+                    s.addr(),
+                    s.uuid()
+                );
+                println!(
+                    "labrun serve: its self-signed certificate{} is {} (SHA-256 {}); a client trusts the server by taking that file as its root certificate, e.g. sila2's SilaClient(host, port, root_certs=open(FILE, \"rb\").read())",
+                    if c.made { ", made now," } else { "" },
+                    c.path.display(),
+                    c.fingerprint
+                );
             }
-        );
+        }
     }
     // A run this bench was doing when its server (or the power) went, among others.
     for id in server.interrupted() {

@@ -17,12 +17,12 @@ pub enum SilaError {
         help("it keeps the server's UUID, which a lab's orchestrator knows the bench by: mend the file, or move it away to make the server a new one")
     )]
     Identity { path: String, why: String },
-    #[error("TLS for the SiLA 2 server is not built yet")]
+    #[error("the SiLA 2 server's TLS file {path} cannot be used: {why}")]
     #[diagnostic(
-        code(labrun::sila::no_tls),
-        help("the standard asks for TLS; until labrun has it, --insecure serves plain HTTP/2, for a trusted network or tests only")
+        code(labrun::sila::tls),
+        help("the server keeps its self-signed certificate and key beside its identity, as NAME.crt and NAME.key; clients trust that certificate, so mend the pair, or move both away to make a new one (and give the clients the new certificate)")
     )]
-    NoTls,
+    Tls { path: String, why: String },
     #[error("cannot start the SiLA 2 server: {0}")]
     #[diagnostic(code(labrun::sila::runtime))]
     Runtime(String),

@@ -20,6 +20,7 @@ mod error;
 mod identity;
 mod protocol;
 mod status;
+mod tls;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -27,6 +28,7 @@ use std::sync::Arc;
 
 pub use error::SilaError;
 pub use identity::Identity;
+pub use tls::UUID_OID;
 
 /// The protobuf, in modules nested as its packages are (the generated code names the
 /// framework's types by relative paths).
@@ -103,6 +105,17 @@ pub struct SilaOptions {
     pub insecure: bool,
 }
 
+/// The certificate a TLS server presents, for the person who must make clients trust it.
+#[derive(Debug, Clone)]
+pub struct Certificate {
+    /// The PEM file a client takes as its root certificate.
+    pub path: PathBuf,
+    /// The SHA-256 of its DER, `AB:CD:…`.
+    pub fingerprint: String,
+    /// Whether it was made at this start.
+    pub made: bool,
+}
+
 /// What the features share: the bench, and the server's identity.
 pub(crate) struct Bench {
     pub machine: crate::machine::Machine,
@@ -117,6 +130,7 @@ pub(crate) struct Bench {
 pub struct SilaServer {
     addr: SocketAddr,
     uuid: String,
+    certificate: Option<Certificate>,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -124,9 +138,6 @@ pub struct SilaServer {
 impl SilaServer {
     /// Starts serving `web`'s bench: listens, then answers on a thread of its own.
     pub fn start(opts: SilaOptions, web: &crate::web::WebServer) -> Result<SilaServer, SilaError> {
-        if !opts.insecure {
-            return Err(SilaError::NoTls);
-        }
         let identity = Identity::load_or_create(&opts.identity)?;
         let uuid = identity.uuid.clone();
         let listener =
@@ -144,6 +155,24 @@ impl SilaServer {
                 addr: opts.listen.clone(),
                 why: e.to_string(),
             })?;
+        let mut builder = tonic::transport::Server::builder();
+        let mut certificate = None;
+        if !opts.insecure {
+            let stem = opts.identity.with_extension("");
+            let t = tls::load_or_create(&stem, &uuid, &tls::names(addr.ip()))?;
+            let bad = |why: String| SilaError::Tls {
+                path: t.cert_path.display().to_string(),
+                why,
+            };
+            let config = tonic::transport::ServerTlsConfig::new()
+                .identity(tonic::transport::Identity::from_pem(&t.cert_pem, &t.key_pem));
+            builder = builder.tls_config(config).map_err(|e| bad(e.to_string()))?;
+            certificate = Some(Certificate {
+                path: t.cert_path.clone(),
+                fingerprint: t.fingerprint(),
+                made: t.made,
+            });
+        }
         let (machine, machine_name, simulated) = web.bench();
         let bench = Arc::new(Bench {
             machine,
@@ -171,7 +200,7 @@ impl SilaServer {
                         }
                     };
                     let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
-                    let served = tonic::transport::Server::builder()
+                    let served = builder
                         .add_service(core::sila_service(bench.clone()))
                         .add_service(core::simulation(bench.clone()))
                         .add_service(protocol::runner(bench))
@@ -188,6 +217,7 @@ impl SilaServer {
         Ok(SilaServer {
             addr,
             uuid,
+            certificate,
             stop: Some(stop),
             thread: Some(thread),
         })
@@ -201,6 +231,11 @@ impl SilaServer {
     /// The server's UUID, the same on every start.
     pub fn uuid(&self) -> &str {
         &self.uuid
+    }
+
+    /// The certificate it presents; none with `insecure`.
+    pub fn certificate(&self) -> Option<&Certificate> {
+        self.certificate.as_ref()
     }
 
     /// Stops answering, and waits for the calls under way to end.
