@@ -441,3 +441,162 @@ fn the_servers_uuid_and_name_are_kept_across_restarts_and_a_broken_identity_is_r
     assert!(err.contains("labrun::sila::identity"), "{err}");
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "{\"uuid\": 7}");
 }
+
+/// `labrun status RUN --json`'s tubes, as (tube, place): what the run's journal says, read
+/// by the command line, not by the server.
+fn journal_ledger(runs: &Path, run: &str) -> Vec<(String, String)> {
+    let out = Command::new(env!("CARGO_BIN_EXE_labrun"))
+        .args(["status", "--json"])
+        .arg(runs.join(run))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    v["tubes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| {
+            (
+                t["tube"].as_str().unwrap().to_owned(),
+                t["at"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect()
+}
+
+fn ledger_of(v: &Value) -> Vec<(String, String)> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|t| {
+            (
+                t["Tube"].as_str().unwrap().to_owned(),
+                t["Location"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect()
+}
+
+fn finished_successfully(status: &Value) -> bool {
+    // sila2 names the status, unitelabs gives its number.
+    let s = status.as_str().unwrap();
+    s.ends_with("finishedSuccessfully") || s == "2"
+}
+
+#[test]
+fn both_sila_clients_run_protocols_answer_the_operator_cancel_and_pause() {
+    let runs = tempfile::tempdir().unwrap();
+    let served = Served::start(runs.path(), &["--insecure"]);
+    let (steps, _) = checked("protocols/minimal.proto");
+    for client in ["sila2", "unitelabs"] {
+        let root = common::root().to_str().unwrap();
+        let out = py(
+            &[
+                "tests/sila/runs.py",
+                client,
+                "127.0.0.1",
+                &served.port.to_string(),
+                root,
+            ],
+            None,
+        );
+        let out: Value = serde_json::from_str(&out).unwrap();
+
+        // minimal.proto: every step as it finished, in order, then the final ledger, the
+        // one its journal holds.
+        let m = &out["minimal"];
+        let progress = m["progress"].as_array().unwrap();
+        assert_eq!(progress.len(), steps, "{client}");
+        for (i, p) in progress.iter().enumerate() {
+            assert_eq!(p["Kind"], "step", "{client}");
+            assert_eq!(p["StepNumber"], i as u64 + 1, "{client}");
+            assert_eq!(p["StepCount"], steps as u64, "{client}");
+        }
+        let t: Vec<f64> = progress
+            .iter()
+            .map(|p| p["MachineSeconds"].as_f64().unwrap())
+            .collect();
+        assert!(t.windows(2).all(|w| w[0] <= w[1]), "{client}: {t:?}");
+        let run = m["RunId"].as_str().unwrap();
+        assert_eq!(
+            ledger_of(&m["Ledger"]),
+            journal_ledger(runs.path(), run),
+            "{client}"
+        );
+        assert!(ledger_of(&m["Ledger"])
+            .iter()
+            .any(|(t, at)| t == "sample" && at == "rack.A1"));
+
+        // balance_demo.proto by name: each prompt answered, as BenchState showed it.
+        let o = &out["operator"];
+        let answered = o["answered"].as_array().unwrap();
+        assert!(
+            answered[0]
+                .as_str()
+                .unwrap()
+                .starts_with("Fill an empty tube with 450 uL water"),
+            "{client}: {answered:?}"
+        );
+        for (a, s) in answered.iter().zip(o["states"].as_array().unwrap()) {
+            assert_eq!(&s["Prompt"], a, "{client}");
+        }
+        let run = o["RunId"].as_str().unwrap();
+        assert!(run.ends_with("balance_demo"), "{run}");
+        assert_eq!(ledger_of(&o["Ledger"]), journal_ledger(runs.path(), run));
+
+        // Cancelled: the safe stop, journalled; the execution and its controllers say so.
+        let c = &out["cancel"];
+        assert_eq!(c["result"]["identifier"], "RunStopped", "{client}: {c}");
+        assert!(c["result"]["text"]
+            .as_str()
+            .unwrap()
+            .contains("stopped safely"));
+        assert_eq!(
+            c["cancel_again"]["identifier"],
+            "InvalidCommandExecutionUUID"
+        );
+        assert_eq!(
+            c["pause_cancelled"]["identifier"],
+            "InvalidCommandExecutionUUID"
+        );
+        assert_eq!(c["answer_nobody"]["identifier"], "NoPromptWaiting");
+        assert_eq!(c["bench"]["RunId"], "", "{client}: the bench is idle again");
+        let run = c["result"]["text"]
+            .as_str()
+            .unwrap()
+            .split_whitespace()
+            .find(|w| w.starts_with("20"))
+            .unwrap()
+            .to_owned();
+        let journal =
+            std::fs::read_to_string(runs.path().join(&run).join("journal.jsonl")).unwrap();
+        let last: Value = serde_json::from_str(journal.lines().last().unwrap()).unwrap();
+        assert_eq!(last["ev"], "stop", "{client}");
+        assert_eq!(last["code"], "labrun::exec::interrupted");
+        assert_eq!(
+            ledger_of(&c["bench"]["Ledger"]),
+            journal_ledger(runs.path(), &run)
+        );
+
+        // Paused: no step goes by while it is held; resumed, it runs to its end.
+        let p = &out["pause"];
+        let held = p["held"].as_array().unwrap();
+        assert_eq!(held[0], held[1], "{client}: a step went by while paused");
+        assert!(held[0].as_u64().unwrap() < steps as u64);
+        assert_eq!(p["pause_again"]["identifier"], "InvalidCommandState");
+        assert!(finished_successfully(&p["status"]), "{client}: {p}");
+
+        let inv = &out["invalid"];
+        assert_eq!(inv["identifier"], "InvalidProtocol", "{client}");
+        assert!(inv["text"]
+            .as_str()
+            .unwrap()
+            .contains("labrun::plan::unknown_tube at 3:19"));
+    }
+    served.stop();
+}

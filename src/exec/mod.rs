@@ -420,6 +420,7 @@ pub struct Executor<'a, G: Gantry, C: Camera> {
     settlements: Vec<(String, String)>,
     /// Set (by a signal handler) to stop the run safely before the next line.
     interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    pause: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     /// Every line goes through it before it is sent: soft limits, the keep-out.
     guard: Guard,
     /// Who `operator` is, for the journal.
@@ -449,6 +450,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
             spun_from: None,
             settlements: Vec::new(),
             interrupt: None,
+            pause: None,
             guard: Guard::new(m),
             answerer: Answerer::Auto,
         }
@@ -466,6 +468,26 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
     pub fn interrupt_on(mut self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) -> Self {
         self.interrupt = Some(flag);
         self
+    }
+
+    /// Holds the run between two steps while `flag` is set: the step under way is finished
+    /// (a spin runs to its end, no tube is left in the gripper), and the next waits until
+    /// the flag is cleared. An interrupt still stops a held run.
+    pub fn pause_on(mut self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) -> Self {
+        self.pause = Some(flag);
+        self
+    }
+
+    /// Waits while the run is paused and not interrupted.
+    fn hold(&self) {
+        let paused = || {
+            self.pause
+                .as_ref()
+                .is_some_and(|f| f.load(std::sync::atomic::Ordering::SeqCst))
+        };
+        while paused() && !self.interrupted() {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
     }
 
     fn interrupted(&self) -> bool {
@@ -545,6 +567,7 @@ impl<'a, G: Gantry, C: Camera> Executor<'a, G, C> {
         // The spin already run again, so that a rotor still once more stops the run.
         let mut respun: Option<usize> = None;
         while i < self.plan.steps.len() {
+            self.hold();
             let step = &self.plan.steps[i];
             let start = self.gantry.clock();
             if from == 0 {

@@ -6,15 +6,20 @@ use std::sync::Arc;
 use tonic::{Request, Response, Status};
 
 use super::identity::MAX_NAME;
+use super::pb::cancel::{self as cancel_pb, cancel_controller_server::CancelControllerServer};
+use super::pb::pause::{self as pause_pb, pause_controller_server::PauseControllerServer};
 use super::pb::sila_service::{self as svc, si_la_service_server::SiLaServiceServer};
 use super::pb::simulation::{
     self as sim, simulation_controller_server::SimulationControllerServer,
 };
+use super::run::State;
 use super::status::{self, string};
 use super::{Bench, FEATURES};
 
 const SILA_SERVICE: &str = "org.silastandard/core/SiLAService/v1";
 const SIMULATION: &str = "org.silastandard/core/SimulationController/v1";
+const CANCEL: &str = "org.silastandard/core.commands/CancelController/v1";
+const PAUSE: &str = "org.silastandard/core.commands/PauseController/v1";
 
 /// What `ServerType` reports: the kind of instrument, the same for every labrun bench.
 pub const SERVER_TYPE: &str = "LabrunBench";
@@ -25,6 +30,14 @@ pub(super) fn sila_service(bench: Arc<Bench>) -> SiLaServiceServer<Service> {
 
 pub(super) fn simulation(bench: Arc<Bench>) -> SimulationControllerServer<Simulation> {
     SimulationControllerServer::new(Simulation(bench))
+}
+
+pub(super) fn cancel(bench: Arc<Bench>) -> CancelControllerServer<Cancel> {
+    CancelControllerServer::new(Cancel(bench))
+}
+
+pub(super) fn pause(bench: Arc<Bench>) -> PauseControllerServer<Pause> {
+    PauseControllerServer::new(Pause(bench))
 }
 
 pub(super) struct Service(Arc<Bench>);
@@ -146,7 +159,7 @@ impl svc::si_la_service_server::SiLaService for Service {
             server_description: string(format!(
                 "A labrun bench: a 3-axis gantry that tends a bench-top centrifuge with {} buckets, \
                  checking and running labrun protocols; this one is {kind}. Its web page is {}",
-                b.machine.centrifuge.buckets, b.page_url
+                b.web.machine().centrifuge.buckets, b.page_url
             )),
         }))
     }
@@ -221,6 +234,128 @@ impl sim::simulation_controller_server::SimulationController for Simulation {
                 value: self.0.simulated,
             }),
         }))
+    }
+}
+
+/// The execution a `CommandExecutionUUID` parameter names, or the errors the controllers
+/// define for one that is malformed or unknown.
+fn execution(
+    bench: &Bench,
+    feature: &str,
+    command: &str,
+    value: &Option<super::pb::framework::String>,
+) -> Result<(String, State), Status> {
+    let param = status::parameter(feature, command, "CommandExecutionUUID");
+    let uuid = status::required(value, &param)?;
+    if !super::identity::is_uuid(uuid) {
+        return Err(status::validation(
+            &param,
+            "a command execution UUID is 36 lower-case hex digits and dashes (8-4-4-4-12)",
+        ));
+    }
+    match bench.tracker.state(uuid) {
+        Some(State::Ended) | None => Err(status::defined(
+            &status::error_id(feature, "InvalidCommandExecutionUUID"),
+            format!("no execution `{uuid}` is under way here"),
+        )),
+        Some(s) => Ok((uuid.to_owned(), s)),
+    }
+}
+
+pub(super) struct Cancel(Arc<Bench>);
+
+#[tonic::async_trait]
+impl cancel_pb::cancel_controller_server::CancelController for Cancel {
+    async fn cancel_command(
+        &self,
+        request: Request<cancel_pb::CancelCommandParameters>,
+    ) -> Result<Response<cancel_pb::CancelCommandResponses>, Status> {
+        let (uuid, state) = execution(
+            &self.0,
+            CANCEL,
+            "CancelCommand",
+            &request.get_ref().command_execution_uuid,
+        )?;
+        let done = match state {
+            State::Queued(ticket) => self.0.web.unqueue(ticket),
+            State::Running(run) => self.0.web.stop(&run),
+            State::Ended => false,
+        };
+        if !done {
+            // It started, or ended, between the look and the act: ask once more.
+            if let Some(State::Running(run)) = self.0.tracker.state(&uuid) {
+                if self.0.web.stop(&run) {
+                    return Ok(Response::new(cancel_pb::CancelCommandResponses {}));
+                }
+            }
+            return Err(status::defined(
+                &status::error_id(CANCEL, "InvalidCommandExecutionUUID"),
+                format!("execution `{uuid}` is no longer under way"),
+            ));
+        }
+        Ok(Response::new(cancel_pb::CancelCommandResponses {}))
+    }
+
+    async fn cancel_all(
+        &self,
+        _: Request<cancel_pb::CancelAllParameters>,
+    ) -> Result<Response<cancel_pb::CancelAllResponses>, Status> {
+        self.0.web.stop_all();
+        Ok(Response::new(cancel_pb::CancelAllResponses {}))
+    }
+}
+
+pub(super) struct Pause(Arc<Bench>);
+
+impl Pause {
+    fn hold(
+        &self,
+        command: &str,
+        value: &Option<super::pb::framework::String>,
+        pause: bool,
+    ) -> Result<(), Status> {
+        let (uuid, state) = execution(&self.0, PAUSE, command, value)?;
+        let State::Running(run) = state else {
+            return Err(status::defined(
+                &status::error_id(PAUSE, "InvalidCommandState"),
+                format!("execution `{uuid}` has not started yet: it is queued behind another run"),
+            ));
+        };
+        self.0.web.hold(&run, pause).map_err(|e| match e {
+            crate::web::HoldError::NotRunning => status::defined(
+                &status::error_id(PAUSE, "InvalidCommandExecutionUUID"),
+                format!("execution `{uuid}` is no longer under way"),
+            ),
+            crate::web::HoldError::State => status::defined(
+                &status::error_id(PAUSE, "InvalidCommandState"),
+                if pause {
+                    format!("execution `{uuid}` is paused already")
+                } else {
+                    format!("execution `{uuid}` is not paused")
+                },
+            ),
+        })
+    }
+}
+
+#[tonic::async_trait]
+impl pause_pb::pause_controller_server::PauseController for Pause {
+    async fn pause(
+        &self,
+        request: Request<pause_pb::PauseParameters>,
+    ) -> Result<Response<pause_pb::PauseResponses>, Status> {
+        let uuid = request.get_ref().command_execution_uuid.as_ref();
+        self.hold("Pause", &uuid.and_then(|u| u.uuid.clone()), true)?;
+        Ok(Response::new(pause_pb::PauseResponses {}))
+    }
+
+    async fn resume(
+        &self,
+        request: Request<pause_pb::ResumeParameters>,
+    ) -> Result<Response<pause_pb::ResumeResponses>, Status> {
+        let uuid = request.get_ref().command_execution_uuid.as_ref();
+        self.hold("Resume", &uuid.and_then(|u| u.uuid.clone()), false)?;
+        Ok(Response::new(pause_pb::ResumeResponses {}))
     }
 }
 

@@ -8,8 +8,8 @@
 //! Each feature is a Feature Definition in `features/` (validated against the standard's
 //! schema in `tests/sila.rs`); its `.proto` in `proto/` is made from that by the standard's
 //! own stylesheet (`scripts/fdl2proto.py`), and `build.rs` compiles the protobuf with
-//! tonic-build. Implemented: `SiLAService`, `SimulationController`, and labrun's
-//! `ProtocolRunner` with `CheckProtocol`.
+//! tonic-build. Implemented: `SiLAService`, `SimulationController`, `CancelController`,
+//! `PauseController`, and labrun's `ProtocolRunner`.
 
 // tonic's services answer `Result<_, tonic::Status>`, a large error by clippy's measure; the
 // helpers that make those errors return it as the services must.
@@ -19,6 +19,7 @@ mod core;
 mod error;
 mod identity;
 mod protocol;
+mod run;
 mod status;
 mod tls;
 
@@ -44,6 +45,22 @@ pub(crate) mod pb {
                             tonic::include_proto!("sila2.org.silastandard.core.silaservice.v1");
                         }
                     }
+                    pub mod commands {
+                        pub mod cancelcontroller {
+                            pub mod v1 {
+                                tonic::include_proto!(
+                                    "sila2.org.silastandard.core.commands.cancelcontroller.v1"
+                                );
+                            }
+                        }
+                        pub mod pausecontroller {
+                            pub mod v1 {
+                                tonic::include_proto!(
+                                    "sila2.org.silastandard.core.commands.pausecontroller.v1"
+                                );
+                            }
+                        }
+                    }
                     pub mod simulationcontroller {
                         pub mod v1 {
                             tonic::include_proto!(
@@ -66,6 +83,8 @@ pub(crate) mod pb {
     }
     pub use sila2::org::labrun::protocol::protocolrunner::v1 as protocol_runner;
     pub use sila2::org::silastandard as framework;
+    pub use sila2::org::silastandard::core::commands::cancelcontroller::v1 as cancel;
+    pub use sila2::org::silastandard::core::commands::pausecontroller::v1 as pause;
     pub use sila2::org::silastandard::core::silaservice::v1 as sila_service;
     pub use sila2::org::silastandard::core::simulationcontroller::v1 as simulation;
 }
@@ -85,6 +104,14 @@ pub const FEATURES: &[Feature] = &[
     Feature {
         identifier: "org.silastandard/core/SimulationController/v1",
         definition: include_str!("features/SimulationController.sila.xml"),
+    },
+    Feature {
+        identifier: "org.silastandard/core.commands/CancelController/v1",
+        definition: include_str!("features/CancelController.sila.xml"),
+    },
+    Feature {
+        identifier: "org.silastandard/core.commands/PauseController/v1",
+        definition: include_str!("features/PauseController.sila.xml"),
     },
     Feature {
         identifier: "org.labrun/protocol/ProtocolRunner/v1",
@@ -118,11 +145,10 @@ pub struct Certificate {
 
 /// What the features share: the bench, and the server's identity.
 pub(crate) struct Bench {
-    pub machine: crate::machine::Machine,
-    /// The built-in name or file the machine was given by.
-    pub machine_name: String,
+    pub web: crate::web::BenchHandle,
     pub simulated: bool,
     pub identity: tokio::sync::Mutex<Identity>,
+    pub tracker: Arc<run::Tracker>,
     pub page_url: String,
 }
 
@@ -164,8 +190,9 @@ impl SilaServer {
                 path: t.cert_path.display().to_string(),
                 why,
             };
-            let config = tonic::transport::ServerTlsConfig::new()
-                .identity(tonic::transport::Identity::from_pem(&t.cert_pem, &t.key_pem));
+            let config = tonic::transport::ServerTlsConfig::new().identity(
+                tonic::transport::Identity::from_pem(&t.cert_pem, &t.key_pem),
+            );
             builder = builder.tls_config(config).map_err(|e| bad(e.to_string()))?;
             certificate = Some(Certificate {
                 path: t.cert_path.clone(),
@@ -173,11 +200,16 @@ impl SilaServer {
                 made: t.made,
             });
         }
-        let (machine, machine_name, simulated) = web.bench();
+        let handle = web.handle();
+        let tracker = run::Tracker::new();
+        {
+            let tracker = tracker.clone();
+            handle.listen(move |kind, data| tracker.on_event(kind, data));
+        }
         let bench = Arc::new(Bench {
-            machine,
-            machine_name,
-            simulated,
+            tracker,
+            simulated: handle.simulated(),
+            web: handle,
             identity: tokio::sync::Mutex::new(identity),
             page_url: opts.page_url,
         });
@@ -203,6 +235,8 @@ impl SilaServer {
                     let served = builder
                         .add_service(core::sila_service(bench.clone()))
                         .add_service(core::simulation(bench.clone()))
+                        .add_service(core::cancel(bench.clone()))
+                        .add_service(core::pause(bench.clone()))
                         .add_service(protocol::runner(bench))
                         .serve_with_incoming_shutdown(incoming, async {
                             let _ = stopped.await;

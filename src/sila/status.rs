@@ -41,6 +41,18 @@ pub fn undefined(message: impl Into<String>) -> Status {
     ))
 }
 
+/// A misuse of the SiLA protocol itself: an unknown execution UUID, a result asked for
+/// before the end.
+pub fn framework(
+    kind: framework::framework_error::ErrorType,
+    message: impl Into<String>,
+) -> Status {
+    aborted(Error::FrameworkError(framework::FrameworkError {
+        error_type: kind as i32,
+        message: message.into(),
+    }))
+}
+
 /// The fully qualified identifier of a command's parameter.
 pub fn parameter(feature: &str, command: &str, parameter: &str) -> String {
     format!("{feature}/Command/{command}/Parameter/{parameter}")

@@ -175,7 +175,10 @@ mod tests {
         assert_eq!(a.fingerprint(), b.fingerprint());
         assert_eq!(a.fingerprint().len(), 32 * 3 - 1);
         use std::os::unix::fs::PermissionsExt;
-        let mode = std::fs::metadata(stem.with_extension("key")).unwrap().permissions().mode();
+        let mode = std::fs::metadata(stem.with_extension("key"))
+            .unwrap()
+            .permissions()
+            .mode();
         assert_eq!(mode & 0o077, 0, "{mode:o}");
 
         std::fs::remove_file(stem.with_extension("key")).unwrap();
@@ -183,6 +186,9 @@ mod tests {
             load_or_create(&stem, &uuid, &[]),
             Err(SilaError::Tls { .. })
         ));
-        assert!(stem.with_extension("crt").exists(), "the certificate is left as it was");
+        assert!(
+            stem.with_extension("crt").exists(),
+            "the certificate is left as it was"
+        );
     }
 }

@@ -4,7 +4,6 @@
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -272,7 +271,7 @@ fn deck(shared: &Shared) -> Reply {
 }
 
 /// The protocol files a client may name: `protocols/*.proto`, `*.yaml`, `*.yml`.
-fn protocol_names(dir: &Path) -> Vec<String> {
+pub(super) fn protocol_names(dir: &Path) -> Vec<String> {
     let mut names: Vec<String> = std::fs::read_dir(dir)
         .into_iter()
         .flatten()
@@ -815,46 +814,16 @@ fn submit(shared: &Shared, body: &Value, raw: Option<Vec<u8>>) -> Reply {
         Ok(c) => c,
         Err(reply) => return reply,
     };
-    // A protocol's text is kept beside the runs, as a file is.
-    let file = if file.as_os_str().is_empty() {
-        let dir = shared.opts.runs.join("uploads");
-        let stamp = crate::exec::journal::utc_stamp(std::time::SystemTime::now());
-        let path = dir.join(format!("{stamp}-{name}"));
-        let saved = std::fs::create_dir_all(&dir)
-            .and_then(|_| std::fs::File::create_new(&path))
-            .and_then(|mut f| f.write_all(&text).and_then(|_| f.sync_all()));
-        if let Err(e) = saved {
-            return error(
-                500,
-                "labrun::web::save",
-                &format!("cannot keep the protocol's text: {e}"),
-            );
+    match super::handle::queue_protocol(shared, &name, file, &text, compiled) {
+        Ok((ticket, protocol, ahead)) => json_reply(
+            202,
+            &json!({"ticket": ticket, "protocol": protocol, "ahead": ahead}),
+        ),
+        Err(super::handle::QueueError::Save(why)) => error(500, "labrun::web::save", &why),
+        Err(super::handle::QueueError::ShuttingDown) => {
+            error(503, "labrun::web::shutting_down", "the server is stopping")
         }
-        path
-    } else {
-        file
-    };
-    let mut st = shared.lock();
-    if st.shutting_down {
-        return error(503, "labrun::web::shutting_down", "the server is stopping");
     }
-    st.next_ticket += 1;
-    let ticket = st.next_ticket;
-    let protocol = compiled.plan.protocol.clone();
-    st.queue.push_back(Queued {
-        ticket,
-        job: Job::Fresh {
-            name: file.to_string_lossy().into_owned(),
-            compiled: Box::new(compiled),
-        },
-    });
-    let ahead = st.queue.len() - 1 + usize::from(st.current.is_some());
-    drop(st);
-    shared.wake.notify_all();
-    json_reply(
-        202,
-        &json!({"ticket": ticket, "protocol": protocol, "ahead": ahead}),
-    )
 }
 
 /// A name a client gave, as a file name's stem: letters, digits, `_` and `-`, at most 40.
@@ -872,44 +841,26 @@ fn file_stem(name: &str) -> String {
 }
 
 fn stop(shared: &Shared, id: &str) -> Reply {
-    let mut st = shared.lock();
-    match st.current.as_mut() {
-        Some(c) if c.id == id => {
-            c.stopping = true;
-            shared.stop.store(true, Ordering::SeqCst);
-            drop(st);
-            shared.hub.publish("stopping", &json!({"run": id}));
-            json_reply(202, &json!({"run": id, "stopping": true}))
-        }
-        _ => error(
+    if super::handle::stop_run(shared, id) {
+        json_reply(202, &json!({"run": id, "stopping": true}))
+    } else {
+        error(
             409,
             "labrun::web::not_running",
             &format!("run `{}` is not under way", id.escape_debug()),
-        ),
+        )
     }
 }
 
 fn operator(shared: &Shared, id: &str) -> Reply {
-    let running = shared
-        .lock()
-        .current
-        .as_ref()
-        .is_some_and(|c| c.id == id && c.prompt.is_some());
-    let tx = shared
-        .answer
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .clone();
-    match tx {
-        Some(tx) if running => {
-            let _ = tx.try_send(());
-            json_reply(202, &json!({"run": id, "answered": true}))
-        }
-        _ => error(
+    if super::handle::answer(shared, id) {
+        json_reply(202, &json!({"run": id, "answered": true}))
+    } else {
+        error(
             409,
             "labrun::web::no_prompt",
             "no operator request is waiting in that run",
-        ),
+        )
     }
 }
 

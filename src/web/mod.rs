@@ -19,7 +19,10 @@
 //! among the runs that exist, never joined into a path.
 
 mod api;
+mod handle;
 mod run;
+
+pub use handle::{BenchHandle, HoldError, QueueError, Under};
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -139,6 +142,8 @@ pub(crate) struct Current {
     /// Frames read so far.
     pub frames: usize,
     pub stopping: bool,
+    /// Held before its next step ([`handle::pause`]).
+    pub paused: bool,
 }
 
 #[derive(Default)]
@@ -162,6 +167,8 @@ pub(crate) struct Shared {
     pub wake: Condvar,
     /// Set to stop the run under way safely.
     pub stop: Arc<AtomicBool>,
+    /// Set to hold the run under way before its next step.
+    pub pause: Arc<AtomicBool>,
     /// The operator's answer to the request waiting (one at a time).
     pub answer: Mutex<Option<SyncSender<()>>>,
     pub hub: Hub,
@@ -184,7 +191,11 @@ pub const RUNNER_THREAD: &str = "labrun-runner";
 #[derive(Default)]
 pub(crate) struct Hub {
     clients: Mutex<Vec<SyncSender<Arc<str>>>>,
+    /// In-process listeners ([`handle::BenchHandle::listen`]): called with every event.
+    listeners: Mutex<Vec<Listener>>,
 }
+
+type Listener = Box<dyn Fn(&str, &serde_json::Value) + Send + Sync>;
 
 impl Hub {
     /// A new watcher's events.
@@ -212,12 +223,27 @@ impl Hub {
                 serde_json::json!((now * 1000.0).round() / 1000.0),
             );
         }
+        for l in self
+            .listeners
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+        {
+            l(kind, &data);
+        }
         let text: Arc<str> = format!("event: {kind}\ndata: {data}\n\n").into();
         let mut clients = self.clients.lock().unwrap_or_else(|e| e.into_inner());
         clients.retain(|c| match c.try_send(text.clone()) {
             Ok(()) => true,
             Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => false,
         });
+    }
+
+    pub(crate) fn listen(&self, f: Listener) {
+        self.listeners
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(f);
     }
 
     pub(crate) fn watchers(&self) -> usize {
@@ -282,6 +308,7 @@ impl WebServer {
             state: Mutex::new(State::default()),
             wake: Condvar::new(),
             stop: Arc::new(AtomicBool::new(false)),
+            pause: Arc::new(AtomicBool::new(false)),
             answer: Mutex::new(None),
             hub: Hub::default(),
             clients: AtomicUsize::new(0),
@@ -316,14 +343,9 @@ impl WebServer {
         })
     }
 
-    /// The bench this server owns, for its other faces ([`crate::sila`]): its machine, the
-    /// name or file it was given by, and whether it is the built-in simulator.
-    pub fn bench(&self) -> (crate::machine::Machine, String, bool) {
-        (
-            self.shared.machine.clone(),
-            self.shared.opts.machine.clone(),
-            self.shared.opts.bench == WebBench::Sim,
-        )
+    /// The bench this server owns, for its other faces ([`crate::sila`]).
+    pub fn handle(&self) -> BenchHandle {
+        BenchHandle(self.shared.clone())
     }
 
     /// `http://HOST:PORT`.

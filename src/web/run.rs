@@ -40,6 +40,7 @@ pub(super) fn runner(shared: &Arc<Shared>) {
             }
         };
         shared.stop.store(false, Ordering::SeqCst);
+        shared.pause.store(false, Ordering::SeqCst);
         run_one(shared, job);
     }
 }
@@ -373,6 +374,7 @@ fn execute<C: Camera, H: FnMut(&StepAction) -> Result<(), String>>(
         prompt: None,
         frames: 0,
         stopping: false,
+        paused: false,
     });
     shared.hub.publish(
         "started",
@@ -393,7 +395,8 @@ fn execute<C: Camera, H: FnMut(&StepAction) -> Result<(), String>>(
         .answered_by(Answerer::Web)
         .observe(journal)
         .observe(live)
-        .interrupt_on(shared.stop.clone());
+        .interrupt_on(shared.stop.clone())
+        .pause_on(shared.pause.clone());
     let result = ex.start(start);
     let ledger = ledger_json(ex.ledger());
     drop(ex);

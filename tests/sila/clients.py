@@ -17,6 +17,8 @@ import grpc
 from lxml import etree
 import sila2.resources.xsd
 
+from shared import error_of, plain
+
 XSD = pathlib.Path(sila2.resources.xsd.__file__).parent / "FeatureDefinition.xsd"
 NS = {"s": "http://www.sila-standard.org"}
 
@@ -37,30 +39,12 @@ def fdl_summary(xml: str) -> dict:
     }
 
 
-def plain(v):
-    """A property's or response's value as JSON can hold it."""
-    if isinstance(v, (str, int, float, bool)) or v is None:
-        return v
-    if hasattr(v, "_asdict"):
-        return {k: plain(x) for k, x in v._asdict().items()}
-    if isinstance(v, (list, tuple)):
-        return [plain(x) for x in v]
-    if isinstance(v, dict):
-        return {k: plain(x) for k, x in v.items()}
-    return str(v)
-
-
 def diagnostics(ds) -> list:
     out = []
     for d in ds:
         d = plain(d)
         out.append({k: d[k] for k in ("Code", "Severity", "Message", "Help", "Line", "Column", "Rendered")})
     return out
-
-
-def error_of(e: BaseException) -> dict:
-    """An exception the client raised: its class and what it says."""
-    return {"class": type(e).__name__, "text": str(e)}
 
 
 def run_sila2(host, port, valid_text, invalid_text, ca):
@@ -88,7 +72,7 @@ def run_sila2(host, port, valid_text, invalid_text, ca):
             call()
             out["calls"][name] = {"class": None}
         except Exception as e:  # noqa: BLE001 - recorded for the test to judge
-            out["calls"][name] = error_of(e) | {"identifier": getattr(e, "identifier", None)}
+            out["calls"][name] = error_of(e)
     c.SimulationController.StartSimulationMode()
     return out
 
@@ -119,7 +103,7 @@ async def run_unitelabs(host, port, valid_text, invalid_text, ca):
                 await make()
                 out["calls"][name] = {"class": None}
             except Exception as e:  # noqa: BLE001 - recorded for the test to judge
-                out["calls"][name] = error_of(e) | {"identifier": getattr(e, "identifier", None)}
+                out["calls"][name] = error_of(e)
         await c.SimulationController.StartSimulationMode()
     return out
 
