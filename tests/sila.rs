@@ -73,9 +73,13 @@ struct Served {
 
 impl Served {
     fn start(runs: &Path, extra: &[&str]) -> Served {
+        Served::start_on("127.0.0.1:0", runs, extra)
+    }
+
+    fn start_on(sila: &str, runs: &Path, extra: &[&str]) -> Served {
         let child = Command::new(env!("CARGO_BIN_EXE_labrun"))
             .current_dir(common::root())
-            .args(["serve", "--listen", "127.0.0.1:0", "--sila", "127.0.0.1:0"])
+            .args(["serve", "--listen", "127.0.0.1:0", "--sila", sila])
             .args(extra)
             .arg("--runs")
             .arg(runs)
@@ -599,4 +603,33 @@ fn both_sila_clients_run_protocols_answer_the_operator_cancel_and_pause() {
             .contains("labrun::plan::unknown_tube at 3:19"));
     }
     served.stop();
+}
+
+#[test]
+fn both_sila_clients_find_the_server_by_discovery_and_trust_the_certificate_it_announces() {
+    let runs = tempfile::tempdir().unwrap();
+    // On every interface, as a bench on a lab's network is.
+    let served = Served::start_on("0.0.0.0:0", runs.path(), &[]);
+    for client in ["sila2", "unitelabs"] {
+        let out = py(&["tests/sila/discover.py", client, &served.uuid], None);
+        let out: Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(out["uuid"], served.uuid.as_str(), "{client}: {out}");
+        assert_eq!(out["port"], served.port, "{client}");
+        assert_eq!(out["name"], "labrun bench", "{client}");
+        let address: std::net::IpAddr = out["address"].as_str().unwrap().parse().unwrap();
+        assert!(!address.is_unspecified(), "{client}: {address}");
+    }
+    served.stop();
+
+    // Without discovery, nothing is announced: the client's search times out.
+    let quiet = Served::start_on("0.0.0.0:0", runs.path(), &["--no-discovery"]);
+    let out = Command::new(python())
+        .args(["tests/sila/discover.py", "unitelabs", &quiet.uuid])
+        .env("DISCOVERY_TIMEOUT_S", "3")
+        .current_dir(common::root())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("TimeoutError"));
+    quiet.stop();
 }

@@ -44,6 +44,10 @@ pub(crate) struct ServeArgs {
     /// With --sila: plain HTTP/2, without TLS. For tests and trusted networks only.
     #[arg(long, requires = "sila")]
     insecure: bool,
+    /// With --sila: do not announce the server over DNS-SD (`_sila._tcp`); clients must be
+    /// given its address.
+    #[arg(long, requires = "sila")]
+    no_discovery: bool,
 }
 
 pub(crate) fn run(a: ServeArgs) -> u8 {
@@ -77,6 +81,7 @@ pub(crate) fn run(a: ServeArgs) -> u8 {
         identity: a.runs.join("sila-server.json"),
         page_url: String::new(),
         insecure: a.insecure,
+        discovery: !a.no_discovery,
     });
     let opts = WebOptions {
         bench,

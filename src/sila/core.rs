@@ -40,6 +40,20 @@ pub(super) fn pause(bench: Arc<Bench>) -> PauseControllerServer<Pause> {
     PauseControllerServer::new(Pause(bench))
 }
 
+/// What `ServerDescription` (and the discovery record) says of the bench.
+pub(super) fn description(m: &crate::machine::Machine, simulated: bool, page: &str) -> String {
+    let kind = if simulated {
+        "the built-in simulator of the whole bench"
+    } else {
+        "a real bench"
+    };
+    format!(
+        "A labrun bench: a 3-axis gantry that tends a bench-top centrifuge with {} buckets, \
+         checking and running labrun protocols; this one is {kind}. Its web page is {page}",
+        m.centrifuge.buckets
+    )
+}
+
 pub(super) struct Service(Arc<Bench>);
 
 /// Whether `s` is a fully qualified feature identifier: `originator/category/Feature/vN`,
@@ -150,17 +164,8 @@ impl svc::si_la_service_server::SiLaService for Service {
         _: Request<svc::GetServerDescriptionParameters>,
     ) -> Result<Response<svc::GetServerDescriptionResponses>, Status> {
         let b = &self.0;
-        let kind = if b.simulated {
-            "the built-in simulator of the whole bench"
-        } else {
-            "a real bench"
-        };
         Ok(Response::new(svc::GetServerDescriptionResponses {
-            server_description: string(format!(
-                "A labrun bench: a 3-axis gantry that tends a bench-top centrifuge with {} buckets, \
-                 checking and running labrun protocols; this one is {kind}. Its web page is {}",
-                b.web.machine().centrifuge.buckets, b.page_url
-            )),
+            server_description: string(description(b.web.machine(), b.simulated, &b.page_url)),
         }))
     }
 

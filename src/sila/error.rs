@@ -23,6 +23,12 @@ pub enum SilaError {
         help("the server keeps its self-signed certificate and key beside its identity, as NAME.crt and NAME.key; clients trust that certificate, so mend the pair, or move both away to make a new one (and give the clients the new certificate)")
     )]
     Tls { path: String, why: String },
+    #[error("cannot announce the SiLA 2 server over DNS-SD: {0}")]
+    #[diagnostic(
+        code(labrun::sila::discovery),
+        help("discovery needs multicast (UDP 5353) on the network; --no-discovery serves without it, and clients are then given the address")
+    )]
+    Discovery(String),
     #[error("cannot start the SiLA 2 server: {0}")]
     #[diagnostic(code(labrun::sila::runtime))]
     Runtime(String),

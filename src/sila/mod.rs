@@ -16,6 +16,7 @@
 #![allow(clippy::result_large_err)]
 
 mod core;
+mod discovery;
 mod error;
 mod identity;
 mod protocol;
@@ -130,6 +131,8 @@ pub struct SilaOptions {
     pub page_url: String,
     /// Plain HTTP/2, for tests on a trusted network only.
     pub insecure: bool,
+    /// Announce the server over DNS-SD.
+    pub discovery: bool,
 }
 
 /// The certificate a TLS server presents, for the person who must make clients trust it.
@@ -157,6 +160,7 @@ pub struct SilaServer {
     addr: SocketAddr,
     uuid: String,
     certificate: Option<Certificate>,
+    announcer: Option<discovery::Announcer>,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -201,6 +205,20 @@ impl SilaServer {
             });
         }
         let handle = web.handle();
+        let announcer = if opts.discovery {
+            let cert = (!opts.insecure)
+                .then(|| std::fs::read_to_string(opts.identity.with_extension("crt")).ok())
+                .flatten();
+            let txt = discovery::records(
+                env!("CARGO_PKG_VERSION"),
+                &identity.name,
+                &core::description(handle.machine(), handle.simulated(), &opts.page_url),
+                cert.as_deref(),
+            );
+            Some(discovery::announce(&uuid, addr, &txt)?)
+        } else {
+            None
+        };
         let tracker = run::Tracker::new();
         {
             let tracker = tracker.clone();
@@ -252,6 +270,7 @@ impl SilaServer {
             addr,
             uuid,
             certificate,
+            announcer,
             stop: Some(stop),
             thread: Some(thread),
         })
@@ -278,6 +297,7 @@ impl SilaServer {
     }
 
     fn stop_now(&mut self) {
+        self.announcer.take();
         if let Some(s) = self.stop.take() {
             let _ = s.send(());
         }

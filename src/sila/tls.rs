@@ -46,7 +46,7 @@ fn pem_der(pem: &str) -> Option<Vec<u8>> {
 }
 
 /// The names a client may reach this host by: localhost and its loopback addresses, the
-/// host's name, and the address it listens on when that is a particular one.
+/// host's name, and the addresses discovery announces for the one it listens on.
 pub fn names(listen: IpAddr) -> Vec<String> {
     let mut names = vec!["localhost".to_owned(), "127.0.0.1".into(), "::1".into()];
     if let Ok(h) = std::fs::read_to_string("/proc/sys/kernel/hostname") {
@@ -55,8 +55,12 @@ pub fn names(listen: IpAddr) -> Vec<String> {
             names.push(h.to_owned());
         }
     }
-    if !listen.is_unspecified() && !listen.is_loopback() {
-        names.push(listen.to_string());
+    if !listen.is_loopback() {
+        names.extend(
+            super::discovery::addresses(listen)
+                .iter()
+                .map(IpAddr::to_string),
+        );
     }
     names.dedup();
     names
@@ -117,12 +121,15 @@ pub fn load_or_create(stem: &Path, uuid: &str, names: &[String]) -> Result<Tls, 
 
 fn make(uuid: &str, names: &[String]) -> Result<(String, String), rcgen::Error> {
     let mut params = rcgen::CertificateParams::new(names.to_vec())?;
+    // The standard's name for a self-signed server certificate, which clients that trust
+    // one found by discovery insist on.
     params
         .distinguished_name
-        .push(rcgen::DnType::CommonName, format!("labrun bench {uuid}"));
-    params
-        .distinguished_name
-        .push(rcgen::DnType::OrganizationName, "labrun");
+        .push(rcgen::DnType::CommonName, "SiLA2");
+    params.distinguished_name.push(
+        rcgen::DnType::OrganizationName,
+        format!("labrun bench {uuid}"),
+    );
     params.extended_key_usages = vec![
         rcgen::ExtendedKeyUsagePurpose::ServerAuth,
         rcgen::ExtendedKeyUsagePurpose::ClientAuth,

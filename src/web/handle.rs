@@ -196,7 +196,8 @@ impl BenchHandle {
         Some(std::fs::read(&file).map(|b| (file, b)))
     }
 
-    /// [`queue_protocol`]: the ticket the run's events carry.
+    /// Queues a checked protocol, as the page does (a text is kept under `runs/uploads/`):
+    /// the ticket the run's events carry.
     pub fn queue(
         &self,
         name: &str,
@@ -250,7 +251,7 @@ impl BenchHandle {
         removed
     }
 
-    /// [`hold`]: pauses run `run` before its next step, or resumes it.
+    /// Pauses run `run` before its next step (`pause`), or lets it go on.
     pub fn hold(&self, run: &str, pause: bool) -> Result<(), HoldError> {
         hold(&self.0, run, pause)
     }
