@@ -633,3 +633,41 @@ fn both_sila_clients_find_the_server_by_discovery_and_trust_the_certificate_it_a
     assert!(String::from_utf8_lossy(&out.stderr).contains("TimeoutError"));
     quiet.stop();
 }
+
+#[test]
+fn the_orchestrator_example_finds_two_benches_and_runs_a_protocol_on_both_at_once() {
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let one = Served::start_on("0.0.0.0:0", a.path(), &[]);
+    let two = Served::start_on("0.0.0.0:0", b.path(), &[]);
+    let out = py(
+        &[
+            "examples/orchestrate/orchestrate.py",
+            "balance_demo.proto",
+            "--uuid",
+            &one.uuid,
+            "--uuid",
+            &two.uuid,
+        ],
+        None,
+    );
+    let out: Value = serde_json::from_str(&out).unwrap();
+    for (served, runs) in [(&one, a.path()), (&two, b.path())] {
+        let bench = &out["benches"][&served.uuid];
+        let run = bench["run"].as_str().unwrap();
+        assert!(run.ends_with("balance_demo"), "{out}");
+        // Each bench's ledger is the one its own journal holds.
+        let ledger: Vec<(String, String)> = bench["ledger"]
+            .as_object()
+            .unwrap()
+            .iter()
+            .map(|(t, at)| (t.clone(), at.as_str().unwrap().to_owned()))
+            .collect();
+        let mut journal = journal_ledger(runs, run);
+        journal.sort();
+        let mut ledger = ledger;
+        ledger.sort();
+        assert_eq!(ledger, journal);
+    }
+    one.stop();
+    two.stop();
+}
