@@ -671,3 +671,75 @@ fn the_orchestrator_example_finds_two_benches_and_runs_a_protocol_on_both_at_onc
     one.stop();
     two.stop();
 }
+
+#[test]
+fn fifty_subscribers_and_a_thousand_hostile_requests_leave_the_run_under_way_untouched() {
+    let runs = tempfile::tempdir().unwrap();
+    let served = Served::start(runs.path(), &["--insecure"]);
+    let root = common::root().to_str().unwrap();
+    let out = py(
+        &[
+            "tests/sila/load.py",
+            "127.0.0.1",
+            &served.port.to_string(),
+            root,
+        ],
+        None,
+    );
+    let out: Value = serde_json::from_str(&out).unwrap();
+    let results = out["results"].as_array().unwrap();
+    assert_eq!(results.len(), 1000);
+    for r in results {
+        let case = r["case"].as_str().unwrap();
+        match r["code"].as_str().unwrap() {
+            // A SiLA error, well formed: the standard's answer to a bad request.
+            "ABORTED" => assert!(r["sila"].is_string(), "{r}"),
+            // What is no protobuf at all: tonic's own clean refusal.
+            "INTERNAL" => assert!(matches!(case, "malformed" | "truncated"), "{r}"),
+            "OK" => assert_eq!(case, "corpus_run", "{r}"),
+            other => panic!("{case}: {other}: {r}"),
+        }
+    }
+    let of = |case: &'static str| results.iter().filter(move |r| r["case"] == case);
+    // Every hostile protocol is refused as the feature defines, and never queued.
+    assert!(of("corpus_result").count() >= 100);
+    for r in of("corpus_result") {
+        assert!(
+            r["id"].as_str().unwrap().ends_with("/InvalidProtocol"),
+            "{r}"
+        );
+    }
+    for r in of("cancelled_result") {
+        assert!(r["id"].as_str().unwrap().ends_with("/RunStopped"), "{r}");
+    }
+    for case in ["unknown_info", "unknown_intermediate", "unknown_result"] {
+        assert!(of(case).all(|r| r["sila"] == "frameworkError"), "{case}");
+    }
+    assert!(of("oversized").all(|r| r["sila"] == "validationError"));
+
+    // The run went on through all of it, to its end, its ledger the one its journal holds.
+    let main = &out["main"];
+    assert!(finished_successfully(&main["status"]), "{main}");
+    assert!(
+        main["ended_s"].as_f64().unwrap() > out["hostile_s"].as_f64().unwrap(),
+        "the run ended before the hostile requests did: {out}"
+    );
+    let (steps, _) = checked("protocols/dna_extraction.proto");
+    assert_eq!(main["steps"], steps as u64);
+    assert!(main["prompts"].as_u64().unwrap() > 0);
+    let mut ledger: Vec<(String, String)> = main["ledger"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(t, at)| (t.clone(), at.as_str().unwrap().to_owned()))
+        .collect();
+    ledger.sort();
+    let mut journal = journal_ledger(runs.path(), main["run"].as_str().unwrap());
+    journal.sort();
+    assert_eq!(ledger, journal);
+    // Every subscriber followed the bench throughout.
+    for (i, n) in out["subscribers"].as_array().unwrap().iter().enumerate() {
+        assert!(n.as_u64().unwrap() >= 10, "subscriber {i} saw {n} states");
+    }
+    served.stop();
+}

@@ -281,18 +281,11 @@ impl cancel_pb::cancel_controller_server::CancelController for Cancel {
             "CancelCommand",
             &request.get_ref().command_execution_uuid,
         )?;
-        let done = match state {
-            State::Queued(ticket) => self.0.web.unqueue(ticket),
-            State::Running(run) => self.0.web.stop(&run),
-            State::Ended => false,
+        let ticket = match state {
+            State::Queued(t) | State::Running(t, _) => t,
+            State::Ended => 0,
         };
-        if !done {
-            // It started, or ended, between the look and the act: ask once more.
-            if let Some(State::Running(run)) = self.0.tracker.state(&uuid) {
-                if self.0.web.stop(&run) {
-                    return Ok(Response::new(cancel_pb::CancelCommandResponses {}));
-                }
-            }
+        if !self.0.web.cancel(ticket) {
             return Err(status::defined(
                 &status::error_id(CANCEL, "InvalidCommandExecutionUUID"),
                 format!("execution `{uuid}` is no longer under way"),
@@ -320,7 +313,7 @@ impl Pause {
         pause: bool,
     ) -> Result<(), Status> {
         let (uuid, state) = execution(&self.0, PAUSE, command, value)?;
-        let State::Running(run) = state else {
+        let State::Running(_, run) = state else {
             return Err(status::defined(
                 &status::error_id(PAUSE, "InvalidCommandState"),
                 format!("execution `{uuid}` has not started yet: it is queued behind another run"),

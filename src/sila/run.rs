@@ -77,8 +77,8 @@ struct Exec {
 pub enum State {
     /// On the queue, by its ticket.
     Queued(u64),
-    /// Under way, as this run.
-    Running(String),
+    /// Under way: its ticket, and its run.
+    Running(u64, String),
     Ended,
 }
 
@@ -367,7 +367,7 @@ impl Tracker {
         let e = runs.execs.get(uuid)?;
         Some(match (&e.end, e.started) {
             (Some(_), _) => State::Ended,
-            (None, true) => State::Running(e.run.clone()),
+            (None, true) => State::Running(e.ticket.unwrap_or(0), e.run.clone()),
             (None, false) => State::Queued(e.ticket.unwrap_or(0)),
         })
     }

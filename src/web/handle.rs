@@ -235,20 +235,35 @@ impl BenchHandle {
         dropped
     }
 
-    /// Takes the run of `ticket` off the queue before it starts; false once it has.
-    pub fn unqueue(&self, ticket: u64) -> bool {
+    /// Cancels the run of `ticket`: taken off the queue if it is still there, stopped
+    /// safely if it is under way, or stopped as soon as it starts if the runner has taken it
+    /// but not begun. False once it has ended.
+    pub fn cancel(&self, ticket: u64) -> bool {
         let mut st = self.0.lock();
+        if st.done.iter().any(|d| d.0 == ticket) {
+            return false;
+        }
         let before = st.queue.len();
         st.queue.retain(|q| q.ticket != ticket);
-        let removed = st.queue.len() < before;
-        drop(st);
-        if removed {
+        if st.queue.len() < before {
+            drop(st);
             self.0.hub.publish(
                 "refused",
                 &json!({"ticket": ticket, "run": "", "code": "labrun::web::cancelled", "why": "cancelled before it started"}),
             );
+            return true;
         }
-        removed
+        match st.current.as_ref().filter(|c| c.ticket == ticket) {
+            Some(c) => {
+                let id = c.id.clone();
+                drop(st);
+                stop_run(&self.0, &id)
+            }
+            None => {
+                st.doomed.insert(ticket);
+                true
+            }
+        }
     }
 
     /// Pauses run `run` before its next step (`pause`), or lets it go on.

@@ -151,6 +151,9 @@ pub(crate) struct State {
     pub queue: std::collections::VecDeque<Queued>,
     pub current: Option<Current>,
     pub next_ticket: u64,
+    /// Tickets cancelled after the runner took them off the queue but before their run was
+    /// under way: each run is stopped as soon as it starts.
+    pub doomed: std::collections::HashSet<u64>,
     /// Runs finished by this server: ticket and run id, with how each ended.
     pub done: Vec<(u64, String, String)>,
     /// The bench as the last run left it, for the deck view: its plan and state.

@@ -360,7 +360,13 @@ fn execute<C: Camera, H: FnMut(&StepAction) -> Result<(), String>>(
             ..Default::default()
         },
     ));
-    shared.lock().current = Some(Current {
+    let mut st = shared.lock();
+    // Cancelled while it was being made ready: it stops at once, safely.
+    let doomed = st.doomed.remove(&ticket);
+    if doomed {
+        shared.stop.store(true, Ordering::SeqCst);
+    }
+    st.current = Some(Current {
         ticket,
         id: id.clone(),
         protocol: c.plan.protocol.clone(),
@@ -373,9 +379,10 @@ fn execute<C: Camera, H: FnMut(&StepAction) -> Result<(), String>>(
         estimate_s,
         prompt: None,
         frames: 0,
-        stopping: false,
+        stopping: doomed,
         paused: false,
     });
+    drop(st);
     shared.hub.publish(
         "started",
         &json!({"ticket": ticket, "run": id, "protocol": c.plan.protocol, "steps": c.plan.steps.len(), "estimate_s": estimate_s, "resumed": resumed}),

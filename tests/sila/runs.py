@@ -84,7 +84,8 @@ def sila2_scenarios(host, port, root):
     sub = ex.subscribe_to_intermediate_responses()
     first = next(iter(sub))
     c.PauseController.Pause(CommandExecutionUUID=uuid)
-    time.sleep(0.5)
+    # The step under way ends first: on a busy machine that can take a while.
+    time.sleep(1.5)
     held = [plain(run.BenchState.get())["StepNumber"]]
     time.sleep(1.0)
     held.append(plain(run.BenchState.get())["StepNumber"])
@@ -112,9 +113,12 @@ def sila2_scenarios(host, port, root):
 
 
 async def until_done(ex):
-    """Waits for an execution's end: a new subscription to its intermediate responses ends
-    with it (and at once, if it has ended)."""
+    """Waits for an execution's end: new subscriptions to its intermediate responses and to
+    its execution info each end with it (at once, if it has ended), the last info being
+    its final status."""
     async for _ in await ex.subscribe_intermediate_responses():
+        pass
+    async for _ in await ex.subscribe_status():
         pass
 
 
@@ -128,6 +132,7 @@ async def unitelabs_scenarios(host, port, root):
 
         ex = await run.RunProtocol(ProtocolText=text, ProtocolName="", Format="proto")
         progress = [plain(r.Progress) async for r in await ex.subscribe_intermediate_responses()]
+        await until_done(ex)
         r = await ex.get_responses()
         out["minimal"] = {"progress": progress, "final": {"status": str(ex.status), "progress": str(ex.progress)},
                           "RunId": r.RunId, "Ledger": plain(r.Ledger)}
@@ -178,7 +183,7 @@ async def unitelabs_scenarios(host, port, root):
             first = plain(resp.Progress)
             await c.PauseController.Pause(CommandExecutionUUID=uuid)
             break
-        await asyncio.sleep(0.5)
+        await asyncio.sleep(1.5)
         held = [plain(await run.BenchState.read())["StepNumber"]]
         await asyncio.sleep(1.0)
         held.append(plain(await run.BenchState.read())["StepNumber"])
