@@ -322,8 +322,10 @@ paths:
       description: |
         `hello` (the bench, as /api/bench), then for each run: `started`, `step`, `line`,
         `frame`, `prompt`, `answered`, `done` (a step finished, with the ledger), `stopping`,
-        `stopped`, `finished`, `ended` (how it ended, with the final ledger); `refused` when
-        a queued run cannot start. A client that falls behind by 1024 events is dropped.
+        `stopped`, `finished`, `ended` (how it ended, the labrun code it stopped with, and the
+        final ledger); `paused` and `resumed` (held between steps, from the SiLA 2 server's
+        PauseController); `refused` when a queued run cannot start or is cancelled before it
+        starts. A client that falls behind by 1024 events is dropped.
       responses:
         "200":
           description: the event stream

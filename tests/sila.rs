@@ -555,7 +555,11 @@ fn both_sila_clients_run_protocols_answer_the_operator_cancel_and_pause() {
 
         // Cancelled: the safe stop, journalled; the execution and its controllers say so.
         let c = &out["cancel"];
-        assert_eq!(c["result"]["identifier"], "RunStopped", "{client}: {c}");
+        // Named by the code the run stopped with, as its journal records it.
+        assert_eq!(
+            c["result"]["identifier"], "ExecInterrupted",
+            "{client}: {c}"
+        );
         assert!(c["result"]["text"]
             .as_str()
             .unwrap()
@@ -596,7 +600,7 @@ fn both_sila_clients_run_protocols_answer_the_operator_cancel_and_pause() {
         assert!(finished_successfully(&p["status"]), "{client}: {p}");
 
         let inv = &out["invalid"];
-        assert_eq!(inv["identifier"], "InvalidProtocol", "{client}");
+        assert_eq!(inv["identifier"], "PlanUnknownTube", "{client}");
         assert!(inv["text"]
             .as_str()
             .unwrap()
@@ -701,16 +705,20 @@ fn fifty_subscribers_and_a_thousand_hostile_requests_leave_the_run_under_way_unt
         }
     }
     let of = |case: &'static str| results.iter().filter(move |r| r["case"] == case);
-    // Every hostile protocol is refused as the feature defines, and never queued.
+    // Every hostile protocol is refused with a defined error, that of its first problem's
+    // code, and never queued.
+    let defined = run_protocol_errors();
     assert!(of("corpus_result").count() >= 100);
     for r in of("corpus_result") {
-        assert!(
-            r["id"].as_str().unwrap().ends_with("/InvalidProtocol"),
-            "{r}"
-        );
+        assert_eq!(r["sila"], "definedExecutionError", "{r}");
+        let id = r["id"].as_str().unwrap().rsplit('/').next().unwrap();
+        assert!(defined.iter().any(|d| d == id), "{id} is not defined: {r}");
     }
     for r in of("cancelled_result") {
-        assert!(r["id"].as_str().unwrap().ends_with("/RunStopped"), "{r}");
+        assert!(
+            r["id"].as_str().unwrap().ends_with("/ExecInterrupted"),
+            "{r}"
+        );
     }
     for case in ["unknown_info", "unknown_intermediate", "unknown_result"] {
         assert!(of(case).all(|r| r["sila"] == "frameworkError"), "{case}");
@@ -742,4 +750,100 @@ fn fifty_subscribers_and_a_thousand_hostile_requests_leave_the_run_under_way_unt
         assert!(n.as_u64().unwrap() >= 10, "subscriber {i} saw {n} states");
     }
     served.stop();
+}
+
+/// The defined execution errors `RunProtocol` names, each checked to be defined in the
+/// feature (the schema does not check that a command's error is defined).
+fn run_protocol_errors() -> Vec<String> {
+    let text =
+        std::fs::read_to_string(common::root().join("src/sila/features/ProtocolRunner.sila.xml"))
+            .unwrap();
+    let doc = roxmltree::Document::parse(&text).unwrap();
+    let id = |n: roxmltree::Node| {
+        n.children()
+            .find(|c| c.has_tag_name("Identifier"))
+            .and_then(|c| c.text())
+            .unwrap_or_default()
+            .to_owned()
+    };
+    let defined: Vec<String> = doc
+        .root_element()
+        .children()
+        .filter(|n| n.has_tag_name("DefinedExecutionError"))
+        .map(id)
+        .collect();
+    let run = doc
+        .root_element()
+        .children()
+        .find(|n| n.has_tag_name("Command") && id(*n) == "RunProtocol")
+        .unwrap();
+    let named: Vec<String> = run
+        .children()
+        .filter(|n| n.has_tag_name("DefinedExecutionErrors"))
+        .flat_map(|n| n.children().filter(|c| c.has_tag_name("Identifier")))
+        .filter_map(|c| c.text().map(str::to_owned))
+        .collect();
+    for n in &named {
+        assert!(
+            defined.contains(n),
+            "RunProtocol names {n}, which is not defined"
+        );
+    }
+    named
+}
+
+#[test]
+fn every_labrun_code_is_a_defined_error_of_run_protocol() {
+    // The definition holds what scripts/sila_codes.py makes of the codes in src/.
+    let out = Command::new("python3")
+        .args(["scripts/sila_codes.py", "--check"])
+        .current_dir(common::root())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // And, searched here apart from that script, every code a stage names is one of them.
+    let named = run_protocol_errors();
+    let mut codes = std::collections::BTreeSet::new();
+    let mut stack = vec![common::root().join("src")];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                let text = std::fs::read_to_string(&p).unwrap();
+                for (i, _) in text.match_indices("labrun::") {
+                    let rest = &text[i + "labrun::".len()..];
+                    let end = rest
+                        .find(|c: char| {
+                            !(c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == ':')
+                        })
+                        .unwrap_or(rest.len());
+                    let parts: Vec<&str> = rest[..end].split("::").collect();
+                    if let [stage, name] = parts.as_slice() {
+                        if !stage.is_empty() && !name.is_empty() && !stage.contains(':') {
+                            codes.insert(format!("labrun::{stage}::{name}"));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert!(codes.len() > 100, "{}", codes.len());
+    for c in &codes {
+        let id: String = c
+            .split("::")
+            .skip(1)
+            .flat_map(|p| p.split('_'))
+            .map(|w| w[..1].to_ascii_uppercase() + &w[1..])
+            .collect();
+        assert!(
+            named.contains(&id),
+            "{c} ({id}) is not a defined error of RunProtocol"
+        );
+    }
 }

@@ -206,14 +206,14 @@ impl pr::protocol_runner_server::ProtocolRunner for Runner {
                     Some(Err(e)) => {
                         return tracker.refuse(
                             &id,
-                            "BenchUnavailable",
+                            "BenchUnavailable".into(),
                             format!("cannot read {name}: {e}"),
                         )
                     }
                     None => {
                         return tracker.refuse(
                             &id,
-                            "UnknownProtocol",
+                            "UnknownProtocol".into(),
                             format!(
                                 "no protocol `{}` is kept on this bench",
                                 crate::diag::shown(&name, 80)
@@ -227,7 +227,13 @@ impl pr::protocol_runner_server::ProtocolRunner for Runner {
                 Ok(c) => c,
                 Err(d) => {
                     let text = String::from_utf8_lossy(&bytes);
-                    return tracker.refuse(&id, "InvalidProtocol", listed(&d, &text));
+                    // Named by its first error's code; the message lists them all.
+                    let error = d
+                        .problems()
+                        .iter()
+                        .find(|p| p.is_error)
+                        .map_or_else(|| "InvalidProtocol".to_owned(), |p| run::code_error(p.code));
+                    return tracker.refuse(&id, error, listed(&d, &text));
                 }
             };
             let queued = tracker.begin(&id, || bench.web.queue(&file_name, file, &bytes, compiled));
@@ -236,7 +242,7 @@ impl pr::protocol_runner_server::ProtocolRunner for Runner {
                     crate::web::QueueError::Save(why) => why,
                     crate::web::QueueError::ShuttingDown => "the server is stopping".into(),
                 };
-                tracker.refuse(&id, "BenchUnavailable", why);
+                tracker.refuse(&id, "BenchUnavailable".into(), why);
             }
         })
         .await
@@ -352,7 +358,7 @@ impl pr::protocol_runner_server::ProtocolRunner for Runner {
                 }))
             }
             Some(Some(End::Failed { error, message })) => {
-                Err(status::defined(&status::error_id(FEATURE, error), message))
+                Err(status::defined(&status::error_id(FEATURE, &error), message))
             }
         }
     }

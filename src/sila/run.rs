@@ -43,6 +43,22 @@ fn places(ledger: &Value) -> Vec<Place> {
         .unwrap_or_default()
 }
 
+/// The defined execution error of `RunProtocol` for a labrun code: `labrun::plan::unknown_tube`
+/// is `PlanUnknownTube` (`scripts/sila_codes.py` writes every code into the feature's
+/// definition by the same rule).
+pub fn code_error(code: &str) -> String {
+    code.split("::")
+        .skip(1)
+        .flat_map(|p| p.split('_'))
+        .map(|w| {
+            let mut c = w.chars();
+            c.next()
+                .map(|f| f.to_ascii_uppercase().to_string() + c.as_str())
+                .unwrap_or_default()
+        })
+        .collect()
+}
+
 /// How an execution ended.
 #[derive(Debug, Clone, PartialEq)]
 pub enum End {
@@ -52,7 +68,7 @@ pub enum End {
     },
     /// A defined execution error of the feature, by its identifier, and its message.
     Failed {
-        error: &'static str,
+        error: String,
         message: String,
     },
 }
@@ -179,7 +195,7 @@ impl Tracker {
     }
 
     /// An execution that ended before it reached the bench (an invalid protocol, say).
-    pub fn refuse(&self, uuid: &str, error: &'static str, message: String) {
+    pub fn refuse(&self, uuid: &str, error: String, message: String) {
         let mut runs = self.lock();
         runs.execs.insert(
             uuid.to_owned(),
@@ -286,10 +302,12 @@ impl Tracker {
                                 ledger: places(&data["ledger"]),
                             }
                         } else {
+                            let code = data["code"].as_str();
                             End::Failed {
-                                error: "RunStopped",
+                                error: code.map_or_else(|| "RunStopped".to_owned(), code_error),
                                 message: format!(
-                                    "run {run} {}",
+                                    "{}run {run} {}",
+                                    code.map(|c| format!("{c}: ")).unwrap_or_default(),
                                     data["how"].as_str().unwrap_or("stopped")
                                 ),
                             }
@@ -299,11 +317,7 @@ impl Tracker {
                         let code = data["code"].as_str().unwrap_or("labrun::web::bench");
                         let why = data["why"].as_str().unwrap_or_default();
                         e.end = Some(End::Failed {
-                            error: if code == "labrun::web::cancelled" {
-                                "RunStopped"
-                            } else {
-                                "BenchUnavailable"
-                            },
+                            error: code_error(code),
                             message: format!("{code}: {why}"),
                         });
                     }
@@ -469,10 +483,17 @@ mod tests {
     }
 
     #[test]
+    fn a_code_is_named_as_its_defined_error() {
+        assert_eq!(code_error("labrun::plan::unknown_tube"), "PlanUnknownTube");
+        assert_eq!(code_error("labrun::exec::interrupted"), "ExecInterrupted");
+        assert_eq!(code_error("labrun::web::resume_board"), "WebResumeBoard");
+    }
+
+    #[test]
     fn only_the_newest_ended_executions_are_kept() {
         let t = Tracker::new();
         for i in 0..KEPT_EXECUTIONS + 3 {
-            t.refuse(&format!("u{i}"), "InvalidProtocol", String::new());
+            t.refuse(&format!("u{i}"), "InvalidProtocol".into(), String::new());
         }
         assert!(t.info("u0").is_none());
         assert!(t.info("u2").is_none());

@@ -416,6 +416,11 @@ fn execute<C: Camera, H: FnMut(&StepAction) -> Result<(), String>>(
         Err(ExecError::Operator { .. }) if asked => "stopped safely".to_owned(),
         Err(e) => format!("stopped: {e}"),
     };
+    // The labrun code the run stopped with, as its journal records it.
+    let code = result
+        .as_ref()
+        .err()
+        .and_then(|e| miette::Diagnostic::code(e).map(|c| c.to_string()));
     {
         let mut st = shared.lock();
         st.current = None;
@@ -423,7 +428,7 @@ fn execute<C: Camera, H: FnMut(&StepAction) -> Result<(), String>>(
     }
     shared.hub.publish(
         "ended",
-        &json!({"ticket": ticket, "run": id, "how": how, "ok": result.is_ok(), "ledger": ledger, "resumed": resumed}),
+        &json!({"ticket": ticket, "run": id, "how": how, "ok": result.is_ok(), "code": code, "ledger": ledger, "resumed": resumed}),
     );
 }
 

@@ -316,6 +316,152 @@
       <Identifier>UnknownProtocol</Identifier>
       <Identifier>RunStopped</Identifier>
       <Identifier>BenchUnavailable</Identifier>
+      <!-- run errors: made by scripts/sila_codes.py -->
+      <Identifier>BackendDisconnected</Identifier>
+      <Identifier>BackendFault</Identifier>
+      <Identifier>BackendRejected</Identifier>
+      <Identifier>BackendTimeout</Identifier>
+      <Identifier>CliMain</Identifier>
+      <Identifier>CodegenGuard</Identifier>
+      <Identifier>CodegenLineTooLong</Identifier>
+      <Identifier>CodegenOutOfReach</Identifier>
+      <Identifier>CodegenSpinSlices</Identifier>
+      <Identifier>ExecBackend</Identifier>
+      <Identifier>ExecCodegen</Identifier>
+      <Identifier>ExecGuard</Identifier>
+      <Identifier>ExecInterrupted</Identifier>
+      <Identifier>ExecJournal</Identifier>
+      <Identifier>ExecOperator</Identifier>
+      <Identifier>ExecRotorStill</Identifier>
+      <Identifier>ExecSpinPower</Identifier>
+      <Identifier>ExecVision</Identifier>
+      <Identifier>GuardKeepOut</Identifier>
+      <Identifier>GuardLongDwell</Identifier>
+      <Identifier>GuardOffDeadline</Identifier>
+      <Identifier>GuardRelative</Identifier>
+      <Identifier>GuardSoftLimit</Identifier>
+      <Identifier>GuardUnknownPosition</Identifier>
+      <Identifier>GuardUnreadable</Identifier>
+      <Identifier>GuardUnsupported</Identifier>
+      <Identifier>InputRead</Identifier>
+      <Identifier>JournalBadRecord</Identifier>
+      <Identifier>JournalEmpty</Identifier>
+      <Identifier>JournalOrder</Identifier>
+      <Identifier>JournalOtherProtocol</Identifier>
+      <Identifier>JournalReadOnly</Identifier>
+      <Identifier>JournalTorn</Identifier>
+      <Identifier>JournalUnreadable</Identifier>
+      <Identifier>JournalVersion</Identifier>
+      <Identifier>MachineFieldType</Identifier>
+      <Identifier>MachineKeepOut</Identifier>
+      <Identifier>MachineLimits</Identifier>
+      <Identifier>MachineMissingField</Identifier>
+      <Identifier>MachinePort</Identifier>
+      <Identifier>MachineReach</Identifier>
+      <Identifier>MachineText</Identifier>
+      <Identifier>MachineUnknown</Identifier>
+      <Identifier>MachineUnknownField</Identifier>
+      <Identifier>MachineValue</Identifier>
+      <Identifier>MachineYaml</Identifier>
+      <Identifier>PlanBucketOccupied</Identifier>
+      <Identifier>PlanDuplicate</Identifier>
+      <Identifier>PlanDuration</Identifier>
+      <Identifier>PlanEmptySpin</Identifier>
+      <Identifier>PlanEmptyStep</Identifier>
+      <Identifier>PlanLeftInRotor</Identifier>
+      <Identifier>PlanLoadedTwice</Identifier>
+      <Identifier>PlanLookAlike</Identifier>
+      <Identifier>PlanMessage</Identifier>
+      <Identifier>PlanNeedsPause</Identifier>
+      <Identifier>PlanNeverRuns</Identifier>
+      <Identifier>PlanNoOpposite</Identifier>
+      <Identifier>PlanNoSuchBucket</Identifier>
+      <Identifier>PlanNotInCentrifuge</Identifier>
+      <Identifier>PlanNotPlaced</Identifier>
+      <Identifier>PlanOutOfReach</Identifier>
+      <Identifier>PlanRotorFull</Identifier>
+      <Identifier>PlanSlotOccupied</Identifier>
+      <Identifier>PlanSpeed</Identifier>
+      <Identifier>PlanTooLarge</Identifier>
+      <Identifier>PlanUnbalanced</Identifier>
+      <Identifier>PlanUnitKind</Identifier>
+      <Identifier>PlanUnknownColor</Identifier>
+      <Identifier>PlanUnknownLocation</Identifier>
+      <Identifier>PlanUnknownName</Identifier>
+      <Identifier>PlanUnknownTube</Identifier>
+      <Identifier>PlanUnusedName</Identifier>
+      <Identifier>PlanUnusedTube</Identifier>
+      <Identifier>PlanVolume</Identifier>
+      <Identifier>ProtocolProtocolrunner</Identifier>
+      <Identifier>ResumeCodegen</Identifier>
+      <Identifier>ResumeFinished</Identifier>
+      <Identifier>ResumeInDoubt</Identifier>
+      <Identifier>ResumeJournal</Identifier>
+      <Identifier>ResumeNoBench</Identifier>
+      <Identifier>ResumePlanChanged</Identifier>
+      <Identifier>ResumeRebuild</Identifier>
+      <Identifier>ResumeSettle</Identifier>
+      <Identifier>RrfWithLineNumber</Identifier>
+      <Identifier>ServerHttp</Identifier>
+      <Identifier>SilaDiscovery</Identifier>
+      <Identifier>SilaIdentity</Identifier>
+      <Identifier>SilaListen</Identifier>
+      <Identifier>SilaRuntime</Identifier>
+      <Identifier>SilaTls</Identifier>
+      <Identifier>SyntaxConfusable</Identifier>
+      <Identifier>SyntaxControl</Identifier>
+      <Identifier>SyntaxEncoding</Identifier>
+      <Identifier>SyntaxEscape</Identifier>
+      <Identifier>SyntaxInvisible</Identifier>
+      <Identifier>SyntaxNonAscii</Identifier>
+      <Identifier>SyntaxNumber</Identifier>
+      <Identifier>SyntaxParse</Identifier>
+      <Identifier>SyntaxTooDeep</Identifier>
+      <Identifier>SyntaxTooLarge</Identifier>
+      <Identifier>SyntaxTooLong</Identifier>
+      <Identifier>SyntaxYaml</Identifier>
+      <Identifier>SyntaxYamlKey</Identifier>
+      <Identifier>SyntaxYamlValue</Identifier>
+      <Identifier>TrialsBench</Identifier>
+      <Identifier>TrialsMachine</Identifier>
+      <Identifier>TrialsProtocol</Identifier>
+      <Identifier>TrialsVision</Identifier>
+      <Identifier>VisionBadPattern</Identifier>
+      <Identifier>VisionLabels</Identifier>
+      <Identifier>VisionLearn</Identifier>
+      <Identifier>VisionMachineEdit</Identifier>
+      <Identifier>VisionNotColor</Identifier>
+      <Identifier>VisionOpencv</Identifier>
+      <Identifier>VisionRotorFit</Identifier>
+      <Identifier>VisionTooFewViews</Identifier>
+      <Identifier>VisionUnreadable</Identifier>
+      <Identifier>VisionWrite</Identifier>
+      <Identifier>VisionWrongSize</Identifier>
+      <Identifier>WebArchive</Identifier>
+      <Identifier>WebBench</Identifier>
+      <Identifier>WebBody</Identifier>
+      <Identifier>WebBusy</Identifier>
+      <Identifier>WebCancelled</Identifier>
+      <Identifier>WebContentType</Identifier>
+      <Identifier>WebFormat</Identifier>
+      <Identifier>WebFrame</Identifier>
+      <Identifier>WebJson</Identifier>
+      <Identifier>WebListen</Identifier>
+      <Identifier>WebMachine</Identifier>
+      <Identifier>WebMethod</Identifier>
+      <Identifier>WebNoPrompt</Identifier>
+      <Identifier>WebNoProtocol</Identifier>
+      <Identifier>WebNoRun</Identifier>
+      <Identifier>WebNotFound</Identifier>
+      <Identifier>WebNotRunning</Identifier>
+      <Identifier>WebRead</Identifier>
+      <Identifier>WebResumeBoard</Identifier>
+      <Identifier>WebSave</Identifier>
+      <Identifier>WebShuttingDown</Identifier>
+      <Identifier>WebSlow</Identifier>
+      <Identifier>WebThread</Identifier>
+      <Identifier>WebToken</Identifier>
+      <!-- run errors: end -->
     </DefinedExecutionErrors>
   </Command>
   <Command>
@@ -367,6 +513,728 @@
     <DisplayName>No Prompt Waiting</DisplayName>
     <Description>That run is not waiting for the operator.</Description>
   </DefinedExecutionError>
+  <!-- code errors: made by scripts/sila_codes.py -->
+  <DefinedExecutionError>
+    <Identifier>BackendDisconnected</Identifier>
+    <DisplayName>labrun::backend::disconnected</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::backend::disconnected; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>BackendFault</Identifier>
+    <DisplayName>labrun::backend::fault</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::backend::fault; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>BackendRejected</Identifier>
+    <DisplayName>labrun::backend::rejected</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::backend::rejected; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>BackendTimeout</Identifier>
+    <DisplayName>labrun::backend::timeout</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::backend::timeout; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>CliMain</Identifier>
+    <DisplayName>labrun::cli::main</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::cli::main; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>CodegenGuard</Identifier>
+    <DisplayName>labrun::codegen::guard</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::codegen::guard; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>CodegenLineTooLong</Identifier>
+    <DisplayName>labrun::codegen::line_too_long</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::codegen::line_too_long; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>CodegenOutOfReach</Identifier>
+    <DisplayName>labrun::codegen::out_of_reach</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::codegen::out_of_reach; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>CodegenSpinSlices</Identifier>
+    <DisplayName>labrun::codegen::spin_slices</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::codegen::spin_slices; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ExecBackend</Identifier>
+    <DisplayName>labrun::exec::backend</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::exec::backend; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ExecCodegen</Identifier>
+    <DisplayName>labrun::exec::codegen</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::exec::codegen; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ExecGuard</Identifier>
+    <DisplayName>labrun::exec::guard</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::exec::guard; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ExecInterrupted</Identifier>
+    <DisplayName>labrun::exec::interrupted</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::exec::interrupted; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ExecJournal</Identifier>
+    <DisplayName>labrun::exec::journal</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::exec::journal; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ExecOperator</Identifier>
+    <DisplayName>labrun::exec::operator</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::exec::operator; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ExecRotorStill</Identifier>
+    <DisplayName>labrun::exec::rotor_still</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::exec::rotor_still; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ExecSpinPower</Identifier>
+    <DisplayName>labrun::exec::spin_power</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::exec::spin_power; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ExecVision</Identifier>
+    <DisplayName>labrun::exec::vision</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::exec::vision; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>GuardKeepOut</Identifier>
+    <DisplayName>labrun::guard::keep_out</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::guard::keep_out; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>GuardLongDwell</Identifier>
+    <DisplayName>labrun::guard::long_dwell</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::guard::long_dwell; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>GuardOffDeadline</Identifier>
+    <DisplayName>labrun::guard::off_deadline</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::guard::off_deadline; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>GuardRelative</Identifier>
+    <DisplayName>labrun::guard::relative</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::guard::relative; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>GuardSoftLimit</Identifier>
+    <DisplayName>labrun::guard::soft_limit</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::guard::soft_limit; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>GuardUnknownPosition</Identifier>
+    <DisplayName>labrun::guard::unknown_position</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::guard::unknown_position; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>GuardUnreadable</Identifier>
+    <DisplayName>labrun::guard::unreadable</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::guard::unreadable; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>GuardUnsupported</Identifier>
+    <DisplayName>labrun::guard::unsupported</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::guard::unsupported; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>InputRead</Identifier>
+    <DisplayName>labrun::input::read</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::input::read; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>JournalBadRecord</Identifier>
+    <DisplayName>labrun::journal::bad_record</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::journal::bad_record; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>JournalEmpty</Identifier>
+    <DisplayName>labrun::journal::empty</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::journal::empty; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>JournalOrder</Identifier>
+    <DisplayName>labrun::journal::order</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::journal::order; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>JournalOtherProtocol</Identifier>
+    <DisplayName>labrun::journal::other_protocol</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::journal::other_protocol; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>JournalReadOnly</Identifier>
+    <DisplayName>labrun::journal::read_only</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::journal::read_only; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>JournalTorn</Identifier>
+    <DisplayName>labrun::journal::torn</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::journal::torn; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>JournalUnreadable</Identifier>
+    <DisplayName>labrun::journal::unreadable</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::journal::unreadable; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>JournalVersion</Identifier>
+    <DisplayName>labrun::journal::version</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::journal::version; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>MachineFieldType</Identifier>
+    <DisplayName>labrun::machine::field_type</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::machine::field_type; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>MachineKeepOut</Identifier>
+    <DisplayName>labrun::machine::keep_out</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::machine::keep_out; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>MachineLimits</Identifier>
+    <DisplayName>labrun::machine::limits</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::machine::limits; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>MachineMissingField</Identifier>
+    <DisplayName>labrun::machine::missing_field</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::machine::missing_field; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>MachinePort</Identifier>
+    <DisplayName>labrun::machine::port</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::machine::port; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>MachineReach</Identifier>
+    <DisplayName>labrun::machine::reach</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::machine::reach; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>MachineText</Identifier>
+    <DisplayName>labrun::machine::text</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::machine::text; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>MachineUnknown</Identifier>
+    <DisplayName>labrun::machine::unknown</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::machine::unknown; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>MachineUnknownField</Identifier>
+    <DisplayName>labrun::machine::unknown_field</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::machine::unknown_field; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>MachineValue</Identifier>
+    <DisplayName>labrun::machine::value</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::machine::value; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>MachineYaml</Identifier>
+    <DisplayName>labrun::machine::yaml</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::machine::yaml; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanBucketOccupied</Identifier>
+    <DisplayName>labrun::plan::bucket_occupied</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::bucket_occupied; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanDuplicate</Identifier>
+    <DisplayName>labrun::plan::duplicate</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::duplicate; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanDuration</Identifier>
+    <DisplayName>labrun::plan::duration</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::duration; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanEmptySpin</Identifier>
+    <DisplayName>labrun::plan::empty_spin</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::empty_spin; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanEmptyStep</Identifier>
+    <DisplayName>labrun::plan::empty_step</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::empty_step; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanLeftInRotor</Identifier>
+    <DisplayName>labrun::plan::left_in_rotor</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::left_in_rotor; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanLoadedTwice</Identifier>
+    <DisplayName>labrun::plan::loaded_twice</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::loaded_twice; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanLookAlike</Identifier>
+    <DisplayName>labrun::plan::look_alike</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::look_alike; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanMessage</Identifier>
+    <DisplayName>labrun::plan::message</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::message; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanNeedsPause</Identifier>
+    <DisplayName>labrun::plan::needs_pause</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::needs_pause; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanNeverRuns</Identifier>
+    <DisplayName>labrun::plan::never_runs</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::never_runs; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanNoOpposite</Identifier>
+    <DisplayName>labrun::plan::no_opposite</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::no_opposite; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanNoSuchBucket</Identifier>
+    <DisplayName>labrun::plan::no_such_bucket</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::no_such_bucket; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanNotInCentrifuge</Identifier>
+    <DisplayName>labrun::plan::not_in_centrifuge</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::not_in_centrifuge; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanNotPlaced</Identifier>
+    <DisplayName>labrun::plan::not_placed</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::not_placed; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanOutOfReach</Identifier>
+    <DisplayName>labrun::plan::out_of_reach</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::out_of_reach; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanRotorFull</Identifier>
+    <DisplayName>labrun::plan::rotor_full</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::rotor_full; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanSlotOccupied</Identifier>
+    <DisplayName>labrun::plan::slot_occupied</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::slot_occupied; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanSpeed</Identifier>
+    <DisplayName>labrun::plan::speed</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::speed; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanTooLarge</Identifier>
+    <DisplayName>labrun::plan::too_large</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::too_large; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanUnbalanced</Identifier>
+    <DisplayName>labrun::plan::unbalanced</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::unbalanced; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanUnitKind</Identifier>
+    <DisplayName>labrun::plan::unit_kind</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::unit_kind; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanUnknownColor</Identifier>
+    <DisplayName>labrun::plan::unknown_color</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::unknown_color; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanUnknownLocation</Identifier>
+    <DisplayName>labrun::plan::unknown_location</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::unknown_location; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanUnknownName</Identifier>
+    <DisplayName>labrun::plan::unknown_name</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::unknown_name; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanUnknownTube</Identifier>
+    <DisplayName>labrun::plan::unknown_tube</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::unknown_tube; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanUnusedName</Identifier>
+    <DisplayName>labrun::plan::unused_name</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::unused_name; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanUnusedTube</Identifier>
+    <DisplayName>labrun::plan::unused_tube</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::unused_tube; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>PlanVolume</Identifier>
+    <DisplayName>labrun::plan::volume</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::plan::volume; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ProtocolProtocolrunner</Identifier>
+    <DisplayName>labrun::protocol::protocolrunner</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::protocol::protocolrunner; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ResumeCodegen</Identifier>
+    <DisplayName>labrun::resume::codegen</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::resume::codegen; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ResumeFinished</Identifier>
+    <DisplayName>labrun::resume::finished</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::resume::finished; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ResumeInDoubt</Identifier>
+    <DisplayName>labrun::resume::in_doubt</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::resume::in_doubt; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ResumeJournal</Identifier>
+    <DisplayName>labrun::resume::journal</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::resume::journal; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ResumeNoBench</Identifier>
+    <DisplayName>labrun::resume::no_bench</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::resume::no_bench; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ResumePlanChanged</Identifier>
+    <DisplayName>labrun::resume::plan_changed</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::resume::plan_changed; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ResumeRebuild</Identifier>
+    <DisplayName>labrun::resume::rebuild</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::resume::rebuild; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ResumeSettle</Identifier>
+    <DisplayName>labrun::resume::settle</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::resume::settle; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>RrfWithLineNumber</Identifier>
+    <DisplayName>labrun::rrf::with_line_number</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::rrf::with_line_number; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>ServerHttp</Identifier>
+    <DisplayName>labrun::server::http</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::server::http; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SilaDiscovery</Identifier>
+    <DisplayName>labrun::sila::discovery</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::sila::discovery; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SilaIdentity</Identifier>
+    <DisplayName>labrun::sila::identity</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::sila::identity; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SilaListen</Identifier>
+    <DisplayName>labrun::sila::listen</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::sila::listen; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SilaRuntime</Identifier>
+    <DisplayName>labrun::sila::runtime</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::sila::runtime; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SilaTls</Identifier>
+    <DisplayName>labrun::sila::tls</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::sila::tls; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxConfusable</Identifier>
+    <DisplayName>labrun::syntax::confusable</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::confusable; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxControl</Identifier>
+    <DisplayName>labrun::syntax::control</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::control; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxEncoding</Identifier>
+    <DisplayName>labrun::syntax::encoding</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::encoding; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxEscape</Identifier>
+    <DisplayName>labrun::syntax::escape</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::escape; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxInvisible</Identifier>
+    <DisplayName>labrun::syntax::invisible</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::invisible; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxNonAscii</Identifier>
+    <DisplayName>labrun::syntax::non_ascii</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::non_ascii; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxNumber</Identifier>
+    <DisplayName>labrun::syntax::number</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::number; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxParse</Identifier>
+    <DisplayName>labrun::syntax::parse</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::parse; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxTooDeep</Identifier>
+    <DisplayName>labrun::syntax::too_deep</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::too_deep; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxTooLarge</Identifier>
+    <DisplayName>labrun::syntax::too_large</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::too_large; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxTooLong</Identifier>
+    <DisplayName>labrun::syntax::too_long</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::too_long; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxYaml</Identifier>
+    <DisplayName>labrun::syntax::yaml</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::yaml; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxYamlKey</Identifier>
+    <DisplayName>labrun::syntax::yaml_key</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::yaml_key; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>SyntaxYamlValue</Identifier>
+    <DisplayName>labrun::syntax::yaml_value</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::syntax::yaml_value; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>TrialsBench</Identifier>
+    <DisplayName>labrun::trials::bench</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::trials::bench; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>TrialsMachine</Identifier>
+    <DisplayName>labrun::trials::machine</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::trials::machine; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>TrialsProtocol</Identifier>
+    <DisplayName>labrun::trials::protocol</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::trials::protocol; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>TrialsVision</Identifier>
+    <DisplayName>labrun::trials::vision</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::trials::vision; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>VisionBadPattern</Identifier>
+    <DisplayName>labrun::vision::bad_pattern</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::vision::bad_pattern; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>VisionLabels</Identifier>
+    <DisplayName>labrun::vision::labels</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::vision::labels; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>VisionLearn</Identifier>
+    <DisplayName>labrun::vision::learn</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::vision::learn; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>VisionMachineEdit</Identifier>
+    <DisplayName>labrun::vision::machine_edit</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::vision::machine_edit; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>VisionNotColor</Identifier>
+    <DisplayName>labrun::vision::not_color</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::vision::not_color; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>VisionOpencv</Identifier>
+    <DisplayName>labrun::vision::opencv</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::vision::opencv; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>VisionRotorFit</Identifier>
+    <DisplayName>labrun::vision::rotor_fit</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::vision::rotor_fit; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>VisionTooFewViews</Identifier>
+    <DisplayName>labrun::vision::too_few_views</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::vision::too_few_views; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>VisionUnreadable</Identifier>
+    <DisplayName>labrun::vision::unreadable</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::vision::unreadable; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>VisionWrite</Identifier>
+    <DisplayName>labrun::vision::write</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::vision::write; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>VisionWrongSize</Identifier>
+    <DisplayName>labrun::vision::wrong_size</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::vision::wrong_size; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebArchive</Identifier>
+    <DisplayName>labrun::web::archive</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::archive; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebBench</Identifier>
+    <DisplayName>labrun::web::bench</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::bench; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebBody</Identifier>
+    <DisplayName>labrun::web::body</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::body; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebBusy</Identifier>
+    <DisplayName>labrun::web::busy</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::busy; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebCancelled</Identifier>
+    <DisplayName>labrun::web::cancelled</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::cancelled; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebContentType</Identifier>
+    <DisplayName>labrun::web::content_type</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::content_type; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebFormat</Identifier>
+    <DisplayName>labrun::web::format</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::format; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebFrame</Identifier>
+    <DisplayName>labrun::web::frame</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::frame; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebJson</Identifier>
+    <DisplayName>labrun::web::json</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::json; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebListen</Identifier>
+    <DisplayName>labrun::web::listen</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::listen; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebMachine</Identifier>
+    <DisplayName>labrun::web::machine</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::machine; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebMethod</Identifier>
+    <DisplayName>labrun::web::method</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::method; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebNoPrompt</Identifier>
+    <DisplayName>labrun::web::no_prompt</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::no_prompt; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebNoProtocol</Identifier>
+    <DisplayName>labrun::web::no_protocol</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::no_protocol; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebNoRun</Identifier>
+    <DisplayName>labrun::web::no_run</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::no_run; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebNotFound</Identifier>
+    <DisplayName>labrun::web::not_found</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::not_found; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebNotRunning</Identifier>
+    <DisplayName>labrun::web::not_running</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::not_running; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebRead</Identifier>
+    <DisplayName>labrun::web::read</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::read; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebResumeBoard</Identifier>
+    <DisplayName>labrun::web::resume_board</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::resume_board; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebSave</Identifier>
+    <DisplayName>labrun::web::save</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::save; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebShuttingDown</Identifier>
+    <DisplayName>labrun::web::shutting_down</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::shutting_down; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebSlow</Identifier>
+    <DisplayName>labrun::web::slow</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::slow; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebThread</Identifier>
+    <DisplayName>labrun::web::thread</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::thread; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <DefinedExecutionError>
+    <Identifier>WebToken</Identifier>
+    <DisplayName>labrun::web::token</DisplayName>
+    <Description>The protocol was refused, or the run stopped, with the labrun diagnostic labrun::web::token; the message says what and where, as `labrun check` or the run's journal does.</Description>
+  </DefinedExecutionError>
+  <!-- code errors: end -->
   <Property>
     <Identifier>BenchState</Identifier>
     <DisplayName>Bench State</DisplayName>
