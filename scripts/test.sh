@@ -16,7 +16,9 @@ RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked
 
 # The compile core on its own: the language, plan, codegen and guard tests build and pass
 # with no default feature, so without OpenCV, a serial port, a network or a pty.
-cargo clippy --no-default-features --all-targets --locked -- -D warnings
+# (Its lints are those of the default build, which clippy checks above: a clippy pass of
+# its own re-checked every dependency under other features, over two minutes of the CI
+# budget, for the few lines behind a feature gate.)
 cargo test --no-default-features --all-targets --locked
 if cargo tree --no-default-features --edges normal --prefix none --locked \
   | grep -E '^(opencv|serialport|nix|ureq|tiny_http|tonic|tokio|prost) ' >/dev/null; then

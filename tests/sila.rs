@@ -847,3 +847,119 @@ fn every_labrun_code_is_a_defined_error_of_run_protocol() {
         );
     }
 }
+
+/// The G-code lines a run sent, in order, from its journal.
+fn sent_gcode(run_dir: &Path) -> Vec<String> {
+    std::fs::read_to_string(run_dir.join("journal.jsonl"))
+        .unwrap()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter(|r| r["ev"] == "sent")
+        .map(|r| r["gcode"].as_str().unwrap().to_owned())
+        .collect()
+}
+
+const RUN_BY_NAME: &str = r#"
+import os, sys, time
+from sila2.client import SilaClient
+c = SilaClient("127.0.0.1", int(sys.argv[1]), insecure=True)
+ex = c.ProtocolRunner.RunProtocol(ProtocolText="", ProtocolName=sys.argv[2], Format="proto")
+if len(sys.argv) > 3:
+    # Gone mid-run, without a word: the connection just drops.
+    for n, _ in enumerate(ex.subscribe_to_intermediate_responses()):
+        if n == int(sys.argv[3]):
+            print(c.ProtocolRunner.BenchState.get().RunId, flush=True)
+            os._exit(0)
+while not ex.done:
+    time.sleep(0.05)
+print(ex.get_responses().RunId)
+"#;
+
+#[test]
+fn a_run_through_sila_sends_the_same_gcode_and_ends_as_labrun_file_with_the_same_seed() {
+    let runs = tempfile::tempdir().unwrap();
+    let served = Served::start(runs.path(), &["--insecure", "--seed", "9"]);
+    let said = py(
+        &["-c", RUN_BY_NAME, &served.port.to_string(), "minimal.proto"],
+        None,
+    );
+    let run = said.trim().to_owned();
+    served.stop();
+    assert_same_as_labrun_file(runs.path(), &run, "9");
+}
+
+/// Run `run` under `runs` sent the G-code `labrun protocols/minimal.proto --seed SEED`
+/// sends, and ended with its ledger.
+fn assert_same_as_labrun_file(runs: &Path, run: &str, seed: &str) {
+    let cli = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_labrun"))
+        .current_dir(common::root())
+        .args(["protocols/minimal.proto", "--seed", seed, "--runs"])
+        .arg(cli.path())
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cli_run = std::fs::read_dir(cli.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.join("journal.jsonl").is_file())
+        .unwrap();
+    let (a, b) = (sent_gcode(&runs.join(run)), sent_gcode(&cli_run));
+    assert!(a.len() > 50, "{}", a.len());
+    assert_eq!(a, b, "the G-code run {run} sent differs from labrun FILE's");
+    assert_eq!(
+        journal_ledger(runs, run),
+        journal_ledger(cli.path(), cli_run.file_name().unwrap().to_str().unwrap())
+    );
+}
+
+#[test]
+fn a_client_that_disconnects_mid_run_changes_nothing() {
+    let runs = tempfile::tempdir().unwrap();
+    let served = Served::start(runs.path(), &["--insecure"]);
+    // The client starts minimal.proto and vanishes after its third step.
+    let said = py(
+        &[
+            "-c",
+            RUN_BY_NAME,
+            &served.port.to_string(),
+            "minimal.proto",
+            "2",
+        ],
+        None,
+    );
+    let run = said.trim().to_owned();
+    let journal = runs.path().join(&run).join("journal.jsonl");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    let last = loop {
+        let text = std::fs::read_to_string(&journal).unwrap_or_default();
+        let last: Option<Value> = text
+            .lines()
+            .last()
+            .and_then(|l| serde_json::from_str(l).ok());
+        if let Some(l) = last.filter(|l| l["ev"] == "end" || l["ev"] == "stop") {
+            break l;
+        }
+        assert!(std::time::Instant::now() < deadline, "the run did not end");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    assert_eq!(last["ev"], "end", "the run did not finish: {last}");
+    // It went as a run nobody watched: the server's first run has its seed, 1.
+    assert_same_as_labrun_file(runs.path(), &run, "1");
+    // And the server goes on answering: its next run finishes too.
+    let said = py(
+        &["-c", RUN_BY_NAME, &served.port.to_string(), "minimal.proto"],
+        None,
+    );
+    assert!(runs
+        .path()
+        .join(said.trim())
+        .join("journal.jsonl")
+        .is_file());
+    served.stop();
+}
